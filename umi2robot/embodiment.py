@@ -1,0 +1,320 @@
+"""Embodiment specs: one YAML per robot maps joint, frame and camera names to the learning layouts.
+
+The spec is immutable once loaded (like a pinocchio `Model`); per-episode state lives elsewhere.
+Nothing outside this module knows an index into an action or state vector: code asks a `Layout`
+for a block or an item by name.
+
+    emb = load_embodiment("x2w")
+    vec, mask = emb.state.pack({"joint_position": q, "joint_velocity": qd})   # torques masked
+    q = emb.state.unpack(vec)["joint_position"]
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+ASSETS = Path(__file__).parent / "assets"
+POSE_ITEMS = ("x", "y", "z", "qx", "qy", "qz", "qw")
+JOINT_KINDS = {"joint_position": "pos", "joint_velocity": "vel", "joint_effort": "effort"}
+WHEEL_KINDS = {"wheel_position": "pos", "wheel_velocity": "vel", "wheel_effort": "effort"}
+
+
+class EmbodimentError(ValueError):
+    """A spec that cannot be used; the message lists every problem, one sentence each."""
+
+
+# ---- the YAML schema -------------------------------------------------------------------------
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class OmniBase(_Strict):
+    type: Literal["omni3"]
+    wheel_radius: float = Field(gt=0)
+    base_radius: float = Field(gt=0)
+    wheel_angles: list[float] = Field(min_length=3, max_length=3)  # radians, wheel positions on the base
+
+
+class FixedBase(_Strict):
+    type: Literal["fixed"]
+
+
+class GripperSpec(_Strict):
+    joint: str
+    aperture_range: tuple[float, float]  # metres at the joint's lower and upper limit
+
+
+class BlockSpec(_Strict):
+    kind: Literal[
+        "joint_position", "joint_velocity", "joint_effort",
+        "wheel_position", "wheel_velocity", "wheel_effort", "ee_pose",
+    ]
+    side: Literal["left", "right"] | None = None  # ee_pose only
+
+    @model_validator(mode="after")
+    def _side_iff_pose(self):
+        if (self.kind == "ee_pose") != (self.side is not None):
+            raise ValueError("`side` is required for ee_pose blocks and allowed only there")
+        return self
+
+
+class EmbodimentSpec(_Strict):
+    name: str
+    urdf: str
+    base: OmniBase | FixedBase = Field(discriminator="type")
+    joints: list[str] = Field(min_length=1)
+    wheels: list[str] = []
+    groups: dict[str, list[str]]
+    tcp_frames: dict[Literal["left", "right"], str]
+    cameras: dict[str, str]
+    grippers: dict[Literal["left", "right"], GripperSpec]
+    umi_tcp_to_robot_tcp: list[float] = Field(min_length=7, max_length=7)
+    home: dict[str, float]
+    collision_pairs: list[tuple[str, str]] = []
+    action: list[BlockSpec]
+    state: list[BlockSpec]
+    action_dim: int
+    state_dim: int
+
+
+# ---- layouts ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Block:
+    name: str
+    kind: str
+    items: tuple[str, ...]  # item names, e.g. "left_elbow.pos" or "left_ee.qw"
+    start: int
+
+    @property
+    def slice(self) -> slice:
+        return slice(self.start, self.start + len(self.items))
+
+
+@dataclass(frozen=True)
+class Layout:
+    """An ordered list of named blocks making up one flat vector (action or state)."""
+
+    blocks: tuple[Block, ...]
+
+    @property
+    def dim(self) -> int:
+        return sum(len(b.items) for b in self.blocks)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(item for b in self.blocks for item in b.items)
+
+    def block(self, name: str) -> Block:
+        for b in self.blocks:
+            if b.name == name:
+                return b
+        raise KeyError(f"no block {name!r} in this layout; blocks are {[b.name for b in self.blocks]}")
+
+    def index(self, item: str) -> int:
+        try:
+            return self.names.index(item)
+        except ValueError:
+            raise KeyError(f"no item {item!r} in this layout") from None
+
+    def pack(self, values: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Blocks by name → (vector(s), validity mask). Blocks not given are zero and masked False."""
+        unknown = set(values) - {b.name for b in self.blocks}
+        if unknown:
+            raise KeyError(f"unknown blocks {sorted(unknown)}; blocks are {[b.name for b in self.blocks]}")
+        lead = next((np.shape(v)[:-1] for v in values.values()), ())
+        vec = np.zeros((*lead, self.dim))
+        mask = np.zeros(self.dim, dtype=bool)
+        for name, value in values.items():
+            b = self.block(name)
+            value = np.asarray(value, dtype=float)
+            if value.shape[-1] != len(b.items):
+                raise ValueError(f"block {name!r} has {len(b.items)} items, got an array of shape {value.shape}")
+            vec[..., b.slice] = value
+            mask[b.slice] = True
+        return vec, mask
+
+    def unpack(self, vec: np.ndarray) -> dict[str, np.ndarray]:
+        vec = np.asarray(vec)
+        if vec.shape[-1] != self.dim:
+            raise ValueError(f"expected vectors of size {self.dim}, got shape {vec.shape}")
+        return {b.name: vec[..., b.slice] for b in self.blocks}
+
+
+def _build_layout(blocks: list[BlockSpec], joints: list[str], wheels: list[str]) -> Layout:
+    out, start = [], 0
+    for spec in blocks:
+        if spec.kind in JOINT_KINDS:
+            name, items = spec.kind, tuple(f"{j}.{JOINT_KINDS[spec.kind]}" for j in joints)
+        elif spec.kind in WHEEL_KINDS:
+            name, items = spec.kind, tuple(f"{w}.{WHEEL_KINDS[spec.kind]}" for w in wheels)
+        else:
+            name, items = f"{spec.side}_ee_pose", tuple(f"{spec.side}_ee.{p}" for p in POSE_ITEMS)
+        out.append(Block(name, spec.kind, items, start))
+        start += len(items)
+    return Layout(tuple(out))
+
+
+# ---- the embodiment --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Embodiment:
+    spec: EmbodimentSpec
+    path: Path  # the YAML file
+    action: Layout
+    state: Layout
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def urdf_path(self) -> Path:
+        return (self.path.parent / self.spec.urdf).resolve()
+
+    @property
+    def joints(self) -> list[str]:
+        return self.spec.joints
+
+    @property
+    def wheels(self) -> list[str]:
+        return self.spec.wheels
+
+    def home_vector(self) -> np.ndarray:
+        """Home joint positions in `joints` order (joints not listed in `home` are at 0)."""
+        return np.array([self.spec.home.get(j, 0.0) for j in self.spec.joints])
+
+    def joint_for_aperture(self, side: str, aperture: np.ndarray, limits: tuple[float, float]) -> np.ndarray:
+        """Gripper joint position that gives `aperture` (m), clipped to the joint's range."""
+        lo_ap, hi_ap = self.spec.grippers[side].aperture_range
+        frac = (np.asarray(aperture, dtype=float) - lo_ap) / (hi_ap - lo_ap)
+        return limits[0] + np.clip(frac, 0.0, 1.0) * (limits[1] - limits[0])
+
+    def wheel_velocities(self, v_base: np.ndarray) -> np.ndarray:
+        """Omnidirectional base twist (vx, vy, wz) in the base frame → wheel angular velocities (rad/s)."""
+        base = self.spec.base
+        if not isinstance(base, OmniBase):
+            raise EmbodimentError(f"{self.path}: robot {self.name!r} has a fixed base and no wheels")
+        v = np.asarray(v_base, dtype=float)
+        angles = np.asarray(base.wheel_angles)
+        # Each wheel rolls along the tangent of its mounting circle.
+        rows = np.stack([-np.sin(angles), np.cos(angles), np.full(3, base.base_radius)], axis=1)
+        return v @ rows.T / base.wheel_radius
+
+
+def _urdf_summary(urdf: Path) -> tuple[dict[str, dict], set[str]]:
+    """Joint name → {type, lower, upper}, and the set of link names, read without pinocchio."""
+    root = ET.parse(urdf).getroot()
+    joints = {}
+    for j in root.iter("joint"):
+        limit = j.find("limit")
+        lower = float(limit.get("lower", -math.inf)) if limit is not None else -math.inf
+        upper = float(limit.get("upper", math.inf)) if limit is not None else math.inf
+        if j.get("type") == "continuous":
+            lower, upper = -math.inf, math.inf
+        joints[j.get("name")] = {"type": j.get("type"), "lower": lower, "upper": upper}
+    return joints, {link.get("name") for link in root.iter("link")}
+
+
+def _check_against_urdf(spec: EmbodimentSpec, urdf: Path, action: Layout, state: Layout) -> list[str]:
+    problems: list[str] = []
+    joints, links = _urdf_summary(urdf)
+    movable = {n for n, j in joints.items() if j["type"] in ("revolute", "prismatic", "continuous")}
+    for name in spec.joints:
+        if name not in joints:
+            problems.append(f"joint {name!r} is not in the URDF {urdf.name}")
+        elif joints[name]["type"] not in ("revolute", "prismatic"):
+            problems.append(f"joint {name!r} is {joints[name]['type']} in the URDF; controlled joints must be revolute or prismatic")
+    for name in spec.wheels:
+        if joints.get(name, {}).get("type") != "continuous":
+            problems.append(f"wheel {name!r} is not a continuous joint of the URDF {urdf.name}")
+    if len(set(spec.joints)) != len(spec.joints) or set(spec.joints) & set(spec.wheels):
+        problems.append("joint and wheel names must be unique")
+    unlisted = movable - set(spec.joints) - set(spec.wheels)
+    if unlisted:
+        problems.append(f"URDF joints {sorted(unlisted)} are neither in `joints` nor in `wheels`")
+    is_omni = isinstance(spec.base, OmniBase)
+    if is_omni != bool(spec.wheels) or (is_omni and len(spec.wheels) != 3):
+        problems.append("an omni3 base needs exactly 3 wheels and a fixed base none")
+    for group, names in spec.groups.items():
+        missing = set(names) - set(spec.joints) - set(spec.wheels)
+        if missing:
+            problems.append(f"group {group!r} names unknown joints {sorted(missing)}")
+    frames = {**{f"tcp_frames.{k}": v for k, v in spec.tcp_frames.items()},
+              **{f"cameras.{k}": v for k, v in spec.cameras.items()}}
+    for where, frame in frames.items():
+        if frame not in links:
+            problems.append(f"{where} names frame {frame!r}, which is not a link of the URDF {urdf.name}")
+    for side, gripper in spec.grippers.items():
+        if gripper.joint not in spec.joints:
+            problems.append(f"grippers.{side}.joint {gripper.joint!r} is not one of `joints`")
+    for name, value in spec.home.items():
+        j = joints.get(name)
+        if j is None or name not in spec.joints:
+            problems.append(f"home names {name!r}, which is not one of `joints`")
+        elif not j["lower"] <= value <= j["upper"]:
+            problems.append(f"home value {value} of {name!r} is outside its limits [{j['lower']}, {j['upper']}]")
+    for a, b in spec.collision_pairs:
+        for link in (a, b):
+            if link not in links:
+                problems.append(f"collision pair ({a}, {b}) names {link!r}, which is not a link of the URDF")
+    q = np.asarray(spec.umi_tcp_to_robot_tcp[3:])
+    if abs(np.linalg.norm(q) - 1.0) > 1e-6:
+        problems.append("umi_tcp_to_robot_tcp must end in a unit quaternion (qx qy qz qw)")
+    for label, layout, expected in (("action", action, spec.action_dim), ("state", state, spec.state_dim)):
+        if layout.dim != expected:
+            problems.append(f"the {label} layout has {layout.dim} dimensions but {label}_dim says {expected}")
+        if len({b.name for b in layout.blocks}) != len(layout.blocks):
+            problems.append(f"the {label} layout repeats a block")
+    return problems
+
+
+def resolve_embodiment_path(robot: str | Path) -> Path:
+    """`x2w` (a shipped robot) or a path to an embodiment YAML."""
+    path = Path(robot)
+    if path.suffix in (".yaml", ".yml"):
+        return path
+    shipped = ASSETS / str(robot) / f"{robot}.yaml"
+    if not shipped.exists():
+        names = sorted(p.name for p in ASSETS.iterdir() if (p / f"{p.name}.yaml").exists())
+        raise EmbodimentError(f"unknown robot {robot!r}: give a shipped robot ({', '.join(names)}) or an embodiment YAML path")
+    return shipped
+
+
+def load_embodiment(robot: str | Path = "x2w") -> Embodiment:
+    """Load and validate an embodiment; raises `EmbodimentError` listing every problem."""
+    path = resolve_embodiment_path(robot)
+    if not path.exists():
+        raise EmbodimentError(f"{path}: embodiment file does not exist")
+    try:
+        raw = yaml.safe_load(path.read_text())
+        spec = EmbodimentSpec.model_validate(raw)
+    except yaml.YAMLError as e:
+        raise EmbodimentError(f"{path}: not valid YAML ({e})") from None
+    except ValidationError as e:
+        lines = [f"{'.'.join(map(str, err['loc']))}: {err['msg']}" for err in e.errors()]
+        raise EmbodimentError(f"{path}: " + "; ".join(lines)) from None
+    urdf = (path.parent / spec.urdf).resolve()
+    if not urdf.exists():
+        raise EmbodimentError(f"{path}: its URDF {urdf} does not exist")
+    action = _build_layout(spec.action, spec.joints, spec.wheels)
+    state = _build_layout(spec.state, spec.joints, spec.wheels)
+    try:
+        problems = _check_against_urdf(spec, urdf, action, state)
+    except ET.ParseError as e:
+        raise EmbodimentError(f"{urdf}: not a readable URDF ({e})") from None
+    if problems:
+        raise EmbodimentError(f"{path} does not match {urdf.name}: " + "; ".join(problems))
+    return Embodiment(spec, path, action, state)

@@ -1,0 +1,82 @@
+"""Pinocchio models of an embodiment: kinematics, dynamics and the curated collision pairs.
+
+Plain functional calls in pinocchio's style: build once (`load_robot_model`), then pass
+(model, data, q) around. pinocchio is imported here only, so the CLI stays fast.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from umi2robot.embodiment import Embodiment, EmbodimentError
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    embodiment: Embodiment
+    model: "pinocchio.Model"  # noqa: F821 - fixed base; placo adds its own free-flyer
+    collision_model: "pinocchio.GeometryModel"  # noqa: F821 - only the curated pairs are active
+    q_index: np.ndarray  # embodiment joint i -> index into pinocchio q (revolute/prismatic: nq 1)
+    v_index: np.ndarray  # embodiment joint i -> index into pinocchio v
+
+    def q_from_joints(self, joints: np.ndarray) -> np.ndarray:
+        """Embodiment-ordered joint positions → a pinocchio configuration (wheels at 0)."""
+        import pinocchio as pin
+
+        q = pin.neutral(self.model)
+        q[self.q_index] = joints
+        return q
+
+    def joints_from_q(self, q: np.ndarray) -> np.ndarray:
+        return np.asarray(q)[self.q_index]
+
+    def lower_upper(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.model.lowerPositionLimit[self.q_index], self.model.upperPositionLimit[self.q_index]
+
+    def velocity_limits(self) -> np.ndarray:
+        return self.model.velocityLimit[self.v_index]
+
+    def effort_limits(self) -> np.ndarray:
+        return self.model.effortLimit[self.v_index]
+
+
+def load_robot_model(embodiment: Embodiment) -> RobotModel:
+    import pinocchio as pin
+
+    urdf = str(embodiment.urdf_path)
+    model = pin.buildModelFromUrdf(urdf)
+    collision = pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.COLLISION)
+    geom_of_link = {g.name.rsplit("_", 1)[0]: i for i, g in enumerate(collision.geometryObjects)}
+    for a, b in embodiment.spec.collision_pairs:
+        if a not in geom_of_link or b not in geom_of_link:
+            raise EmbodimentError(f"{embodiment.path}: collision pair ({a}, {b}) names a link without collision geometry")
+        collision.addCollisionPair(pin.CollisionPair(geom_of_link[a], geom_of_link[b]))
+    ids = [model.getJointId(name) for name in embodiment.joints]
+    q_index = np.array([model.joints[i].idx_q for i in ids])
+    v_index = np.array([model.joints[i].idx_v for i in ids])
+    return RobotModel(embodiment, model, collision, q_index, v_index)
+
+
+def frame_poses(robot: RobotModel, q: np.ndarray, frames: list[str]) -> dict[str, np.ndarray]:
+    """4x4 poses of the named frames in the robot base frame at configuration q."""
+    import pinocchio as pin
+
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    return {f: data.oMf[robot.model.getFrameId(f)].homogeneous.copy() for f in frames}
+
+
+def min_collision_distance(robot: RobotModel, q: np.ndarray) -> tuple[float, tuple[str, str]]:
+    """Smallest signed distance (m) over the curated collision pairs, and which pair it is."""
+    import pinocchio as pin
+
+    data = robot.model.createData()
+    geom_data = pin.GeometryData(robot.collision_model)
+    pin.computeDistances(robot.model, data, robot.collision_model, geom_data, q)
+    distances = [r.min_distance for r in geom_data.distanceResults]
+    k = int(np.argmin(distances))
+    pair = robot.collision_model.collisionPairs[k]
+    names = robot.collision_model.geometryObjects
+    return float(distances[k]), (names[pair.first].name, names[pair.second].name)
