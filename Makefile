@@ -1,0 +1,28 @@
+# `make demo` and `make test` each create the virtual environment when it is missing.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+DEMO_OUT ?= demo_out
+
+.PHONY: demo test test-slow bench clean
+
+$(BIN)/umi2robot: pyproject.toml constraints.txt
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -c constraints.txt -e '.[dev]'
+	touch $@
+
+demo: $(BIN)/umi2robot
+	$(BIN)/umi2robot demo $(DEMO_OUT)
+
+test: $(BIN)/umi2robot
+	$(BIN)/python -m pytest -q
+
+test-slow: $(BIN)/umi2robot
+	$(BIN)/python -m pytest -q -m slow
+
+bench: $(BIN)/umi2robot
+	$(BIN)/python -m pytest -q -m benchmark -s
+
+clean:
+	rm -rf $(VENV) $(DEMO_OUT)

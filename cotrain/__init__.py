@@ -1,0 +1,1 @@
+"""cotrain: see README."""

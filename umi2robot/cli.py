@@ -1,0 +1,104 @@
+"""`umi2robot`: one verb per job. Heavy imports happen inside the verbs so `--help` is instant."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+app = typer.Typer(
+    help="Turn UMI handheld-gripper sessions into robot training data and co-train XR-2 policies.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _fail(message: str) -> None:
+    typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
+    raise typer.Exit(code=1)
+
+
+@app.command()
+def validate(
+    session: Path = typer.Argument(..., help="Session folder (see docs/session_format.md)."),
+    skip_video: bool = typer.Option(False, "--skip-video", help="Do not open the videos (faster; no frame-count check)."),
+) -> None:
+    """Check a UMI session folder and list every problem found."""
+    from umi2robot.session import validate_session
+
+    problems = validate_session(session, check_video=not skip_video)
+    if problems:
+        typer.secho(f"{session}: {len(problems)} problem(s)", fg=typer.colors.RED, err=True)
+        for p in problems:
+            typer.echo(f"  - {p}", err=True)
+        raise typer.Exit(code=1)
+    typer.secho(f"{session}: valid session", fg=typer.colors.GREEN)
+
+
+@app.command()
+def robot(
+    name: str = typer.Argument("x2w", help="Shipped robot name (x2w, dualarm) or an embodiment YAML path."),
+    json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
+) -> None:
+    """Show an embodiment: URDF, joints, cameras and the action/state layouts."""
+    import json
+
+    from umi2robot.embodiment import EmbodimentError, load_embodiment
+
+    try:
+        emb = load_embodiment(name)
+    except EmbodimentError as e:
+        _fail(str(e))
+    layouts = {
+        label: [{"block": b.name, "start": b.start, "size": len(b.items)} for b in layout.blocks]
+        for label, layout in (("action", emb.action), ("state", emb.state))
+    }
+    if json_out:
+        info = {"name": emb.name, "urdf": str(emb.urdf_path), "joints": emb.joints, "wheels": emb.wheels,
+                "cameras": emb.spec.cameras, "action_dim": emb.action.dim, "state_dim": emb.state.dim,
+                "action_names": list(emb.action.names), "state_names": list(emb.state.names), "layouts": layouts}
+        typer.echo(json.dumps(info, indent=2))
+        return
+    typer.echo(f"{emb.name}: {len(emb.joints)} joints + {len(emb.wheels)} wheels, URDF {emb.urdf_path}")
+    typer.echo(f"cameras: {', '.join(f'{k}={v}' for k, v in emb.spec.cameras.items())}")
+    for label, blocks in layouts.items():
+        dim = emb.action.dim if label == "action" else emb.state.dim
+        parts = ", ".join(f"{b['block']}[{b['start']}:{b['start'] + b['size']}]" for b in blocks)
+        typer.echo(f"{label} ({dim}): {parts}")
+
+
+@app.command()
+def synth(
+    out_dir: Path = typer.Argument(..., help="Folder to write the session into (replaced if it exists)."),
+    seed: int = typer.Option(0, help="Random seed: same seed, same files."),
+    seconds: float = typer.Option(10.0, help="Session length in seconds."),
+    resolution: int = typer.Option(960, help="Square image size in pixels (960 is the real UMI crop)."),
+    preset: str = typer.Option("default", help="Scene/motion preset: default, fast (motion blur), textureless, tag_occluded."),
+    imu: bool = typer.Option(True, "--imu/--no-imu", help="Write the 200 Hz IMU streams."),
+    world_tag: bool = typer.Option(True, "--world-tag/--no-world-tag", help="Put the 160 mm world tag on the table."),
+    workers: int = typer.Option(2, help="Processes (one camera each at most)."),
+) -> None:
+    """Render a synthetic bimanual UMI session with exact ground truth (in OUT_DIR/ground_truth)."""
+    import time
+
+    from umi2robot.synth.generate import SynthConfig, synthesize
+
+    try:
+        config = SynthConfig(seed=seed, seconds=seconds, resolution=resolution, preset=preset, imu=imu,
+                             world_tag=world_tag)
+    except ValueError as e:
+        _fail(str(e))
+    start = time.perf_counter()
+    synthesize(out_dir, config, workers=workers, progress=True)
+    typer.echo(f"wrote {out_dir} ({seconds:g} s, {resolution}x{resolution}, preset {preset}) "
+               f"in {time.perf_counter() - start:.1f} s")
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

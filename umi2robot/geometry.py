@@ -1,0 +1,65 @@
+"""Poses as 7-vectors `xyz + quaternion (x, y, z, w)` and 4x4 matrices, and TUM trajectory files.
+
+`T_a_b` is the pose of frame b in frame a; `T_a_c = T_a_b @ T_b_c`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def pose7_to_matrix(pose: np.ndarray) -> np.ndarray:
+    """(..., 7) xyz + qxyzw → (..., 4, 4)."""
+    pose = np.asarray(pose, dtype=float)
+    out = np.zeros((*pose.shape[:-1], 4, 4))
+    out[..., :3, :3] = Rotation.from_quat(pose[..., 3:].reshape(-1, 4)).as_matrix().reshape(*pose.shape[:-1], 3, 3)
+    out[..., :3, 3] = pose[..., :3]
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def matrix_to_pose7(T: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) → (..., 7) with qw ≥ 0 (one sign per rotation)."""
+    T = np.asarray(T, dtype=float)
+    quat = Rotation.from_matrix(T[..., :3, :3].reshape(-1, 3, 3)).as_quat().reshape(*T.shape[:-2], 4)
+    quat = np.where(quat[..., 3:4] < 0, -quat, quat)
+    return np.concatenate([T[..., :3, 3], quat], axis=-1)
+
+
+def invert(T: np.ndarray) -> np.ndarray:
+    """Inverse of rigid transforms (..., 4, 4)."""
+    out = np.zeros_like(T)
+    R_t = np.swapaxes(T[..., :3, :3], -1, -2)
+    out[..., :3, :3] = R_t
+    out[..., :3, 3] = -(R_t @ T[..., :3, 3:4])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def rotation_angle(R: np.ndarray) -> np.ndarray:
+    """Angle (rad) of rotation matrices (..., 3, 3)."""
+    cos = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def write_tum(path: str | Path, t: np.ndarray, poses: np.ndarray) -> None:
+    """TUM file: one `t tx ty tz qx qy qz qw` line per pose (poses as (N, 7) or (N, 4, 4))."""
+    poses = np.asarray(poses)
+    if poses.ndim == 3:
+        poses = matrix_to_pose7(poses)
+    rows = np.column_stack([np.asarray(t, dtype=float), poses])
+    np.savetxt(path, rows, fmt="%.9f", header="t tx ty tz qx qy qz qw")
+
+
+def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """→ (t (N,), poses (N, 7)). Raises ValueError naming the file when it is not a TUM file."""
+    try:
+        rows = np.loadtxt(path, comments="#", ndmin=2)
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: not a readable TUM trajectory ({e})") from None
+    if rows.shape[1] != 8:
+        raise ValueError(f"{path}: a TUM trajectory has 8 columns (t tx ty tz qx qy qz qw), found {rows.shape[1]}")
+    return rows[:, 0], rows[:, 1:]

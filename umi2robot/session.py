@@ -1,0 +1,253 @@
+"""The on-disk UMI session format: loader and validator (layout documented in docs/session_format.md).
+
+    SESSION/
+      session.yaml        id, cameras (name, side, video, timestamps, optional imu), annotation clock
+      calibration.yaml    world tag; per side: OPENCV_FISHEYE intrinsics, T_cam_tcp, T_cam_imu,
+                          finger tags, gripper mask image
+      annotations.yaml    items (e.g. "fold the red shirt") and fine-grained steps, with time ranges
+      <camera files>      video (any container/codec PyAV reads), frames.csv, imu.csv, mask.png
+      ground_truth/       synthetic sessions only; no stage reads it
+
+`validate_session` returns every problem it finds, one sentence each naming the file;
+`load_session` raises `SessionError` with all of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+SIDES = ("left", "right")
+
+
+class SessionError(ValueError):
+    """A session that cannot be used; the message lists every problem found."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class CameraEntry(_Strict):
+    name: str  # e.g. the camera's serial number
+    side: Literal["left", "right"]
+    video: str
+    timestamps: str  # CSV: frame_index,timestamp (seconds, this camera's clock)
+    imu: str | None = None  # CSV: timestamp,ax,ay,az,gx,gy,gz (m/s^2, rad/s, IMU frame)
+
+
+class SessionMeta(_Strict):
+    format_version: Literal[1] = 1
+    session_id: str
+    cameras: list[CameraEntry] = Field(min_length=1, max_length=2)
+    annotation_clock: Literal["left", "right"] = "left"  # annotation times are in this camera's clock
+    synthetic: bool = False
+
+
+class TagSpec(_Strict):
+    dictionary: str = "DICT_4X4_50"
+    id: int = Field(ge=0)
+    size: float = Field(gt=0)  # metres, black border edge
+
+
+class FingerTags(_Strict):
+    dictionary: str = "DICT_4X4_50"
+    ids: tuple[int, int]  # (left finger, right finger) as seen in the image
+    size: float = Field(gt=0)
+    expected_depth: float = 0.072  # metres from the camera; detections off this depth are rejected
+    depth_tolerance: float = 0.008
+
+
+class CameraCalibration(_Strict):
+    model: Literal["OPENCV_FISHEYE"]
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    params: list[float] = Field(min_length=8, max_length=8)  # fx fy cx cy k1 k2 k3 k4 (COLMAP order)
+    T_cam_tcp: list[float] = Field(min_length=7, max_length=7)
+    T_cam_imu: list[float] = Field(min_length=7, max_length=7)
+    finger_tags: FingerTags
+    mask: str  # PNG, same size as the video: 255 where the scene is visible, 0 on the gripper / outside the lens
+    finger_tag_spacing_closed: float = Field(ge=0)  # tag-centre distance (m) when the gripper is closed
+
+    @model_validator(mode="after")
+    def _unit_quaternions(self):
+        for field in ("T_cam_tcp", "T_cam_imu"):
+            if abs(np.linalg.norm(getattr(self, field)[3:]) - 1.0) > 1e-6:
+                raise ValueError(f"{field} must end in a unit quaternion (qx qy qz qw)")
+        return self
+
+
+class Calibration(_Strict):
+    world_tag: TagSpec | None = None
+    cameras: dict[Literal["left", "right"], CameraCalibration]
+
+
+class Segment(_Strict):
+    start: float
+    end: float
+    text: str = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if self.end <= self.start:
+            raise ValueError(f"segment {self.text!r} ends ({self.end}) before it starts ({self.start})")
+        return self
+
+
+class Annotations(_Strict):
+    items: list[Segment] = []  # e.g. "fold the red shirt"
+    steps: list[Segment] = []  # e.g. "grasp", "lay flat", "fold one side over"
+
+
+@dataclass(frozen=True)
+class CameraStream:
+    side: str
+    name: str
+    video: Path
+    timestamps: np.ndarray  # (N,) seconds, strictly increasing, this camera's clock
+    imu: np.ndarray | None  # (M, 7): t, acc xyz, gyro xyz
+    calibration: CameraCalibration
+    mask_path: Path
+
+    def mask(self) -> np.ndarray:
+        import cv2
+
+        return cv2.imread(str(self.mask_path), cv2.IMREAD_GRAYSCALE)
+
+
+@dataclass(frozen=True)
+class Session:
+    root: Path
+    meta: SessionMeta
+    calibration: Calibration
+    annotations: Annotations
+    cameras: dict[str, CameraStream]  # by side
+
+    @property
+    def id(self) -> str:
+        return self.meta.session_id
+
+
+def _read_yaml(path: Path, schema: type[BaseModel], problems: list[str]):
+    if not path.exists():
+        problems.append(f"{path}: file is missing")
+        return None
+    try:
+        return schema.model_validate(yaml.safe_load(path.read_text()))
+    except yaml.YAMLError as e:
+        problems.append(f"{path}: not valid YAML ({str(e).splitlines()[0]})")
+    except ValidationError as e:
+        for err in e.errors():
+            where = ".".join(map(str, err["loc"])) or "top level"
+            problems.append(f"{path}: {where}: {err['msg']}")
+    return None
+
+
+def _read_csv(path: Path, columns: int, what: str, problems: list[str]) -> np.ndarray | None:
+    if not path.exists():
+        problems.append(f"{path}: {what} file is missing")
+        return None
+    try:
+        rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as e:
+        problems.append(f"{path}: {what} is not numeric CSV ({e})")
+        return None
+    if rows.shape[1] != columns or len(rows) == 0:
+        problems.append(f"{path}: {what} needs {columns} columns and at least one row, found shape {rows.shape}")
+        return None
+    if not np.all(np.isfinite(rows)):
+        problems.append(f"{path}: {what} contains NaN or infinite values")
+        return None
+    t = rows[:, 0] if columns != 2 else rows[:, 1]
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if len(bad):
+        problems.append(f"{path}: {what} timestamps do not strictly increase (first at row {bad[0] + 2}, {len(bad)} in all)")
+        return None
+    return rows
+
+
+def _check_camera(root: Path, entry: CameraEntry, calib: CameraCalibration | None, check_video: bool,
+                  problems: list[str]) -> CameraStream | None:
+    from umi2robot.video import VideoError, probe_video
+
+    problems_before = len(problems)
+    frames = _read_csv(root / entry.timestamps, 2, "frame timestamps", problems)
+    imu = _read_csv(root / entry.imu, 7, "IMU", problems) if entry.imu else None
+    video = root / entry.video
+    if not video.exists():
+        problems.append(f"{video}: {entry.side} video is missing")
+    elif check_video:
+        try:
+            info = probe_video(video)
+            if calib is not None and (info.width, info.height) != (calib.width, calib.height):
+                problems.append(f"{video}: video is {info.width}x{info.height} but calibration.yaml says "
+                                f"{calib.width}x{calib.height} for the {entry.side} camera")
+            if frames is not None and info.frames != len(frames):
+                problems.append(f"{video}: video has {info.frames} frames but {entry.timestamps} lists {len(frames)} "
+                                "(truncated video or wrong timestamps file)")
+        except VideoError as e:
+            problems.append(str(e))
+    mask_path = root / calib.mask if calib else None
+    if calib is not None:
+        import cv2
+
+        mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE) if mask_path.exists() else None
+        if mask is None:
+            problems.append(f"{mask_path}: gripper mask image is missing or unreadable")
+        elif mask.shape != (calib.height, calib.width):
+            problems.append(f"{mask_path}: mask is {mask.shape[1]}x{mask.shape[0]}, the camera is {calib.width}x{calib.height}")
+    if calib is None or len(problems) > problems_before:
+        return None
+    return CameraStream(entry.side, entry.name, video, frames[:, 1], imu, calib, mask_path)
+
+
+def _inspect(root: Path, check_video: bool) -> tuple[list[str], Session | None]:
+    problems: list[str] = []
+    if not root.is_dir():
+        return [f"{root}: session folder does not exist"], None
+    meta = _read_yaml(root / "session.yaml", SessionMeta, problems)
+    calibration = _read_yaml(root / "calibration.yaml", Calibration, problems)
+    annotations = _read_yaml(root / "annotations.yaml", Annotations, problems) if (root / "annotations.yaml").exists() else Annotations()
+    cameras: dict[str, CameraStream] = {}
+    if meta is not None:
+        sides = [c.side for c in meta.cameras]
+        for side in SIDES:
+            if sides.count(side) > 1:
+                problems.append(f"{root / 'session.yaml'}: two cameras claim the {side} side")
+        for side in set(SIDES) - set(sides):
+            problems.append(f"{root / 'session.yaml'}: no {side} camera listed (a bimanual session needs both)")
+        for entry in meta.cameras:
+            calib = calibration.cameras.get(entry.side) if calibration else None
+            if calibration is not None and calib is None:
+                problems.append(f"{root / 'calibration.yaml'}: no calibration for the {entry.side} camera")
+            stream = _check_camera(root, entry, calib, check_video, problems)
+            if stream is not None:
+                cameras[entry.side] = stream
+        clock = cameras.get(meta.annotation_clock)
+        if clock is not None and annotations is not None:
+            t0, t1 = clock.timestamps[0], clock.timestamps[-1]
+            for level in ("items", "steps"):
+                for seg in getattr(annotations, level):
+                    if seg.start < t0 - 1.0 or seg.end > t1 + 1.0:
+                        problems.append(f"{root / 'annotations.yaml'}: {level} segment {seg.text!r} "
+                                        f"[{seg.start}, {seg.end}] lies outside the video's time range [{t0:.2f}, {t1:.2f}]")
+    if problems:
+        return problems, None
+    return [], Session(root, meta, calibration, annotations, cameras)
+
+
+def validate_session(root: str | Path, check_video: bool = True) -> list[str]:
+    """Every problem with the session at `root`, one sentence each; empty when it is usable."""
+    return _inspect(Path(root), check_video)[0]
+
+
+def load_session(root: str | Path, check_video: bool = True) -> Session:
+    problems, session = _inspect(Path(root), check_video)
+    if problems:
+        raise SessionError(f"session {root} has {len(problems)} problem(s):\n  - " + "\n  - ".join(problems))
+    return session

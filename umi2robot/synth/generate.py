@@ -1,0 +1,274 @@
+"""`synthesize`: write a complete synthetic UMI session plus exact ground truth.
+
+Everything is derived from (seed, config), so the two cameras can render in separate processes
+and the same seed gives identical files. Clocks: true time tau starts at 0; each camera stamps
+its frames and IMU samples with its own clock, tau + offset, and its frames start at their own
+phase. The session (annotation) clock is the left camera's; ground-truth files use it too.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+from scipy.spatial.transform import Rotation
+
+from umi2robot.fisheye import Fisheye
+from umi2robot.geometry import invert, matrix_to_pose7, pose7_to_matrix, write_tum
+from umi2robot.synth import textures
+from umi2robot.synth.imu import ImuNoise, add_noise, true_imu
+from umi2robot.synth.motion import SIDES, fold_motion
+from umi2robot.synth.render import FisheyeRenderer
+from umi2robot.synth.scene import TAG_LAYER, GripperGeometry, build_scene, finger_quads, gripper_body, scene_mask
+
+PRESETS = ("default", "fast", "textureless", "tag_occluded")
+T_CAM_TCP = (0.0, 0.086, 0.21965, 0.0, 0.0, 0.0, 1.0)  # UMI's camera → TCP offset
+T_CAM_IMU = (0.012, -0.008, -0.015, 0.0, 0.0, 0.7071067811865476, 0.7071067811865476)
+THETA_MAX = np.deg2rad(86.0)  # the lens' image circle
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    seed: int = 0
+    seconds: float = 10.0
+    resolution: int = 960
+    preset: str = "default"
+    imu: bool = True
+    world_tag: bool = True
+    fps: float = 29.97  # true frame rate; frames land on the fixed 30 Hz grid only after resampling
+    world_tag_spec: dict = field(default_factory=lambda: {"dictionary": "DICT_4X4_50", "id": 0, "size": 0.16})
+    finger_tag_ids: dict = field(default_factory=lambda: {"left": (1, 2), "right": (3, 4)})
+    finger_tag_size: float = 0.016
+
+    def __post_init__(self):
+        if self.preset not in PRESETS:
+            raise ValueError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
+        if self.seconds <= 0 or self.resolution < 64:
+            raise ValueError("seconds must be positive and resolution at least 64 px")
+
+
+def fisheye_for(resolution: int) -> Fisheye:
+    """A ~172 degree fisheye filling a square image (a GoPro-like lens, scaled to `resolution`)."""
+    k = (0.02, -0.01, 0.002, 0.0)
+    probe = Fisheye(resolution, resolution, (1.0, 1.0, 0.0, 0.0, *k))
+    f = (resolution / 2 - 4) / float(probe.distort(np.array(THETA_MAX)))
+    c = (resolution - 1) / 2
+    return Fisheye(resolution, resolution, (f, f, c, c, *k))
+
+
+def _clocks(config: SynthConfig) -> dict[str, dict[str, float]]:
+    rng = np.random.default_rng([config.seed, 7])
+    return {side: {"offset": float(rng.uniform(5.0, 60.0)), "phase": float(rng.uniform(0, 1 / config.fps))}
+            for side in SIDES}
+
+
+def _frame_times(config: SynthConfig, side: str) -> np.ndarray:
+    """True times of one camera's frames, with a little jitter (its own oscillator)."""
+    clock = _clocks(config)[side]
+    n = int(np.floor((config.seconds - clock["phase"]) * config.fps)) + 1
+    jitter = np.random.default_rng([config.seed, 11, SIDES.index(side)]).normal(0, 5e-5, n)
+    return clock["phase"] + np.arange(n) / config.fps + jitter
+
+
+def _motion(config: SynthConfig):
+    speed = 1.8 if config.preset == "fast" else 1.0
+    board = (0.35 * config.seconds, 0.7 * config.seconds) if config.preset == "textureless" else None
+    return fold_motion(np.random.default_rng([config.seed, 3]), config.seconds, speed, board)
+
+
+def camera_poses(motion, side: str, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(T_world_tcp, T_world_cam, aperture) at true times t."""
+    pos, rot, aperture = motion.hands[side].evaluate(t)
+    T_world_tcp = np.zeros((len(t), 4, 4))
+    T_world_tcp[:, :3, :3] = rot.as_matrix()
+    T_world_tcp[:, :3, 3] = pos
+    T_world_tcp[:, 3, 3] = 1
+    return T_world_tcp, T_world_tcp @ invert(pose7_to_matrix(np.array(T_CAM_TCP))), aperture
+
+
+def _calibration(config: SynthConfig, camera: Fisheye, geometry: GripperGeometry) -> dict:
+    cams = {}
+    for side in SIDES:
+        cams[side] = {
+            "model": "OPENCV_FISHEYE", "width": camera.width, "height": camera.height,
+            "params": [float(p) for p in camera.params],
+            "T_cam_tcp": list(T_CAM_TCP), "T_cam_imu": list(T_CAM_IMU),
+            "finger_tags": {"dictionary": "DICT_4X4_50", "ids": list(config.finger_tag_ids[side]),
+                            "size": config.finger_tag_size, "expected_depth": geometry.tag_depth,
+                            "depth_tolerance": 0.008},
+            "mask": f"cameras/{side}/mask.png",
+            "finger_tag_spacing_closed": geometry.closed_spacing,
+        }
+    out = {"cameras": cams}
+    if config.world_tag:
+        out["world_tag"] = dict(config.world_tag_spec)
+    return out
+
+
+class CameraRenderer:
+    """Everything needed to render one camera's frames, deterministic from (config, side)."""
+
+    def __init__(self, config: SynthConfig, side: str):
+        cv2.setNumThreads(1)
+        self.config, self.side = config, side
+        self.camera = fisheye_for(config.resolution)
+        self.geometry = GripperGeometry()
+        quads = build_scene(np.random.default_rng([config.seed, 1]), config.world_tag_spec, config.preset,
+                            config.seconds)
+        self.quads = quads if config.world_tag else [q for q in quads if q.layer != TAG_LAYER]
+        self.motion = _motion(config)
+        self.renderer = FisheyeRenderer(self.camera, THETA_MAX)
+        self.body = gripper_body(self.camera, self.geometry).astype(np.uint8)
+        self.body_rgb = textures.box_face(np.random.default_rng([config.seed, 5]), self.camera.height,
+                                          self.camera.width) // 3
+        self.tag_textures = tuple(textures.aruco_tag("DICT_4X4_50", i, cell_px=16) for i in config.finger_tag_ids[side])
+        self.padding = textures.tag_padding_ratio("DICT_4X4_50")
+        noise_rng = np.random.default_rng([config.seed, 13, SIDES.index(side)])
+        lens = self.renderer.lens_mask[..., None]
+        self.noise_bank = [(noise_rng.normal(0, 1.5, (self.camera.height, self.camera.width, 3)) * lens).astype(np.int16)
+                           for _ in range(3)]
+        self.times = _frame_times(config, side)
+
+    def frame(self, k: int) -> np.ndarray:
+        tau = self.times[k]
+        blur = self.config.preset == "fast"  # average sub-frames over an 8 ms exposure
+        sub_times = tau + np.linspace(-0.004, 0.004, 4) if blur else np.array([tau])
+        _, T_world_cam, aperture = camera_poses(self.motion, self.side, sub_times)
+        images = []
+        for T, a, ts in zip(T_world_cam, aperture, sub_times):
+            fingers = finger_quads(self.geometry, float(a), self.tag_textures, self.config.finger_tag_size, self.padding)
+            images.append(self.renderer.render(invert(T), self.quads + fingers, float(ts)))
+        img = images[0] if len(images) == 1 else np.mean(images, axis=0).astype(np.uint8)
+        cv2.copyTo(self.body_rgb, self.body, dst=img)
+        return cv2.add(img, self.noise_bank[k % 3], dtype=cv2.CV_8U)
+
+
+def _render_camera(out: Path, config: SynthConfig, side: str, counter=None) -> None:
+    """Render and encode one camera's video; runs in its own process."""
+    from umi2robot.video import VideoWriter
+
+    cam = CameraRenderer(config, side)
+    with VideoWriter(out / "cameras" / side / "video.mp4", fps=30, codec="h264", crf=18) as writer:
+        for k in range(len(cam.times)):
+            writer.write(cam.frame(k))
+            if counter is not None:
+                with counter.get_lock():
+                    counter.value += 1
+    mask = scene_mask(cam.camera, cam.geometry, cam.renderer.lens_mask, cam.body.astype(bool))
+    cv2.imwrite(str(out / "cameras" / side / "mask.png"), mask)
+
+
+def _write_csv(path: Path, header: str, rows: np.ndarray, fmt: str = "%.9f") -> None:
+    np.savetxt(path, rows, delimiter=",", header=header, comments="", fmt=fmt)
+
+
+def _write_metadata_and_truth(out: Path, config: SynthConfig) -> None:
+    camera = fisheye_for(config.resolution)
+    geometry = GripperGeometry()
+    motion = _motion(config)
+    clocks = _clocks(config)
+    session_offset = clocks["left"]["offset"]  # session clock = left camera clock
+    gt = out / "ground_truth"
+    cams_meta = []
+    noise = ImuNoise()
+    T_cam_imu = pose7_to_matrix(np.array(T_CAM_IMU))
+    for side in SIDES:
+        cam_dir = out / "cameras" / side
+        times = _frame_times(config, side)
+        own = times + clocks[side]["offset"]
+        _write_csv(cam_dir / "frames.csv", "frame_index,timestamp", np.column_stack([np.arange(len(times)), own]),
+                   fmt=["%d", "%.9f"])
+        T_world_tcp, T_world_cam, aperture = camera_poses(motion, side, times)
+        session_t = times + session_offset
+        write_tum(gt / f"{side}_tcp.tum", session_t, T_world_tcp)
+        write_tum(gt / f"{side}_camera.tum", session_t, T_world_cam)
+        _write_csv(gt / f"{side}_aperture.csv", "timestamp,aperture", np.column_stack([session_t, aperture]))
+        entry = {"name": f"synthcam-{side}-{config.seed}", "side": side, "video": f"cameras/{side}/video.mp4",
+                 "timestamps": f"cameras/{side}/frames.csv"}
+        if config.imu:
+            imu_rng = np.random.default_rng([config.seed, 17, SIDES.index(side)])
+            t_imu = imu_rng.uniform(0, 1 / noise.rate) + np.arange(0, config.seconds, 1 / noise.rate)
+
+            def imu_pose(t, side=side):
+                _, T_wc, _ = camera_poses(motion, side, t)
+                T_wi = T_wc @ T_cam_imu
+                return T_wi[:, :3, 3], Rotation.from_matrix(T_wi[:, :3, :3])
+
+            truth = true_imu(imu_pose, t_imu)
+            acc, gyro, (bias_a, bias_g) = add_noise(imu_rng, truth["accel"], truth["gyro"], noise)
+            _write_csv(cam_dir / "imu.csv", "timestamp,ax,ay,az,gx,gy,gz",
+                       np.column_stack([t_imu + clocks[side]["offset"], acc, gyro]))
+            pose7 = np.column_stack([truth["position"], truth["rotation"].as_quat()])
+            write_tum(gt / f"{side}_imu.tum", t_imu + session_offset, pose7)
+            _write_csv(gt / f"{side}_imu_truth.csv",
+                       "timestamp,ax,ay,az,gx,gy,gz,vx,vy,vz,bax,bay,baz,bgx,bgy,bgz",
+                       np.column_stack([t_imu + session_offset, truth["accel"], truth["gyro"], truth["velocity"],
+                                        bias_a, bias_g]))
+            entry["imu"] = f"cameras/{side}/imu.csv"
+        cams_meta.append(entry)
+    meta = {"format_version": 1, "session_id": f"synth-{config.preset}-{config.seed}", "cameras": cams_meta,
+            "annotation_clock": "left", "synthetic": True}
+    calibration = _calibration(config, camera, geometry)
+
+    (out / "session.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+    (out / "calibration.yaml").write_text(yaml.safe_dump(calibration, sort_keys=False))
+    def clip(segments):
+        return [{"start": round(float(s + session_offset), 4),
+                 "end": round(float(min(e, config.seconds) + session_offset), 4), "text": x}
+                for s, e, x in segments if s < config.seconds - 0.1]
+    (out / "annotations.yaml").write_text(yaml.safe_dump({"items": clip(motion.items), "steps": clip(motion.steps)},
+                                                         sort_keys=False))
+    truth_meta = {
+        "note": "Ground truth of a synthetic session. No pipeline stage reads this folder.",
+        "time": "all timestamps here are in the session clock (the left camera's clock)",
+        "clock_offsets": {s: {"camera_minus_true": clocks[s]["offset"],
+                              "camera_minus_session": clocks[s]["offset"] - session_offset} for s in SIDES},
+        "world_tag_pose": [0, 0, 0, 0, 0, 0, 1],  # the world frame is the tag frame
+        "imu_noise": asdict(noise) if config.imu else None,
+        "config": json.loads(json.dumps(asdict(config))),
+        "gripper": asdict(geometry),
+    }
+    (gt / "truth.yaml").write_text(yaml.safe_dump(truth_meta, sort_keys=False))
+    (gt / "calibration.yaml").write_text(yaml.safe_dump(calibration, sort_keys=False))
+
+
+def synthesize(out: str | Path, config: SynthConfig = SynthConfig(), workers: int = 2, progress: bool = False) -> Path:
+    """Write a synthetic session to `out` (replacing what is there) and return its path."""
+    out = Path(out)
+    if out.exists():
+        shutil.rmtree(out)
+    for side in SIDES:
+        (out / "cameras" / side).mkdir(parents=True)
+    (out / "ground_truth").mkdir()
+    _write_metadata_and_truth(out, config)
+    total = sum(len(_frame_times(config, s)) for s in SIDES)
+    ctx = mp.get_context("fork")
+    counter = ctx.Value("i", 0)
+    if workers <= 1:
+        jobs = []
+        for side in SIDES:
+            _render_camera(out, config, side, counter)
+    else:
+        jobs = [ctx.Process(target=_render_camera, args=(out, config, side, counter)) for side in SIDES]
+        for job in jobs:
+            job.start()
+    if progress and jobs:
+        from rich.progress import Progress
+
+        with Progress() as bar:
+            task = bar.add_task(f"rendering {out.name}", total=total)
+            while any(j.is_alive() for j in jobs):
+                bar.update(task, completed=counter.value)
+                jobs[0].join(0.2)
+            bar.update(task, completed=counter.value)
+    for job in jobs:
+        job.join()
+        if job.exitcode != 0:
+            raise RuntimeError(f"rendering a camera of {out} failed (exit code {job.exitcode})")
+    return out

@@ -1,0 +1,147 @@
+"""Bimanual garment-folding motion: keyframes joined by minimum-jerk segments, evaluable at any time.
+
+World = table-tag frame (z up, table top at z = 0); the demonstrator stands at -y facing +y, so
+the left hand works at -x. Orientation is built from (yaw, tilt, roll): the gripper approach axis
+(camera/TCP z) points down and tilts towards +y, the far side of the table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+SIDES = ("left", "right")
+GARMENTS = [  # name, colour (RGB), centre xy (m), size xy (m)
+    ("red shirt", (200, 40, 40), (-0.40, 0.06), (0.34, 0.40)),
+    ("blue towel", (40, 80, 190), (0.40, 0.05), (0.36, 0.32)),
+    ("green sweater", (40, 150, 70), (-0.02, 0.30), (0.40, 0.22)),
+]
+REST = {"left": np.array([-0.22, -0.36, 0.26]), "right": np.array([0.22, -0.36, 0.26])}
+
+
+def orientation(yaw: float, tilt: float, roll: float) -> Rotation:
+    """Gripper pointing down (z_tcp = -z_world), tilted by `tilt` towards +y, yawed, rolled about its axis."""
+    base = Rotation.from_matrix(np.array([[1, 0, 0], [0, -1, 0], [0, 0, -1]], float))
+    return Rotation.from_euler("z", yaw) * Rotation.from_euler("x", tilt) * base * Rotation.from_euler("z", roll)
+
+
+@dataclass
+class Keyframe:
+    t: float
+    position: np.ndarray
+    rotation: Rotation
+    aperture: float
+
+
+@dataclass
+class HandTrajectory:
+    keys: list[Keyframe]
+    tremor: np.ndarray  # (K, 4): amplitude (m), frequency (Hz), phase, axis index
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, Rotation, np.ndarray]:
+        """Positions (N, 3), rotations, apertures (N,) at times t (held constant outside the keys)."""
+        t = np.clip(np.asarray(t, dtype=float), self.keys[0].t, self.keys[-1].t)
+        times = np.array([k.t for k in self.keys])
+        seg = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(self.keys) - 2)
+        t0, t1 = times[seg], times[seg + 1]
+        s = np.clip((t - t0) / np.maximum(t1 - t0, 1e-9), 0, 1)
+        blend = s**3 * (10 - 15 * s + 6 * s * s)  # minimum jerk: zero velocity and acceleration at keys
+        p = np.array([k.position for k in self.keys])
+        a = np.array([k.aperture for k in self.keys])
+        pos = p[seg] + blend[:, None] * (p[seg + 1] - p[seg])
+        ap = a[seg] + blend * (a[seg + 1] - a[seg])
+        for amp, freq, phase, axis in self.tremor:
+            pos[:, int(axis)] += amp * np.sin(2 * np.pi * freq * t + phase)
+        rot = Rotation.concatenate([k.rotation for k in self.keys])
+        slerp = Slerp(times, rot)
+        rotations = slerp(times[seg] + blend * (t1 - t0))
+        return pos, rotations, ap
+
+
+@dataclass
+class Motion:
+    hands: dict[str, HandTrajectory]
+    items: list[tuple[float, float, str]] = field(default_factory=list)  # (start, end, text), true time
+    steps: list[tuple[float, float, str]] = field(default_factory=list)
+    duration: float = 0.0
+
+
+class _Builder:
+    def __init__(self, rng: np.random.Generator, speed: float):
+        self.rng, self.speed, self.t = rng, speed, 0.0
+        self.keys = {s: [Keyframe(0.0, REST[s].copy(), self._rot(s, 0.6), 0.08)] for s in SIDES}
+
+    def _rot(self, side: str, tilt: float, roll: float = 0.0) -> Rotation:
+        yaw = (0.25 if side == "left" else -0.25) + self.rng.normal(0, 0.05)
+        return orientation(yaw, tilt + self.rng.normal(0, 0.04), roll + self.rng.normal(0, 0.05))
+
+    def move(self, targets: dict[str, tuple[np.ndarray, Rotation, float]], min_duration: float = 0.35) -> None:
+        """Both hands move together; duration from the longer path at a human peak speed."""
+        dist = max(np.linalg.norm(targets[s][0] - self.keys[s][-1].position) for s in targets)
+        peak = self.rng.uniform(0.5, 0.9) * self.speed  # m/s
+        self.t += max(min_duration, 1.875 * dist / peak)
+        for s, (p, r, a) in targets.items():
+            self.keys[s].append(Keyframe(self.t, p, r, a))
+        for s in set(SIDES) - set(targets):
+            last = self.keys[s][-1]
+            self.keys[s].append(Keyframe(self.t, last.position, last.rotation, last.aperture))
+
+    def pause(self, seconds: float) -> None:
+        self.move({s: (k[-1].position, k[-1].rotation, k[-1].aperture) for s, k in self.keys.items()}, seconds)
+
+
+def fold_motion(rng: np.random.Generator, seconds: float, speed: float = 1.0,
+                look_at_board: tuple[float, float] | None = None) -> Motion:
+    """Cycle through the garments: reach, grasp, lift, fold one side over, release, retreat."""
+    b = _Builder(rng, speed)
+    motion = Motion({})
+    b.pause(0.8)
+    cycle = 0
+    while b.t < seconds - 1.0:
+        name, _, (cx, cy), (w, h) = GARMENTS[cycle % len(GARMENTS)]
+        start = b.t
+        jitter = lambda: rng.normal(0, 0.01, 3) * [1, 1, 0]  # noqa: E731
+        near = {"left": np.array([cx - w / 2 + 0.04, cy - h / 2 + 0.04, 0.0]),
+                "right": np.array([cx + w / 2 - 0.04, cy - h / 2 + 0.04, 0.0])}
+        above = {s: near[s] + [0, 0, 0.09] + jitter() for s in SIDES}
+        steps = []
+        t_step = b.t
+        b.move({s: (above[s], b._rot(s, 0.45), 0.085) for s in SIDES})
+        b.move({s: (near[s] + [0, 0, 0.012], b._rot(s, 0.35), 0.085) for s in SIDES})
+        steps.append((t_step, b.t, "reach"))
+        t_step = b.t
+        b.move({s: (near[s] + [0, 0, 0.012], b._rot(s, 0.35), rng.uniform(0.0, 0.012)) for s in SIDES}, 0.45)
+        steps.append((t_step, b.t, "grasp"))
+        t_step = b.t
+        lift = {s: near[s] + [0, 0.05, 0.14] for s in SIDES}
+        b.move({s: (lift[s], b._rot(s, 0.7, 0.2 if s == "left" else -0.2), b.keys[s][-1].aperture) for s in SIDES})
+        steps.append((t_step, b.t, "lift"))
+        t_step = b.t
+        far = {s: near[s] + [0, h * 0.75, 0.03] for s in SIDES}
+        b.move({s: (far[s], b._rot(s, 0.9, 0.3 if s == "left" else -0.3), b.keys[s][-1].aperture) for s in SIDES})
+        steps.append((t_step, b.t, "fold one side over"))
+        t_step = b.t
+        b.move({s: (far[s], b._rot(s, 0.9), 0.08) for s in SIDES}, 0.4)
+        steps.append((t_step, b.t, "release"))
+        t_step = b.t
+        b.move({s: (REST[s] + jitter(), b._rot(s, 0.6), 0.08) for s in SIDES})
+        if look_at_board and look_at_board[0] <= b.t < look_at_board[1]:
+            # Hard case: the left camera stares at a plain board from close by, then comes back.
+            board = (np.array([-0.1, 0.38, 0.2]), orientation(0.0, np.pi / 2, 0.0), 0.08)
+            b.move({"left": board})
+            b.pause(2.0)
+            b.move({"left": (REST["left"], b._rot("left", 0.6), 0.08)})
+        b.pause(rng.uniform(0.2, 0.6))
+        steps.append((t_step, b.t, "retreat"))
+        motion.items.append((start, b.t, f"fold the {name}"))
+        motion.steps.extend(steps)
+        cycle += 1
+    b.pause(max(0.5, seconds - b.t + 0.5))  # hold still until the end (and a little past it)
+    for s in SIDES:
+        tremor = np.column_stack([rng.uniform(0.0005, 0.0015, 3), rng.uniform(0.3, 1.5, 3),
+                                  rng.uniform(0, 2 * np.pi, 3), np.arange(3)])
+        motion.hands[s] = HandTrajectory(b.keys[s], tremor)
+    motion.duration = seconds
+    return motion

@@ -1,0 +1,98 @@
+"""Video I/O through PyAV: probe, read frames as numpy arrays, write H.264 or AV1."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+
+class VideoError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    width: int
+    height: int
+    frames: int  # counted from the packets, so a truncated file shows up here
+    codec: str
+
+
+def probe_video(path: str | Path) -> VideoInfo:
+    import av
+
+    try:
+        with av.open(str(path)) as container:
+            if not container.streams.video:
+                raise VideoError(f"{path}: the file holds no video stream")
+            stream = container.streams.video[0]
+            frames = sum(1 for packet in container.demux(stream) if packet.size > 0)
+            return VideoInfo(stream.codec_context.width, stream.codec_context.height, frames, stream.codec_context.name)
+    except av.error.FFmpegError as e:
+        raise VideoError(f"{path}: not a readable video ({e})") from None
+
+
+def read_frames(path: str | Path, gray: bool = False) -> Iterator[np.ndarray]:
+    """Decoded frames, (H, W, 3) RGB uint8 or (H, W) gray uint8; a decode error names the file and frame."""
+    import av
+
+    index = 0
+    try:
+        with av.open(str(path)) as container:
+            stream = container.streams.video[0]
+            stream.thread_type = "AUTO"
+            for frame in container.decode(stream):
+                if gray:
+                    yield frame.to_ndarray(format="gray")
+                else:
+                    yield frame.to_ndarray(format="rgb24")
+                index += 1
+    except av.error.FFmpegError as e:
+        raise VideoError(f"{path}: video unreadable at frame {index} ({e})") from None
+
+
+class VideoWriter:
+    """`with VideoWriter(path, fps, codec="h264") as w: w.write(rgb)`; codec h264 (libx264) or av1 (SVT-AV1)."""
+
+    def __init__(self, path: str | Path, fps: int, codec: str = "h264", crf: int = 18, gop: int | None = None,
+                 preset: str | None = None):
+        import av
+
+        self._container = av.open(str(path), mode="w")
+        name = {"h264": "libx264", "av1": "libsvtav1"}[codec]
+        self._stream = self._container.add_stream(name, rate=fps)
+        self._stream.pix_fmt = "yuv420p"
+        options = {"crf": str(crf)}
+        if codec == "h264":
+            options["preset"] = preset or "veryfast"
+        else:
+            options["preset"] = preset or "12"
+        if gop:
+            options["g"] = str(gop)
+        self._stream.options = options
+        self._opened = False
+
+    def write(self, rgb: np.ndarray) -> None:
+        import av
+
+        if not self._opened:
+            self._stream.height, self._stream.width = rgb.shape[:2]
+            self._opened = True
+        fmt = "gray" if rgb.ndim == 2 else "rgb24"
+        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format=fmt)
+        for packet in self._stream.encode(frame):
+            self._container.mux(packet)
+
+    def close(self) -> None:
+        for packet in self._stream.encode():
+            self._container.mux(packet)
+        self._container.close()
+
+    def __enter__(self) -> "VideoWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
