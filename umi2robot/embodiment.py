@@ -224,7 +224,9 @@ def _urdf_summary(urdf: Path) -> tuple[dict[str, dict], set[str]]:
         upper = float(limit.get("upper", math.inf)) if limit is not None else math.inf
         if j.get("type") == "continuous":
             lower, upper = -math.inf, math.inf
-        joints[j.get("name")] = {"type": j.get("type"), "lower": lower, "upper": upper}
+        origin = j.find("origin")
+        xyz = [float(v) for v in origin.get("xyz", "0 0 0").split()] if origin is not None else [0.0, 0.0, 0.0]
+        joints[j.get("name")] = {"type": j.get("type"), "lower": lower, "upper": upper, "xyz": xyz}
     return joints, {link.get("name") for link in root.iter("link")}
 
 
@@ -248,6 +250,13 @@ def _check_against_urdf(spec: EmbodimentSpec, urdf: Path, action: Layout, state:
     is_omni = isinstance(spec.base, OmniBase)
     if is_omni != bool(spec.wheels) or (is_omni and len(spec.wheels) != 3):
         problems.append("an omni3 base needs exactly 3 wheels and a fixed base none")
+    elif is_omni:
+        for name, angle in zip(spec.wheels, spec.base.wheel_angles):
+            x, y, _ = joints.get(name, {}).get("xyz", (0.0, 0.0, 0.0))
+            expected = (spec.base.base_radius * math.cos(angle), spec.base.base_radius * math.sin(angle))
+            if math.dist((x, y), expected) > 1e-3:
+                problems.append(f"wheel {name!r} sits at ({x:.3f}, {y:.3f}) in the URDF, not where base.base_radius "
+                                f"and base.wheel_angles put it ({expected[0]:.3f}, {expected[1]:.3f})")
     for group, names in spec.groups.items():
         missing = set(names) - set(spec.joints) - set(spec.wheels)
         if missing:

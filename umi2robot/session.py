@@ -166,7 +166,7 @@ def _read_csv(path: Path, columns: int, what: str, problems: list[str]) -> np.nd
     t = rows[:, 0] if columns != 2 else rows[:, 1]
     bad = np.flatnonzero(np.diff(t) <= 0)
     if len(bad):
-        problems.append(f"{path}: {what} timestamps do not strictly increase (first at row {bad[0] + 2}, {len(bad)} in all)")
+        problems.append(f"{path}: timestamps do not strictly increase (first at row {bad[0] + 2}, {len(bad)} in all)")
         return None
     return rows
 

@@ -81,8 +81,13 @@ class VideoWriter:
         if not self._opened:
             self._stream.height, self._stream.width = rgb.shape[:2]
             self._opened = True
-        fmt = "gray" if rgb.ndim == 2 else "rgb24"
-        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format=fmt)
+        import cv2
+
+        # Convert here rather than in swscale, whose SIMD path made the bytes differ run to run.
+        code = cv2.COLOR_GRAY2RGB if rgb.ndim == 2 else None
+        rgb = cv2.cvtColor(rgb, code) if code is not None else rgb
+        yuv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2YUV_I420)
+        frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
         for packet in self._stream.encode(frame):
             self._container.mux(packet)
 

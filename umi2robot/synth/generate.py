@@ -248,7 +248,7 @@ def synthesize(out: str | Path, config: SynthConfig = SynthConfig(), workers: in
     (out / "ground_truth").mkdir()
     _write_metadata_and_truth(out, config)
     total = sum(len(_frame_times(config, s)) for s in SIDES)
-    ctx = mp.get_context("fork")
+    ctx = mp.get_context("spawn")  # fork would inherit a parent's busy OpenCV thread pool and hang
     counter = ctx.Value("i", 0)
     if workers <= 1:
         jobs = []

@@ -6,7 +6,7 @@ base:
   type: omni3
   wheel_radius: 0.06
   base_radius: 0.22
-  wheel_angles: [1.5707963, 3.6651914, 5.7595865]  # pi/2 + k 2pi/3, as in the URDF
+  wheel_angles: [1.5707963267948966, 3.6651914291880923, 5.759586531581287]  # pi/2 + k 2pi/3
 joints:  # the 22 controllable joints, in action/state order
   - waist_yaw
   - waist_pitch_lower

@@ -1,0 +1,113 @@
+"""Embodiment specs: layouts by name, validation against the URDF, base and gripper mappings."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from umi2robot.embodiment import ASSETS, EmbodimentError, load_embodiment
+
+
+def test_x2w_layouts_match_the_paper():
+    emb = load_embodiment("x2w")
+    assert emb.action.dim == 25 and emb.state.dim == 89
+    assert [b.name for b in emb.action.blocks] == ["joint_position", "wheel_velocity"]
+    assert emb.state.block("left_ee_pose").items[-1] == "left_ee.qw"
+    assert len(emb.joints) == 22 and len(emb.wheels) == 3
+    assert emb.action.index("wheel_0.vel") == 22
+
+
+def test_pack_unpack_round_trip_and_masks():
+    emb = load_embodiment("x2w")
+    rng = np.random.default_rng(0)
+    q, qd = rng.normal(size=(5, 22)), rng.normal(size=(5, 22))
+    vec, mask = emb.state.pack({"joint_position": q, "joint_velocity": qd})
+    assert vec.shape == (5, 89)
+    parts = emb.state.unpack(vec)
+    np.testing.assert_array_equal(parts["joint_position"], q)
+    np.testing.assert_array_equal(parts["joint_velocity"], qd)
+    effort = emb.state.block("joint_effort").slice
+    assert not mask[effort].any() and mask[emb.state.block("joint_position").slice].all()
+    with pytest.raises(ValueError, match="22 items"):
+        emb.state.pack({"joint_position": q[:, :5]})
+    with pytest.raises(KeyError, match="unknown blocks"):
+        emb.state.pack({"torque": q})
+
+
+def test_second_robot_has_its_own_layout():
+    x2w, dual = load_embodiment("x2w"), load_embodiment("dualarm")
+    assert (dual.action.dim, dual.state.dim) == (14, 42)
+    # the same joint sits at different indices: only names connect the two
+    assert dual.action.index("left_gripper.pos") != x2w.action.index("left_gripper.pos")
+    with pytest.raises(EmbodimentError, match="fixed base"):
+        dual.wheel_velocities(np.zeros(3))
+
+
+def test_omni_base_kinematics():
+    emb = load_embodiment("x2w")
+    base = emb.spec.base
+    spin = emb.wheel_velocities(np.array([0.0, 0.0, 1.0]))
+    np.testing.assert_allclose(spin, base.base_radius / base.wheel_radius)
+    forward = emb.wheel_velocities(np.array([0.5, 0.0, 0.0]))
+    assert abs(forward.sum()) < 1e-9  # symmetric 3-wheel base: translation does not spin it
+    # the map is invertible: three wheels determine the planar twist
+    twist = np.array([0.3, -0.2, 0.4])
+    rows = np.stack([emb.wheel_velocities(e) for e in np.eye(3)], axis=1)
+    np.testing.assert_allclose(np.linalg.solve(rows, emb.wheel_velocities(twist)), twist, atol=1e-12)
+
+
+def test_aperture_to_gripper_joint():
+    emb = load_embodiment("x2w")
+    limits = (0.0, 0.045)
+    np.testing.assert_allclose(emb.joint_for_aperture("left", np.array([0.0, 0.045, 0.09, 0.2]), limits),
+                               [0.0, 0.0225, 0.045, 0.045])
+
+
+def _broken_copy(tmp_path, edit) -> str:
+    src = ASSETS / "x2w"
+    shutil.copy(src / "x2w.urdf", tmp_path / "x2w.urdf")
+    spec = yaml.safe_load((src / "x2w.yaml").read_text())
+    edit(spec)
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return str(path)
+
+
+def test_validation_reports_every_mismatch_with_the_file(tmp_path):
+    def edit(spec):
+        spec["joints"][0] = "waist_twist"
+        spec["tcp_frames"]["left"] = "left_palm"
+        spec["state_dim"] = 90
+
+    path = _broken_copy(tmp_path, edit)
+    with pytest.raises(EmbodimentError) as err:
+        load_embodiment(path)
+    message = str(err.value)
+    assert path in message
+    assert "'waist_twist' is not in the URDF" in message
+    assert "'left_palm'" in message
+    assert "89 dimensions but state_dim says 90" in message
+    assert "['waist_yaw'] are neither in `joints` nor in `wheels`" in message
+
+
+def test_validation_rejects_unknown_keys_and_home_outside_limits(tmp_path):
+    path = _broken_copy(tmp_path, lambda s: s.update(colour="red"))
+    with pytest.raises(EmbodimentError, match="colour"):
+        load_embodiment(path)
+    path = _broken_copy(tmp_path, lambda s: s["home"].update(left_elbow=1.0))
+    with pytest.raises(EmbodimentError, match="outside its limits"):
+        load_embodiment(path)
+
+
+def test_unknown_robot_name_lists_the_shipped_ones():
+    with pytest.raises(EmbodimentError, match="dualarm, x2w"):
+        load_embodiment("r2d2")
+
+
+def test_wheel_geometry_must_match_the_urdf(tmp_path):
+    path = _broken_copy(tmp_path, lambda s: s["base"].update(base_radius=0.3))
+    with pytest.raises(EmbodimentError, match="wheel 'wheel_0' sits at"):
+        load_embodiment(path)

@@ -1,0 +1,159 @@
+"""Synthetic sessions: ground truth consistent with the pixels, the IMU and the annotations."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import yaml
+from scipy.spatial.transform import Rotation
+
+from slam.tags import detect_tags, make_detector, tag_object_points
+from umi2robot.fisheye import Fisheye
+from umi2robot.geometry import invert, pose7_to_matrix, read_tum
+from umi2robot.session import load_session
+from umi2robot.synth.generate import SynthConfig, synthesize
+from umi2robot.synth.imu import GRAVITY
+from umi2robot.video import read_frames
+
+
+def _camera(stream) -> Fisheye:
+    c = stream.calibration
+    return Fisheye(c.width, c.height, tuple(c.params))
+
+
+def _truth(session_dir, name):
+    return np.loadtxt(session_dir / "ground_truth" / name, delimiter=",", skiprows=1)
+
+
+def test_world_tag_corners_land_where_the_calibration_projects_them(tag_session):
+    session = load_session(tag_session)
+    stream = session.cameras["left"]
+    camera, detector = _camera(stream), make_detector()
+    _, cam_poses = read_tum(tag_session / "ground_truth/left_camera.tum")
+    errors = []
+    for k, gray in enumerate(read_frames(stream.video, gray=True)):
+        for obs in detect_tags(gray, camera, {0: 0.16}, detector):
+            T_cam_world = invert(pose7_to_matrix(cam_poses[k]))
+            corners = tag_object_points(0.16) @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+            errors.append(np.linalg.norm(camera.project(corners) - obs.corners, axis=1).mean())
+    assert len(errors) > 30
+    assert np.median(errors) < 1.0  # detector + H.264 on top of the renderer's sub-pixel placement
+
+
+def test_finger_tags_measure_the_true_aperture(tag_session):
+    session = load_session(tag_session)
+    for side, stream in session.cameras.items():
+        calib = stream.calibration
+        left_id, right_id = calib.finger_tags.ids
+        sizes = {left_id: calib.finger_tags.size, right_id: calib.finger_tags.size}
+        camera, detector = _camera(stream), make_detector()
+        truth = _truth(tag_session, f"{side}_aperture.csv")[:, 1]
+        measured, true = [], []
+        for k, gray in enumerate(read_frames(stream.video, gray=True)):
+            tags = {o.id: o for o in detect_tags(gray, camera, sizes, detector)}
+            if left_id in tags and right_id in tags:
+                spacing = tags[right_id].T_cam_tag[0, 3] - tags[left_id].T_cam_tag[0, 3]
+                measured.append(spacing - calib.finger_tag_spacing_closed)
+                true.append(truth[k])
+        measured, true = np.array(measured), np.array(true)
+        assert len(measured) > 0.9 * len(truth)
+        assert true.max() - true.min() > 0.05  # the gripper really opened and closed
+        error = measured - true
+        assert abs(error.mean()) < 0.002  # raw, before any per-gripper calibration
+        assert np.sqrt(np.mean((error - error.mean()) ** 2)) < 0.001  # after removing the constant offset
+
+
+def test_imu_integrates_to_the_true_motion(small_session):
+    for side in ("left", "right"):
+        truth = _truth(small_session, f"{side}_imu_truth.csv")
+        imu = np.loadtxt(small_session / f"cameras/{side}/imu.csv", delimiter=",", skiprows=1)
+        t, poses = read_tum(small_session / f"ground_truth/{side}_imu.tum")
+        rot = Rotation.from_quat(poses[:, 3:])
+        acc = imu[:, 1:4] - truth[:, 10:13]  # measured minus the true bias
+        gyro = imu[:, 4:7] - truth[:, 13:16]
+        dt = np.diff(t)
+        a_world = rot.apply(acc) + GRAVITY
+        dv = np.sum(0.5 * (a_world[1:] + a_world[:-1]) * dt[:, None], axis=0)
+        np.testing.assert_allclose(dv, truth[-1, 7:10] - truth[0, 7:10], atol=0.02)
+        r = Rotation.identity()
+        for k in range(len(dt)):
+            r = r * Rotation.from_rotvec(0.5 * (gyro[k] + gyro[k + 1]) * dt[k])
+        error = (rot[0].inv() * rot[-1]) * r.inv()
+        assert np.rad2deg(error.magnitude()) < 0.5
+        moving = np.linalg.norm(truth[:, 7:10], axis=1).max()
+        assert moving > 0.05  # the hands actually move in this stretch
+
+
+def test_cameras_have_their_own_clocks(small_session):
+    session = load_session(small_session)
+    left, right = (session.cameras[s].timestamps for s in ("left", "right"))
+    assert abs(left[0] - right[0]) > 1.0  # different clock origins
+    period = np.median(np.diff(left))
+    assert abs(period - 1 / 29.97) < 1e-4
+    offsets = yaml.safe_load((small_session / "ground_truth/truth.yaml").read_text())["clock_offsets"]
+    phase = ((left[0] - offsets["left"]["camera_minus_true"]) - (right[0] - offsets["right"]["camera_minus_true"]))
+    assert abs(phase) % period > 1e-3  # frames not aligned in true time either
+
+
+def test_annotations_follow_the_motion(small_session):
+    from umi2robot.synth.generate import _motion
+
+    motion = _motion(SynthConfig(seed=4, seconds=30.0))
+    hand = motion.hands["left"]
+    kinds = {}
+    for start, end, text in motion.steps:
+        position, _, aperture = hand.evaluate(np.array([start, end]))
+        kinds.setdefault(text, []).append((position[1] - position[0], aperture[1] - aperture[0]))
+    assert all(da < -0.05 for _, da in kinds["grasp"])
+    assert all(da > 0.05 for _, da in kinds["release"])
+    assert all(dp[2] > 0.1 for dp, _ in kinds["lift"])
+    assert {"reach", "fold one side over", "retreat"} <= set(kinds)
+    items = [text for _, _, text in motion.items]
+    assert len(items) >= 3 and all(i.startswith("fold the ") for i in items)
+    # written in the session (left camera) clock and inside the recording
+    session = load_session(small_session)
+    left = session.cameras["left"].timestamps
+    for seg in session.annotations.steps + session.annotations.items:
+        assert left[0] - 0.1 <= seg.start < seg.end <= left[-1] + 0.1
+
+
+def test_motion_speeds_are_human(tmp_path):
+    from umi2robot.synth.generate import _motion
+
+    motion = _motion(SynthConfig(seed=4, seconds=30.0))
+    t = np.arange(0, 30, 1 / 200)
+    for hand in motion.hands.values():
+        pos, _, aperture = hand.evaluate(t)
+        speed = np.linalg.norm(np.diff(pos, axis=0), axis=1) * 200
+        assert 0.4 < speed.max() < 1.3
+        assert (speed < 0.02).mean() > 0.1  # pauses
+        assert pos[:, 2].min() > 0.0 and np.abs(pos[:, 0]).max() < 0.7
+        assert aperture.min() < 0.015 and aperture.max() > 0.07
+
+
+def _digest(folder) -> dict[str, str]:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_same_seed_same_files(tmp_path):
+    config = SynthConfig(seed=9, seconds=0.5, resolution=160)
+    a = _digest(synthesize(tmp_path / "a", config))
+    b = _digest(synthesize(tmp_path / "b", config, workers=1))
+    c = _digest(synthesize(tmp_path / "c", SynthConfig(seed=10, seconds=0.5, resolution=160)))
+    assert a == b
+    assert a["cameras/left/video.mp4"] != c["cameras/left/video.mp4"]
+
+
+def test_tag_occluded_preset_hides_the_world_tag(tmp_path):
+    config = SynthConfig(seed=2, seconds=2.0, resolution=480, preset="tag_occluded")
+    session = load_session(synthesize(tmp_path / "occluded", config))
+    stream = session.cameras["left"]
+    camera, detector = _camera(stream), make_detector()
+    t_true = stream.timestamps - stream.timestamps[0]
+    seen = [bool(detect_tags(g, camera, {0: 0.16}, detector)) for g in read_frames(stream.video, gray=True)]
+    seen = np.array(seen)
+    hidden = (t_true > 0.3 * 2.0 + 0.05) & (t_true < 0.6 * 2.0 - 0.05)
+    assert not seen[hidden].any()
+    assert seen[~hidden].mean() > 0.5
