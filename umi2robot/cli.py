@@ -96,6 +96,27 @@ def synth(
                f"in {time.perf_counter() - start:.1f} s")
 
 
+@app.command()
+def demo(
+    out_dir: Path = typer.Argument(Path("demo_out"), help="Where the demo writes its session and results."),
+    seconds: float = typer.Option(10.0, help="Length of the synthetic session."),
+    resolution: int = typer.Option(960, help="Image size of the synthetic session."),
+) -> None:
+    """The main job on built-in data: synthesize a session, validate it, retarget it onto X2W."""
+    from umi2robot.session import validate_session
+    from umi2robot.synth.generate import SynthConfig, synthesize
+
+    session_dir = out_dir / "session"
+    typer.echo(f"[1/3] synthesizing a {seconds:g} s bimanual session in {session_dir}")
+    synthesize(session_dir, SynthConfig(seed=0, seconds=seconds, resolution=resolution), progress=True)
+    typer.echo("[2/3] validating it")
+    problems = validate_session(session_dir)
+    if problems:
+        _fail("the synthetic session is invalid: " + "; ".join(problems))
+    typer.echo("[3/3] retargeting its ground-truth gripper trajectories onto X2W")
+    retarget_cmd(session_dir / "ground_truth", robot="x2w", out=out_dir / "retarget")
+
+
 def main() -> None:
     app()
 

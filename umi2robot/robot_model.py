@@ -21,12 +21,13 @@ class RobotModel:
     q_index: np.ndarray  # embodiment joint i -> index into pinocchio q (revolute/prismatic: nq 1)
     v_index: np.ndarray  # embodiment joint i -> index into pinocchio v
 
-    def q_from_joints(self, joints: np.ndarray) -> np.ndarray:
-        """Embodiment-ordered joint positions → a pinocchio configuration (wheels at 0)."""
-        import pinocchio as pin
+    neutral: np.ndarray  # pinocchio's neutral configuration (continuous joints as cos/sin)
 
-        q = pin.neutral(self.model)
-        q[self.q_index] = joints
+    def q_from_joints(self, joints: np.ndarray) -> np.ndarray:
+        """Embodiment-ordered joint positions (J,) or (N, J) → pinocchio configuration(s), wheels at 0."""
+        joints = np.asarray(joints)
+        q = np.array(np.broadcast_to(self.neutral, (*joints.shape[:-1], len(self.neutral))))
+        q[..., self.q_index] = joints
         return q
 
     def joints_from_q(self, q: np.ndarray) -> np.ndarray:
@@ -56,7 +57,7 @@ def load_robot_model(embodiment: Embodiment) -> RobotModel:
     ids = [model.getJointId(name) for name in embodiment.joints]
     q_index = np.array([model.joints[i].idx_q for i in ids])
     v_index = np.array([model.joints[i].idx_v for i in ids])
-    return RobotModel(embodiment, model, collision, q_index, v_index)
+    return RobotModel(embodiment, model, collision, q_index, v_index, pin.neutral(model))
 
 
 def frame_poses(robot: RobotModel, q: np.ndarray, frames: list[str]) -> dict[str, np.ndarray]:

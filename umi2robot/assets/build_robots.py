@@ -43,7 +43,8 @@ def _arm(robot: Robot, side: str, parent: str, shoulder_xyz, chain: list[tuple],
     grey = "0.3 0.3 0.35 1"
     # (shape, centre) of the link each joint moves, and the offset of the next joint.
     bodies = {
-        "shoulder_yaw": (Cylinder(0.045, upper - 0.06), -upper / 2, -upper),
+        # The upper arm's collision body starts below the shoulder housing, which never meets the chest.
+        "shoulder_yaw": (Cylinder(0.045, upper - 0.12), -upper / 2 - 0.03, -upper),
         "elbow": (Cylinder(0.04, elbow_to_next - 0.04), -elbow_to_next / 2, -elbow_to_next),
         "wrist_roll": (Cylinder(0.035, fore - elbow_to_next - 0.04), -(fore - elbow_to_next) / 2,
                        -(fore - elbow_to_next)),
@@ -116,7 +117,8 @@ def build_x2w() -> Robot:
     robot.link("upper_torso_pitch_link", 1.0, Sphere(0.05))
     robot.joint("waist_pitch_upper", "revolute", "lower_torso", "upper_torso_pitch_link", xyz=(0, 0, 0.40),
                 axis=(0, 1, 0), lower=-1.5, upper=1.2, velocity=1.5, effort=150.0)
-    robot.link("torso", 12.0, Box((0.22, 0.28, 0.34)), xyz=(0, 0, 0.19), color="0.85 0.85 0.88 1")
+    # The chest narrows below the shoulders, so the upper arms can swing in front of the body.
+    robot.link("torso", 12.0, Box((0.18, 0.22, 0.26)), xyz=(0, 0, 0.23), color="0.85 0.85 0.88 1")
     robot.joint("waist_roll", "revolute", "upper_torso_pitch_link", "torso", xyz=(0, 0, 0.05),
                 axis=(1, 0, 0), lower=-0.5, upper=0.5, velocity=1.5, effort=100.0)
     robot.link("head_yaw_link", 0.5, Cylinder(0.03, 0.08), xyz=(0, 0, 0.04))
@@ -127,7 +129,7 @@ def build_x2w() -> Robot:
                 axis=(0, 1, 0), lower=-0.5, upper=1.2, velocity=3.0, effort=10.0)
     # Head camera looks forward: z_cam = x_head, x_cam = -y_head, y_cam = -z_head.
     robot.frame("head_camera", "head", xyz=(0.11, 0.0, 0.06), rpy=(-PI / 2, 0.0, -PI / 2))
-    for side, y in (("left", 0.21), ("right", -0.21)):
+    for side, y in (("left", 0.23), ("right", -0.23)):
         _arm(robot, side, "torso", (0.0, y, 0.35), ARM7, upper=0.30, fore=0.27)
     return robot
 

@@ -238,8 +238,11 @@ def _write_metadata_and_truth(out: Path, config: SynthConfig) -> None:
     (gt / "calibration.yaml").write_text(yaml.safe_dump(calibration, sort_keys=False))
 
 
-def synthesize(out: str | Path, config: SynthConfig = SynthConfig(), workers: int = 2, progress: bool = False) -> Path:
-    """Write a synthetic session to `out` (replacing what is there) and return its path."""
+def synthesize(out: str | Path, config: SynthConfig = SynthConfig(), workers: int = 2, progress: bool = False,
+               render: bool = True) -> Path:
+    """Write a synthetic session to `out` (replacing what is there) and return its path.
+
+    render=False writes the metadata and ground truth only (no videos): enough for retargeting."""
     out = Path(out)
     if out.exists():
         shutil.rmtree(out)
@@ -247,6 +250,8 @@ def synthesize(out: str | Path, config: SynthConfig = SynthConfig(), workers: in
         (out / "cameras" / side).mkdir(parents=True)
     (out / "ground_truth").mkdir()
     _write_metadata_and_truth(out, config)
+    if not render:
+        return out
     total = sum(len(_frame_times(config, s)) for s in SIDES)
     ctx = mp.get_context("spawn")  # fork would inherit a parent's busy OpenCV thread pool and hang
     counter = ctx.Value("i", 0)

@@ -14,11 +14,11 @@ from scipy.spatial.transform import Rotation, Slerp
 
 SIDES = ("left", "right")
 GARMENTS = [  # name, colour (RGB), centre xy (m), size xy (m)
-    ("red shirt", (200, 40, 40), (-0.40, 0.06), (0.34, 0.40)),
-    ("blue towel", (40, 80, 190), (0.40, 0.05), (0.36, 0.32)),
-    ("green sweater", (40, 150, 70), (-0.02, 0.30), (0.40, 0.22)),
+    ("red shirt", (200, 40, 40), (-0.29, 0.02), (0.30, 0.34)),
+    ("blue towel", (40, 80, 190), (0.29, 0.02), (0.30, 0.28)),
+    ("green sweater", (40, 150, 70), (0.0, 0.29), (0.36, 0.20)),
 ]
-REST = {"left": np.array([-0.22, -0.36, 0.26]), "right": np.array([0.22, -0.36, 0.26])}
+REST = {"left": np.array([-0.2, -0.3, 0.22]), "right": np.array([0.2, -0.3, 0.22])}
 
 
 def orientation(yaw: float, tilt: float, roll: float) -> Rotation:

@@ -91,23 +91,23 @@
   </link>
   <link name="left_shoulder_yaw_link">
     <inertial>
-      <origin xyz="0 0 -0.16" rpy="0 0 0" />
+      <origin xyz="0 0 -0.19" rpy="0 0 0" />
       <mass value="2" />
-      <inertia ixx="0.0122792" ixy="0" ixz="0" iyy="0.0122792" iyz="0" izz="0.002025" />
+      <inertia ixx="0.00767917" ixy="0" ixz="0" iyy="0.00767917" iyz="0" izz="0.002025" />
     </inertial>
     <visual>
-      <origin xyz="0 0 -0.16" rpy="0 0 0" />
+      <origin xyz="0 0 -0.19" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.045" length="0.26" />
+        <cylinder radius="0.045" length="0.2" />
       </geometry>
       <material name="left_shoulder_yaw_link_color">
         <color rgba="0.3 0.3 0.35 1" />
       </material>
     </visual>
     <collision>
-      <origin xyz="0 0 -0.16" rpy="0 0 0" />
+      <origin xyz="0 0 -0.19" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.045" length="0.26" />
+        <cylinder radius="0.045" length="0.2" />
       </geometry>
     </collision>
   </link>
@@ -269,23 +269,23 @@
   </link>
   <link name="right_shoulder_yaw_link">
     <inertial>
-      <origin xyz="0 0 -0.16" rpy="0 0 0" />
+      <origin xyz="0 0 -0.19" rpy="0 0 0" />
       <mass value="2" />
-      <inertia ixx="0.0122792" ixy="0" ixz="0" iyy="0.0122792" iyz="0" izz="0.002025" />
+      <inertia ixx="0.00767917" ixy="0" ixz="0" iyy="0.00767917" iyz="0" izz="0.002025" />
     </inertial>
     <visual>
-      <origin xyz="0 0 -0.16" rpy="0 0 0" />
+      <origin xyz="0 0 -0.19" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.045" length="0.26" />
+        <cylinder radius="0.045" length="0.2" />
       </geometry>
       <material name="right_shoulder_yaw_link_color">
         <color rgba="0.3 0.3 0.35 1" />
       </material>
     </visual>
     <collision>
-      <origin xyz="0 0 -0.16" rpy="0 0 0" />
+      <origin xyz="0 0 -0.19" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.045" length="0.26" />
+        <cylinder radius="0.045" length="0.2" />
       </geometry>
     </collision>
   </link>

@@ -156,23 +156,23 @@
   </link>
   <link name="torso">
     <inertial>
-      <origin xyz="0 0 0.19" rpy="0 0 0" />
+      <origin xyz="0 0 0.23" rpy="0 0 0" />
       <mass value="12" />
-      <inertia ixx="0.194" ixy="0" ixz="0" iyy="0.164" iyz="0" izz="0.1268" />
+      <inertia ixx="0.116" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.0808" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0.19" rpy="0 0 0" />
+      <origin xyz="0 0 0.23" rpy="0 0 0" />
       <geometry>
-        <box size="0.22 0.28 0.34" />
+        <box size="0.18 0.22 0.26" />
       </geometry>
       <material name="torso_color">
         <color rgba="0.85 0.85 0.88 1" />
       </material>
     </visual>
     <collision>
-      <origin xyz="0 0 0.19" rpy="0 0 0" />
+      <origin xyz="0 0 0.23" rpy="0 0 0" />
       <geometry>
-        <box size="0.22 0.28 0.34" />
+        <box size="0.18 0.22 0.26" />
       </geometry>
     </collision>
   </link>
@@ -267,23 +267,23 @@
   </link>
   <link name="left_shoulder_yaw_link">
     <inertial>
-      <origin xyz="0 0 -0.15" rpy="0 0 0" />
+      <origin xyz="0 0 -0.18" rpy="0 0 0" />
       <mass value="2" />
-      <inertia ixx="0.0106125" ixy="0" ixz="0" iyy="0.0106125" iyz="0" izz="0.002025" />
+      <inertia ixx="0.0064125" ixy="0" ixz="0" iyy="0.0064125" iyz="0" izz="0.002025" />
     </inertial>
     <visual>
-      <origin xyz="0 0 -0.15" rpy="0 0 0" />
+      <origin xyz="0 0 -0.18" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.045" length="0.24" />
+        <cylinder radius="0.045" length="0.18" />
       </geometry>
       <material name="left_shoulder_yaw_link_color">
         <color rgba="0.3 0.3 0.35 1" />
       </material>
     </visual>
     <collision>
-      <origin xyz="0 0 -0.15" rpy="0 0 0" />
+      <origin xyz="0 0 -0.18" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.045" length="0.24" />
+        <cylinder radius="0.045" length="0.18" />
       </geometry>
     </collision>
   </link>
@@ -467,23 +467,23 @@
   </link>
   <link name="right_shoulder_yaw_link">
     <inertial>
-      <origin xyz="0 0 -0.15" rpy="0 0 0" />
+      <origin xyz="0 0 -0.18" rpy="0 0 0" />
       <mass value="2" />
-      <inertia ixx="0.0106125" ixy="0" ixz="0" iyy="0.0106125" iyz="0" izz="0.002025" />
+      <inertia ixx="0.0064125" ixy="0" ixz="0" iyy="0.0064125" iyz="0" izz="0.002025" />
     </inertial>
     <visual>
-      <origin xyz="0 0 -0.15" rpy="0 0 0" />
+      <origin xyz="0 0 -0.18" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.045" length="0.24" />
+        <cylinder radius="0.045" length="0.18" />
       </geometry>
       <material name="right_shoulder_yaw_link_color">
         <color rgba="0.3 0.3 0.35 1" />
       </material>
     </visual>
     <collision>
-      <origin xyz="0 0 -0.15" rpy="0 0 0" />
+      <origin xyz="0 0 -0.18" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.045" length="0.24" />
+        <cylinder radius="0.045" length="0.18" />
       </geometry>
     </collision>
   </link>
@@ -692,7 +692,7 @@
   <joint name="left_shoulder_pitch" type="revolute">
     <parent link="torso" />
     <child link="left_shoulder_pitch_link" />
-    <origin xyz="0 0.21 0.35" rpy="0 0 0" />
+    <origin xyz="0 0.23 0.35" rpy="0 0 0" />
     <axis xyz="0 1 0" />
     <limit velocity="3" effort="60" lower="-3.1" upper="1" />
   </joint>
@@ -763,7 +763,7 @@
   <joint name="right_shoulder_pitch" type="revolute">
     <parent link="torso" />
     <child link="right_shoulder_pitch_link" />
-    <origin xyz="0 -0.21 0.35" rpy="0 0 0" />
+    <origin xyz="0 -0.23 0.35" rpy="0 0 0" />
     <axis xyz="0 1 0" />
     <limit velocity="3" effort="60" lower="-3.1" upper="1" />
   </joint>

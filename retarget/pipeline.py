@@ -1,0 +1,199 @@
+"""UMI gripper trajectories → feasible robot actions and states, with a feasibility report.
+
+    retargeter = Retargeter(load_embodiment("x2w"))
+    result = retargeter.run(load_trajectory("slam_out/"))
+    write_result(result, "retarget_out/")
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from retarget.placement import Placement, PlacementConfig, ReachMap, place_base
+from retarget.report import build_report, summary_text
+from retarget.solver import SolverConfig, WholeBodyIK
+from retarget.states import EpisodeArrays, build_episode
+from umi2robot.embodiment import Embodiment
+from umi2robot.geometry import pose7_to_matrix, write_tum
+from umi2robot.robot_model import RobotModel, frame_poses, load_robot_model
+from umi2robot.trajectory import SIDES, BimanualTrajectory
+
+_REACH_MAPS: dict[tuple, dict[str, ReachMap]] = {}  # per process: built once per embodiment
+
+
+@dataclass(frozen=True)
+class RetargetConfig:
+    solver: SolverConfig = field(default_factory=lambda: SolverConfig(self_collisions=True))
+    placement: PlacementConfig = field(default_factory=PlacementConfig)
+    reach_position: float = 0.01  # m: a frame is reached below this error ...
+    reach_orientation_deg: float = 5.0  # ... and below this one
+    collision_check_margin: float = 0.01  # m: closer than this counts as a self-collision violation
+
+
+@dataclass
+class RetargetResult:
+    t: np.ndarray
+    joints: np.ndarray  # (N, J) in embodiment order
+    episode: EpisodeArrays
+    T_world_base: np.ndarray  # (N, 4, 4): the base in the UMI world
+    targets: dict[str, np.ndarray]  # robot TCP targets, world (N, 4, 4)
+    reached: dict[str, np.ndarray]
+    valid: np.ndarray
+    report: dict
+    embodiment: Embodiment
+
+
+def _held(poses: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Invalid frames take the last valid pose (the first valid one before it): never NaN to the solver."""
+    out = poses.copy()
+    idx = np.flatnonzero(valid)
+    if len(idx) == 0:
+        return np.repeat(np.eye(4)[None], len(poses), axis=0)
+    source = np.maximum.accumulate(np.where(valid, np.arange(len(valid)), -1))
+    source[source < 0] = idx[0]
+    return out[source]
+
+
+class Retargeter:
+    def __init__(self, embodiment: Embodiment, config: RetargetConfig = RetargetConfig()):
+        self.embodiment, self.config = embodiment, config
+        self.robot: RobotModel = load_robot_model(embodiment)
+        self.T_umi_robot_tcp = pose7_to_matrix(np.array(embodiment.spec.umi_tcp_to_robot_tcp))
+        key = (str(embodiment.path), config.placement.voxel, config.placement.samples)
+        if key not in _REACH_MAPS:
+            _REACH_MAPS[key] = {s: ReachMap(self.robot, embodiment.spec.tcp_frames[s], config.placement) for s in SIDES}
+        self.reach_maps = _REACH_MAPS[key]
+        home = self.robot.q_from_joints(embodiment.home_vector())
+        poses = frame_poses(self.robot, home, [embodiment.spec.tcp_frames[s] for s in SIDES])
+        self.home_forward_reach = float(np.mean([p[0, 3] for p in poses.values()]))
+        self._placement_ik = WholeBodyIK(embodiment, config.solver)  # same constraints as the real solve
+
+    def run(self, trajectory: BimanualTrajectory) -> RetargetResult:
+        targets, valid = self.robot_targets(trajectory)
+        placement = place_base(self.reach_maps, targets, valid, trajectory.t, self.config.placement,
+                               self.home_forward_reach, lambda base, frames: self.reach_fraction(targets, base, frames),
+                               can_move=bool(self.embodiment.wheels))
+        joints, reached, failures, seconds = self.solve(targets, trajectory, placement)
+        dt = float(np.median(np.diff(trajectory.t))) if len(trajectory) > 1 else 1 / 30
+        episode = build_episode(self.robot, joints, placement.T_world_base, dt)
+        report = build_report(self.robot, trajectory.t, targets, reached, valid, joints, episode,
+                              placement.T_world_base, failures, seconds, placement.reason, placement.moving,
+                              self.config.reach_position, self.config.reach_orientation_deg,
+                              self.config.collision_check_margin)
+        return RetargetResult(trajectory.t, joints, episode, placement.T_world_base, targets, reached, valid, report,
+                              self.embodiment)
+
+    def reach_fraction(self, targets, T_world_base: np.ndarray, frames: np.ndarray) -> float:
+        """Placement score: track the given (sub-sampled) frames with this base and count the
+        frames both hands reach; among equals, more self-collision clearance and less error win."""
+        from retarget.report import min_distances
+
+        ik = self._placement_ik
+        idx = np.flatnonzero(frames)
+        ik.reset(self.embodiment.home_vector(), T_world_base[idx[0]])
+        ik.solver.enable_velocity_limits(False)  # sub-sampled frames are further apart than one step
+        hits, errors, solved = [], [], []
+        for i, k in enumerate(idx):
+            ik.set_base(T_world_base[k])
+            ik.step({s: targets[s][k] for s in SIDES}, 60 if i == 0 else self.config.placement.verify_iterations)
+            hits.append(all(_reached(ik.tcp_pose(s), targets[s][k], self.config) for s in SIDES))
+            errors.append(max(np.linalg.norm(ik.tcp_pose(s)[:3, 3] - targets[s][k][:3, 3]) for s in SIDES))
+            solved.append(ik.joints())
+        clearance = np.minimum(min_distances(self.robot, np.array(solved)), 0.05).mean() / 0.05
+        return float(np.mean(hits) + 0.02 * clearance - 1e-3 * np.mean(errors))
+
+    def robot_targets(self, trajectory: BimanualTrajectory) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """UMI TCP → robot TCP through the embodiment's fixed transform; invalid frames held."""
+        valid = np.logical_and.reduce([trajectory.hands[s].valid for s in SIDES])
+        targets = {s: _held(trajectory.hands[s].T_world_tcp, valid) @ self.T_umi_robot_tcp for s in SIDES}
+        return targets, valid
+
+    def solve(self, targets, trajectory: BimanualTrajectory, placement: Placement):
+        emb = self.embodiment
+        ik = WholeBodyIK(emb, self.config.solver)
+        n = len(trajectory)
+        lower, upper = self.robot.lower_upper()
+        gripper_index = {s: emb.joints.index(emb.spec.grippers[s].joint) for s in SIDES}
+        gripper_targets = {}
+        for s in SIDES:
+            j = gripper_index[s]
+            aperture = trajectory.hands[s].aperture.astype(float)
+            finite = np.isfinite(aperture)
+            aperture = np.interp(np.arange(n), np.flatnonzero(finite), aperture[finite]) if finite.any() else np.zeros(n)
+            wanted = emb.joint_for_aperture(s, aperture, (lower[j], upper[j]))
+            step = self.robot.velocity_limits()[j] * self.config.solver.dt
+            gripper_targets[s] = _rate_limited(wanted, step)
+        joints = np.empty((n, len(emb.joints)))
+        reached = {s: np.empty((n, 4, 4)) for s in SIDES}
+        failures = 0
+        start = time.perf_counter()
+        ik.reset(emb.home_vector(), placement.T_world_base[0])
+        failures += ik.converge({s: targets[s][0] for s in SIDES})
+        for k in range(n):
+            ik.set_base(placement.T_world_base[k])
+            failures += ik.step({s: targets[s][k] for s in SIDES})
+            q = ik.joints()
+            for s in SIDES:
+                q[gripper_index[s]] = gripper_targets[s][k]
+                ik.robot.set_joint(emb.spec.grippers[s].joint, float(gripper_targets[s][k]))
+                reached[s][k] = ik.tcp_pose(s)
+            joints[k] = q
+        return joints, reached, failures, time.perf_counter() - start
+
+
+def _reached(T: np.ndarray, target: np.ndarray, config: RetargetConfig) -> bool:
+    from umi2robot.geometry import rotation_angle
+
+    position = np.linalg.norm(T[:3, 3] - target[:3, 3])
+    angle = np.degrees(rotation_angle(T[:3, :3].T @ target[:3, :3]))
+    return bool(position < config.reach_position and angle < config.reach_orientation_deg)
+
+
+def _rate_limited(x: np.ndarray, max_step: float) -> np.ndarray:
+    out = np.empty_like(x)
+    out[0] = x[0]
+    for k in range(1, len(x)):
+        out[k] = out[k - 1] + np.clip(x[k] - out[k - 1], -max_step, max_step)
+    return out
+
+
+def write_result(result: RetargetResult, out: str | Path) -> Path:
+    """episode.parquet (timestamp, action, observation.state, flags), base.tum, meta.json, report.json, summary.txt."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    emb, ep = result.embodiment, result.episode
+    bad = np.zeros(len(result.t), bool)
+    for s in result.report["infeasible_stretches"]:
+        bad[s["start_frame"]:s["end_frame"]] = True
+    table = pa.table({
+        "timestamp": pa.array(result.t - result.t[0], pa.float64()),
+        "frame_index": pa.array(np.arange(len(result.t)), pa.int64()),
+        "action": pa.FixedSizeListArray.from_arrays(pa.array(ep.action.ravel(), pa.float32()), emb.action.dim),
+        "observation.state": pa.FixedSizeListArray.from_arrays(pa.array(ep.state.ravel(), pa.float32()), emb.state.dim),
+        "valid": pa.array(result.valid),
+        "feasible": pa.array(~bad),
+    })
+    pq.write_table(table, out / "episode.parquet")
+    write_tum(out / "base.tum", result.t, result.T_world_base)
+    for s in SIDES:
+        write_tum(out / f"{s}_target.tum", result.t, result.targets[s])
+        write_tum(out / f"{s}_reached.tum", result.t, result.reached[s])
+    meta = {"robot": emb.name, "embodiment": str(emb.path), "session_clock_start": float(result.t[0]),
+            "action_names": list(emb.action.names), "state_names": list(emb.state.names),
+            "action_mask": ep.action_mask.tolist(), "state_mask": ep.state_mask.tolist(),
+            "estimated": {"joint_position": "whole-body IK", "joint_velocity": "finite differences",
+                          "joint_effort": "inverse dynamics (RNEA, fixed base)", "ee_pose": "forward kinematics",
+                          "wheel_position": "integrated base kinematics", "wheel_velocity": "base kinematics",
+                          "wheel_effort": "not available (masked)"}}
+    (out / "meta.json").write_text(json.dumps(meta, indent=1))
+    (out / "report.json").write_text(json.dumps(result.report, indent=1))
+    (out / "summary.txt").write_text(summary_text(result.report))
+    return out

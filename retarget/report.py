@@ -1,0 +1,129 @@
+"""Per-episode feasibility report: tracking error, limits, collisions, smoothness, base motion."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from umi2robot.geometry import invert, rotation_angle
+from umi2robot.robot_model import RobotModel
+
+
+def _stats(x: np.ndarray, scale: float = 1.0) -> dict:
+    if len(x) == 0:
+        return {"mean": None, "p95": None, "max": None}
+    x = np.asarray(x) * scale
+    return {"mean": float(x.mean()), "p95": float(np.percentile(x, 95)), "max": float(x.max())}
+
+
+def stretches(bad: np.ndarray, reasons: dict[str, np.ndarray], t: np.ndarray, merge_gap: int = 2) -> list[dict]:
+    """Contiguous runs of bad frames (gaps of ≤ merge_gap good frames merged), each with its reasons."""
+    runs, k, n = [], 0, len(bad)
+    while k < n:
+        if not bad[k]:
+            k += 1
+            continue
+        start = end = k
+        while end + 1 < n and (bad[end + 1] or (end + 1 + merge_gap < n and bad[end + 1:end + 2 + merge_gap].any())):
+            end += 1
+        while not bad[end]:
+            end -= 1
+        why = sorted(name for name, flags in reasons.items() if flags[start:end + 1].any())
+        runs.append({"start_frame": int(start), "end_frame": int(end + 1), "start_time": float(t[start]),
+                     "end_time": float(t[end]), "reasons": why})
+        k = end + 1
+    return runs
+
+
+def min_distances(robot: RobotModel, joints: np.ndarray) -> np.ndarray:
+    """Smallest distance over the curated collision pairs, per frame (m)."""
+    import pinocchio as pin
+
+    if not robot.collision_model.collisionPairs:
+        return np.full(len(joints), np.inf)
+    data = robot.model.createData()
+    geom_data = pin.GeometryData(robot.collision_model)
+    out = np.empty(len(joints))
+    for k, q in enumerate(robot.q_from_joints(joints)):
+        pin.computeDistances(robot.model, data, robot.collision_model, geom_data, q)
+        out[k] = min(r.min_distance for r in geom_data.distanceResults)
+    return out
+
+
+def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict, valid: np.ndarray,
+                 joints: np.ndarray, episode, T_world_base: np.ndarray, qp_failures: int, solve_seconds: float,
+                 placement_reason: str, moving_base: bool, reach_position: float, reach_orientation_deg: float,
+                 collision_margin: float) -> dict:
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1 / 30
+    hands, ok = {}, valid.copy()
+    for side in targets:
+        pos = np.linalg.norm(reached[side][:, :3, 3] - targets[side][:, :3, 3], axis=1)
+        rel = np.swapaxes(reached[side][:, :3, :3], 1, 2) @ targets[side][:, :3, :3]
+        ori = np.degrees(rotation_angle(rel))
+        hit = (pos < reach_position) & (ori < reach_orientation_deg)
+        ok &= hit
+        hands[side] = {"position_error_mm": _stats(pos[valid], 1000), "orientation_error_deg": _stats(ori[valid]),
+                       "reach_rate": float(hit[valid].mean()) if valid.any() else 0.0, "_hit": hit}
+    rel_target = invert(targets["left"]) @ targets["right"]
+    rel_reached = invert(reached["left"]) @ reached["right"]
+    rel_pos = np.linalg.norm(rel_target[:, :3, 3] - rel_reached[:, :3, 3], axis=1)
+    rel_ori = np.degrees(rotation_angle(np.swapaxes(rel_reached[:, :3, :3], 1, 2) @ rel_target[:, :3, :3]))
+    lower, upper = robot.lower_upper()
+    limit_bad = ((joints < lower - 1e-6) | (joints > upper + 1e-6)).any(axis=1)
+    vel_limit = robot.velocity_limits()
+    vel_bad = (np.abs(episode.joint_velocity) > vel_limit * (1 + 1e-6) + 1e-9).any(axis=1)
+    distance = min_distances(robot, joints)
+    jerk = np.gradient(episode.joint_acceleration, dt, axis=0) if len(t) > 2 else np.zeros_like(joints)
+    wheel_limit = robot.model.velocityLimit[[robot.model.joints[robot.model.getJointId(w)].idx_v
+                                             for w in robot.embodiment.wheels]] if robot.embodiment.wheels else np.zeros(0)
+    wheel_bad = (np.abs(episode.wheel_velocity) > wheel_limit).any(axis=1) if len(wheel_limit) else np.zeros(len(t), bool)
+    base_travel = float(np.linalg.norm(np.diff(T_world_base[:, :2, 3], axis=0), axis=1).sum()) if len(t) > 1 else 0.0
+    reasons = {"lost tracking": ~valid, "out of reach": valid & ~ok, "joint limit": limit_bad,
+               "velocity limit": vel_bad, "self-collision": distance < 0.0, "wheel speed": wheel_bad}
+    bad = np.any(np.stack(list(reasons.values())), axis=0)
+    for side in hands:
+        hands[side].pop("_hit")
+    return {
+        "frames": int(len(t)),
+        "valid_frames": int(valid.sum()),
+        "duration_s": float(t[-1] - t[0]) if len(t) else 0.0,
+        "hands": hands,
+        "reach_rate_both": float(ok[valid].mean()) if valid.any() else 0.0,
+        "inter_gripper": {"position_error_mm": _stats(rel_pos[valid], 1000), "orientation_error_deg": _stats(rel_ori[valid])},
+        "joint_limit_violations": int(limit_bad.sum()),
+        "velocity_limit_violations": int(vel_bad.sum()),
+        "collision": {"frames_in_collision": int((distance < 0).sum()),
+                      "frames_within_margin": int((distance < collision_margin).sum()),
+                      "margin_m": collision_margin, "min_distance_m": float(distance.min()) if len(t) else None},
+        "jerk_rms_rad_s3": float(np.sqrt(np.mean(jerk**2))) if len(t) else 0.0,
+        "base": {"moving": moving_base, "travel_m": base_travel, "placement": placement_reason,
+                 "wheel_speed_saturated_frames": int(wheel_bad.sum())},
+        "qp_failures": int(qp_failures),
+        "solve_time_s": float(solve_seconds),
+        "solve_ms_per_frame": float(1000 * solve_seconds / max(1, len(t))),
+        "feasible_fraction": float(1 - bad.mean()) if len(t) else 0.0,
+        "infeasible_stretches": stretches(bad, reasons, t),
+    }
+
+
+def summary_text(report: dict) -> str:
+    lines = [f"{report['frames']} frames ({report['duration_s']:.1f} s), {report['valid_frames']} with both hands tracked",
+             f"feasible: {report['feasible_fraction']:.1%} of frames; reach (<1 cm, <5 deg) both hands: {report['reach_rate_both']:.1%}"]
+    for side, h in report["hands"].items():
+        p, o = h["position_error_mm"], h["orientation_error_deg"]
+        if p["mean"] is not None:
+            lines.append(f"  {side:5s}: position mean {p['mean']:.2f} / p95 {p['p95']:.2f} / max {p['max']:.1f} mm, "
+                         f"orientation p95 {o['p95']:.3f} deg, reach {h['reach_rate']:.1%}")
+    c = report["collision"]
+    lines.append(f"limits: {report['joint_limit_violations']} joint, {report['velocity_limit_violations']} velocity; "
+                 f"collision: {c['frames_in_collision']} frames in contact, {c['frames_within_margin']} within "
+                 f"{c['margin_m'] * 100:.0f} cm (min {c['min_distance_m'] * 100:.1f} cm)")
+    b = report["base"]
+    lines.append(f"base: {'moving' if b['moving'] else 'fixed'} ({b['placement']}), travel {b['travel_m']:.2f} m, "
+                 f"{b['wheel_speed_saturated_frames']} frames at wheel-speed limit")
+    lines.append(f"QP failures: {report['qp_failures']}; solve {report['solve_ms_per_frame']:.2f} ms/frame")
+    for s in report["infeasible_stretches"][:10]:
+        lines.append(f"  infeasible frames {s['start_frame']}-{s['end_frame']} ({s['start_time']:.2f}-{s['end_time']:.2f} s): "
+                     f"{', '.join(s['reasons'])}")
+    if len(report["infeasible_stretches"]) > 10:
+        lines.append(f"  ... {len(report['infeasible_stretches']) - 10} more stretches in report.json")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,141 @@
+"""Whole-body IK with placo: two soft TCP frame tasks, look-at for the head, weighted regularisation.
+
+Weights decide which joints move first: the arms' step is cheap, the waist's dearer, so the waist
+only helps when the arms cannot reach; a weak posture task keeps the null space from drifting.
+Joint and velocity limits (and optionally self-collision) are hard constraints of the QP, so a
+target out of reach lowers accuracy, never feasibility.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from dataclasses import dataclass
+
+import numpy as np
+
+from umi2robot.embodiment import Embodiment
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    position_weight: float = 1.0
+    orientation_weight: float = 0.5  # per radian, against metres
+    posture_weight: float = 1e-5  # pull towards home: keeps the null space from drifting
+    posture_weights: dict | None = None  # group → posture weight where it differs (default below)
+    step_weights: dict | None = None  # group → weight of its per-frame step (default below)
+    look_at_weight: float = 1e-2
+    self_collisions: bool = False
+    collision_margin: float = 0.011  # m, hard: a little over the 1 cm that the report checks
+    collision_trigger: float = 0.05  # m, pairs closer than this enter the QP
+    iterations: int = 2  # QP steps per frame (the first frame converges fully)
+    first_frame_iterations: int = 200
+    dt: float = 1 / 30
+
+    def weight_of(self, group: str) -> float:
+        defaults = {"waist": 1e-3, "head": 1e-3}
+        weights = {**defaults, **(self.step_weights or {})}
+        return weights.get(group, 1e-4)  # arms and grippers move first
+
+    def posture_weight_of(self, group: str) -> float:
+        # The waist stays home unless the arms cannot reach: its posture pull is far stronger.
+        weights = {"waist": 1e-4, **(self.posture_weights or {})}
+        return weights.get(group, self.posture_weight)
+
+
+class WholeBodyIK:
+    """One placo solver per episode (placo state is per episode working data, like pinocchio's Data)."""
+
+    def __init__(self, embodiment: Embodiment, config: SolverConfig = SolverConfig()):
+        import placo
+
+        self.embodiment, self.config = embodiment, config
+        spec = embodiment.spec
+        self.robot = placo.RobotWrapper(str(embodiment.urdf_path), placo.Flags.ignore_collisions)
+        if config.self_collisions and spec.collision_pairs:
+            with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
+                json.dump([list(p) for p in spec.collision_pairs], f)
+            self.robot.load_collision_pairs(f.name)
+        self.q_offsets = np.array([self.robot.get_joint_offset(j) for j in embodiment.joints])
+        self.solver = placo.KinematicsSolver(self.robot)
+        self.solver.mask_fbase(True)
+        self.solver.enable_joint_limits(True)
+        self.solver.enable_velocity_limits(True)
+        # Each QP step may use its share of the frame's velocity budget: the frame's total stays in the limits.
+        self.solver.dt = config.dt / config.iterations
+        self.tcp_tasks = {}
+        for side, frame in spec.tcp_frames.items():
+            task = self.solver.add_frame_task(frame, np.eye(4))
+            task.configure(f"{side}_tcp", "soft", config.position_weight, config.orientation_weight)
+            self.tcp_tasks[side] = task
+        home = {j: spec.home.get(j, 0.0) for j in embodiment.joints}
+        self.step_tasks = []
+        grouped = {j for names in spec.groups.values() for j in names}
+        groups = dict(spec.groups)
+        groups["other"] = [j for j in embodiment.joints if j not in grouped]
+        for group, names in groups.items():
+            names = [n for n in names if n in embodiment.joints]
+            if names:
+                posture = self.solver.add_joints_task()
+                posture.set_joints({n: home[n] for n in names})
+                posture.configure(f"posture_{group}", "soft", config.posture_weight_of(group))
+                task = self.solver.add_joints_task()
+                task.configure(f"step_{group}", "soft", config.weight_of(group))
+                self.step_tasks.append((task, names, [embodiment.joints.index(n) for n in names]))
+        self.look_at = None
+        if "head" in spec.groups and "head" in spec.cameras:
+            self.look_at = self.solver.add_axisalign_task(spec.cameras["head"], np.array([0.0, 0.0, 1.0]),
+                                                          np.array([1.0, 0.0, 0.0]))
+            self.look_at.configure("look_at", "soft", config.look_at_weight)
+        if config.self_collisions and spec.collision_pairs:
+            constraint = self.solver.add_avoid_self_collisions_constraint()
+            constraint.configure("self_collisions", "hard")
+            constraint.self_collisions_margin = config.collision_margin
+            constraint.self_collisions_trigger = config.collision_trigger
+        self.reset(embodiment.home_vector(), np.eye(4))
+
+    def reset(self, joints: np.ndarray, T_world_base: np.ndarray) -> None:
+        for name, value in zip(self.embodiment.joints, joints):
+            self.robot.set_joint(name, float(value))
+        self.robot.set_T_world_fbase(T_world_base)
+        self.robot.update_kinematics()
+
+    def set_base(self, T_world_base: np.ndarray) -> None:
+        self.robot.set_T_world_fbase(T_world_base)
+
+    def joints(self) -> np.ndarray:
+        return np.array(self.robot.state.q[self.q_offsets])
+
+    def tcp_pose(self, side: str) -> np.ndarray:
+        return self.robot.get_T_world_frame(self.embodiment.spec.tcp_frames[side])
+
+    def step(self, targets: dict[str, np.ndarray], iterations: int | None = None) -> int:
+        """Track the TCP targets (4x4, world) for one frame; returns the number of failed QP solves."""
+        import placo
+
+        for side, T in targets.items():
+            self.tcp_tasks[side].T_world_frame = T
+        if self.look_at is not None:
+            head = self.robot.get_T_world_frame(self.embodiment.spec.cameras["head"])[:3, 3]
+            direction = np.mean([T[:3, 3] for T in targets.values()], axis=0) - head
+            norm = np.linalg.norm(direction)
+            if norm > 1e-6:  # AxisAlign turns NaN on a zero axis
+                self.look_at.targetAxis_world = direction / norm
+        failures = 0
+        for _ in range(iterations or self.config.iterations):
+            current = self.joints()  # step tasks damp each QP step; they never pull back
+            for task, names, index in self.step_tasks:
+                task.set_joints(dict(zip(names, current[index].tolist())))
+            try:
+                self.solver.solve(True)
+            except RuntimeError:  # placo raises QPError as RuntimeError
+                failures += 1
+            self.robot.update_kinematics()
+        return failures
+
+    def converge(self, targets: dict[str, np.ndarray]) -> int:
+        """Converge fully on the first frame: velocity limits off, many iterations."""
+        self.solver.enable_velocity_limits(False)
+        self.step(targets, self.config.first_frame_iterations)  # no velocity limits: failures here are not the episode's
+        self.solver.enable_velocity_limits(True)
+        return self.step(targets)

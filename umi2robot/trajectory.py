@@ -1,0 +1,133 @@
+"""Gripper trajectories: the data type slam/ writes and retarget/ reads.
+
+A trajectory folder holds, on one common time grid (the session clock):
+
+    left.tum, right.tum     TCP poses in the world frame (TUM: t tx ty tz qx qy qz qw)
+    grippers.csv            timestamp, then per side: state (tracked / interpolated / lost),
+                            aperture (m), aperture confidence (0..1)
+
+A synthetic session's `ground_truth/` folder (left_tcp.tum, left_aperture.csv, ...) is read too,
+after resampling both hands onto one 30 Hz grid.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from umi2robot.geometry import pose7_to_matrix, read_tum, write_tum
+
+SIDES = ("left", "right")
+TRACKED, INTERPOLATED, LOST = "tracked", "interpolated", "lost"
+FPS = 30.0
+
+
+@dataclass
+class HandTrack:
+    T_world_tcp: np.ndarray  # (N, 4, 4)
+    aperture: np.ndarray  # (N,) metres
+    state: np.ndarray  # (N,) str: tracked / interpolated / lost
+    aperture_confidence: np.ndarray  # (N,)
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Frames with a usable pose (lost frames and non-finite poses are not)."""
+        finite = np.isfinite(self.T_world_tcp).all(axis=(1, 2))
+        return finite & (self.state != LOST)
+
+
+@dataclass
+class BimanualTrajectory:
+    t: np.ndarray  # (N,) seconds, session clock, fixed step 1/FPS
+    hands: dict[str, HandTrack]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def save(self, folder: str | Path) -> None:
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        for side, hand in self.hands.items():
+            poses = hand.T_world_tcp.copy()
+            poses[~np.isfinite(poses).all(axis=(1, 2))] = np.eye(4)  # lost frames: state says so
+            write_tum(folder / f"{side}.tum", self.t, poses)
+        with open(folder / "grippers.csv", "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(["timestamp"] + [f"{s}_{c}" for s in SIDES for c in ("state", "aperture", "aperture_confidence")])
+            for k, t in enumerate(self.t):
+                row = [f"{t:.6f}"]
+                for s in SIDES:
+                    h = self.hands[s]
+                    row += [h.state[k], f"{h.aperture[k]:.6f}", f"{h.aperture_confidence[k]:.3f}"]
+                writer.writerow(row)
+
+
+def resample_poses(t_src: np.ndarray, T_src: np.ndarray, t_dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """SE(3) interpolation (slerp + linear) of poses onto t_dst; (poses, inside-coverage mask)."""
+    inside = (t_dst >= t_src[0]) & (t_dst <= t_src[-1])
+    out = np.full((len(t_dst), 4, 4), np.nan)
+    if inside.any():
+        tq = t_dst[inside]
+        slerp = Slerp(t_src, Rotation.from_matrix(T_src[:, :3, :3]))
+        out[inside, :3, :3] = slerp(tq).as_matrix()
+        for axis in range(3):
+            out[inside, axis, 3] = np.interp(tq, t_src, T_src[:, axis, 3])
+        out[inside, 3] = [0, 0, 0, 1]
+    return out, inside
+
+
+def common_grid(starts: list[float], ends: list[float], fps: float = FPS) -> np.ndarray:
+    """A fixed-step grid over the union of the streams' coverage."""
+    t0, t1 = min(starts), max(ends)
+    return t0 + np.arange(int(np.floor((t1 - t0) * fps + 1e-9)) + 1) / fps
+
+
+def from_ground_truth(folder: str | Path, fps: float = FPS) -> BimanualTrajectory:
+    """Read a synthetic session's ground truth and resample both hands onto one grid."""
+    folder = Path(folder)
+    raw = {}
+    for side in SIDES:
+        t, pose7 = read_tum(folder / f"{side}_tcp.tum")
+        aperture = np.loadtxt(folder / f"{side}_aperture.csv", delimiter=",", skiprows=1, ndmin=2)
+        raw[side] = (t, pose7_to_matrix(pose7), aperture)
+    grid = common_grid([raw[s][0][0] for s in SIDES], [raw[s][0][-1] for s in SIDES], fps)
+    hands = {}
+    for side, (t, T, aperture) in raw.items():
+        poses, inside = resample_poses(t, T, grid)
+        ap = np.interp(grid, aperture[:, 0], aperture[:, 1])
+        state = np.where(inside, TRACKED, LOST).astype(object)
+        hands[side] = HandTrack(poses, np.where(inside, ap, np.nan), state, inside.astype(float))
+    return BimanualTrajectory(grid, hands)
+
+
+def load_trajectory(folder: str | Path) -> BimanualTrajectory:
+    """A trajectory folder (slam output) or a synthetic ground-truth folder; clear errors otherwise."""
+    folder = Path(folder)
+    if (folder / "left_tcp.tum").exists():
+        return from_ground_truth(folder)
+    missing = [n for n in ("left.tum", "right.tum", "grippers.csv") if not (folder / n).exists()]
+    if missing:
+        raise FileNotFoundError(f"{folder}: not a trajectory folder (missing {', '.join(missing)}); "
+                                "give slam output or a synthetic session's ground_truth folder")
+    hands = {}
+    t_ref = None
+    with open(folder / "grippers.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    for side in SIDES:
+        t, pose7 = read_tum(folder / f"{side}.tum")
+        if t_ref is None:
+            t_ref = t
+        elif len(t) != len(t_ref) or np.abs(t - t_ref).max() > 1e-4:
+            raise ValueError(f"{folder}: left.tum and right.tum are not on the same time grid")
+        if len(rows) != len(t):
+            raise ValueError(f"{folder / 'grippers.csv'}: {len(rows)} rows but {side}.tum has {len(t)} poses")
+        state = np.array([r[f"{side}_state"] for r in rows], dtype=object)
+        poses = pose7_to_matrix(pose7)
+        poses[state == LOST] = np.nan
+        hands[side] = HandTrack(poses, np.array([float(r[f"{side}_aperture"]) for r in rows]), state,
+                                np.array([float(r[f"{side}_aperture_confidence"]) for r in rows]))
+    return BimanualTrajectory(t_ref, hands)
