@@ -96,6 +96,38 @@ def synth(
                f"in {time.perf_counter() - start:.1f} s")
 
 
+@app.command("retarget")
+def retarget_cmd(
+    traj_dir: Path = typer.Argument(..., help="slam output (left.tum, right.tum, grippers.csv) or a synthetic session's ground_truth/."),
+    robot: str = typer.Option("x2w", "--robot", help="Shipped robot (x2w, dualarm) or an embodiment YAML."),
+    out: Path = typer.Option(Path("retarget_out"), "--out", help="Output folder."),
+    self_collisions: bool = typer.Option(True, "--self-collisions/--no-self-collisions",
+                                         help="Avoid self-collision on the embodiment's curated pairs (1 cm margin)."),
+    table_height: float = typer.Option(0.75, help="Height (m) of the UMI world's z = 0 (the table tag) above the robot's floor."),
+) -> None:
+    """Map both gripper trajectories through whole-body IK onto robot actions and states, with a feasibility report."""
+    from retarget.pipeline import RetargetConfig, Retargeter, write_result
+    from retarget.placement import PlacementConfig
+    from retarget.solver import SolverConfig
+    from umi2robot.embodiment import EmbodimentError, load_embodiment
+    from umi2robot.trajectory import load_trajectory
+
+    try:
+        embodiment = load_embodiment(robot)
+        trajectory = load_trajectory(traj_dir)
+    except (EmbodimentError, FileNotFoundError, ValueError) as e:
+        _fail(str(e))
+    if len(trajectory) < 2:
+        _fail(f"{traj_dir}: the trajectory has {len(trajectory)} frame(s); retargeting needs at least 2")
+    config = RetargetConfig(solver=SolverConfig(self_collisions=self_collisions),
+                            placement=PlacementConfig(table_height=table_height))
+    typer.echo(f"retargeting {len(trajectory)} frames ({trajectory.t[-1] - trajectory.t[0]:.1f} s) onto {embodiment.name}")
+    result = Retargeter(embodiment, config).run(trajectory)
+    write_result(result, out)
+    typer.echo((out / "summary.txt").read_text(), nl=False)
+    typer.echo(f"wrote {out}/episode.parquet, report.json, summary.txt")
+
+
 @app.command()
 def demo(
     out_dir: Path = typer.Argument(Path("demo_out"), help="Where the demo writes its session and results."),

@@ -1,0 +1,117 @@
+"""retarget/: synthetic ground-truth trajectories through whole-body IK onto X2W (and another robot)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from retarget.pipeline import Retargeter, write_result
+from umi2robot.embodiment import load_embodiment
+from umi2robot.geometry import invert
+from umi2robot.synth.generate import SynthConfig, synthesize
+from umi2robot.trajectory import LOST, load_trajectory
+
+
+@pytest.fixture(scope="module")
+def truth_dir(tmp_path_factory):
+    out = synthesize(tmp_path_factory.mktemp("traj") / "s", SynthConfig(seed=1, seconds=8.0), render=False)
+    return out / "ground_truth"
+
+
+@pytest.fixture(scope="module")
+def x2w_result(truth_dir):
+    return Retargeter(load_embodiment("x2w")).run(load_trajectory(truth_dir))
+
+
+def test_x2w_tracks_the_grippers_within_limits(x2w_result):
+    report = x2w_result.report
+    assert report["reach_rate_both"] > 0.97
+    for hand in report["hands"].values():
+        assert hand["position_error_mm"]["mean"] < 1.0
+        assert hand["orientation_error_deg"]["p95"] < 0.5
+    assert report["joint_limit_violations"] == 0
+    assert report["velocity_limit_violations"] == 0
+    assert report["collision"]["frames_within_margin"] == 0
+    assert report["qp_failures"] == 0
+    assert report["inter_gripper"]["position_error_mm"]["p95"] < 5.0
+
+
+def test_reached_poses_are_forward_kinematics_of_the_joints(x2w_result):
+    from umi2robot.robot_model import frame_poses, load_robot_model
+
+    emb = x2w_result.embodiment
+    robot = load_robot_model(emb)
+    for k in (10, 100, 200):
+        pose = frame_poses(robot, robot.q_from_joints(x2w_result.joints[k]), ["left_tcp"])["left_tcp"]
+        world = x2w_result.T_world_base[k] @ pose
+        np.testing.assert_allclose(world, x2w_result.reached["left"][k], atol=1e-6)
+
+
+def test_actions_and_states_follow_the_embodiment_layout(x2w_result):
+    emb, ep = x2w_result.embodiment, x2w_result.episode
+    n = len(x2w_result.t)
+    assert ep.action.shape == (n, 25) and ep.state.shape == (n, 89)
+    q = emb.state.unpack(ep.state)["joint_position"]
+    target = emb.action.unpack(ep.action)["joint_position"]
+    np.testing.assert_allclose(target[:-1], q[1:])  # the action is the next frame's joint target
+    mask = ep.state_mask
+    assert not mask[emb.state.block("wheel_effort").slice].any()
+    assert mask[emb.state.block("joint_effort").slice].all()
+    # EE pose in the state is the reached TCP in the base frame
+    ee = emb.state.unpack(ep.state)["left_ee_pose"][50]
+    local = invert(x2w_result.T_world_base[50]) @ x2w_result.reached["left"][50]
+    np.testing.assert_allclose(ee[:3], local[:3, 3], atol=1e-9)
+    # gravity makes the shoulders work: torques are not zero
+    tau = emb.state.unpack(ep.state)["joint_effort"]
+    assert np.abs(tau[:, emb.joints.index("left_shoulder_pitch")]).mean() > 1.0
+
+
+def test_gripper_joint_follows_the_aperture(x2w_result, truth_dir):
+    emb = x2w_result.embodiment
+    trajectory = load_trajectory(truth_dir)
+    q = x2w_result.joints[:, emb.joints.index("left_gripper")]
+    aperture = trajectory.hands["left"].aperture
+    valid = np.isfinite(aperture)
+    np.testing.assert_allclose(q[valid], np.clip(aperture[valid], 0, 0.09) / 2, atol=2e-3)
+
+
+def test_lost_frames_are_held_and_flagged(truth_dir):
+    trajectory = load_trajectory(truth_dir)
+    hand = trajectory.hands["right"]
+    hand.T_world_tcp[60:75] = np.nan
+    hand.state[60:75] = LOST
+    far = trajectory.hands["left"]
+    far.T_world_tcp[120:130, 0, 3] += 3.0  # metres beyond reach
+    result = Retargeter(load_embodiment("x2w")).run(trajectory)
+    assert np.isfinite(result.joints).all()
+    assert result.report["qp_failures"] == 0
+    stretches = result.report["infeasible_stretches"]
+    assert any(s["start_frame"] <= 60 and s["end_frame"] >= 75 and "lost tracking" in s["reasons"] for s in stretches)
+    assert any(s["start_frame"] <= 121 and s["end_frame"] >= 129 and "out of reach" in s["reasons"] for s in stretches)
+    assert not result.valid[60:75].any()
+
+
+def test_any_robot_from_its_own_yaml(truth_dir):
+    emb = load_embodiment("dualarm")
+    result = Retargeter(emb).run(load_trajectory(truth_dir))
+    assert result.episode.action.shape[1] == 14 and result.episode.state.shape[1] == 42
+    assert not result.report["base"]["moving"]
+    assert np.allclose(result.T_world_base, result.T_world_base[0])
+    assert result.report["joint_limit_violations"] == 0
+
+
+def test_cli_writes_a_readable_episode(truth_dir, tmp_path):
+    out = tmp_path / "rt"
+    done = subprocess.run([sys.executable, "-m", "umi2robot.cli", "retarget", str(truth_dir), "--out", str(out),
+                           "--no-self-collisions"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    table = pq.read_table(out / "episode.parquet")
+    assert table.num_rows == len(load_trajectory(truth_dir))
+    assert len(table.column("action")[0]) == 25
+    report = json.loads((out / "report.json").read_text())
+    assert "infeasible_stretches" in report and (out / "summary.txt").read_text().startswith(str(report["frames"]))
