@@ -22,7 +22,8 @@ test-slow: $(BIN)/umi2robot
 	$(BIN)/python -m pytest -q -m slow
 
 bench: $(BIN)/umi2robot
-	$(BIN)/python -m pytest -q -m benchmark -s
+	$(BIN)/pip install -q -c constraints.txt -e '.[bench]'
+	cd benchmarks && ../$(BIN)/python bench_synth.py && ../$(BIN)/python bench_retarget.py
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT)

@@ -1,1 +1,1 @@
-"""cotrain: see README."""
+"""cotrain/: the XR-2 model and co-training (not implemented yet)."""

@@ -105,7 +105,7 @@ class Retargeter:
             errors.append(max(np.linalg.norm(ik.tcp_pose(s)[:3, 3] - targets[s][k][:3, 3]) for s in SIDES))
             solved.append(ik.joints())
         clearance = np.minimum(min_distances(self.robot, np.array(solved)), 0.05).mean() / 0.05
-        return float(np.mean(hits) + 0.02 * clearance - 1e-3 * np.mean(errors))
+        return float(np.mean(hits) + 0.01 * clearance - 10.0 * np.mean(errors))  # 1 mm mean error costs 1 % reach
 
     def robot_targets(self, trajectory: BimanualTrajectory) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """UMI TCP → robot TCP through the embodiment's fixed transform; invalid frames held."""

@@ -24,11 +24,11 @@ class SolverConfig:
     posture_weight: float = 1e-5  # pull towards home: keeps the null space from drifting
     posture_weights: dict | None = None  # group → posture weight where it differs (default below)
     step_weights: dict | None = None  # group → weight of its per-frame step (default below)
-    look_at_weight: float = 1e-2
+    look_at_weight: float = 1.0  # in the head's own solver: it never competes with the hands
     self_collisions: bool = False
     collision_margin: float = 0.011  # m, hard: a little over the 1 cm that the report checks
     collision_trigger: float = 0.05  # m, pairs closer than this enter the QP
-    iterations: int = 2  # QP steps per frame (the first frame converges fully)
+    iterations: int = 3  # QP steps per frame (the first frame converges fully)
     first_frame_iterations: int = 200
     dt: float = 1 / 30
 
@@ -82,11 +82,29 @@ class WholeBodyIK:
                 task = self.solver.add_joints_task()
                 task.configure(f"step_{group}", "soft", config.weight_of(group))
                 self.step_tasks.append((task, names, [embodiment.joints.index(n) for n in names]))
-        self.look_at = None
-        if "head" in spec.groups and "head" in spec.cameras:
-            self.look_at = self.solver.add_axisalign_task(spec.cameras["head"], np.array([0.0, 0.0, 1.0]),
-                                                          np.array([1.0, 0.0, 0.0]))
+        # The head looks at the hands' midpoint with its own small solver over the head joints
+        # only, so gaze never trades against hand accuracy through the waist.
+        self.look_at, self.head_solver = None, None
+        head_joints = [j for j in spec.groups.get("head", []) if j in embodiment.joints]
+        if head_joints and "head" in spec.cameras:
+            for j in head_joints:
+                self.solver.mask_dof(j)
+            self.head_solver = placo.KinematicsSolver(self.robot)
+            self.head_solver.mask_fbase(True)
+            for j in embodiment.joints:
+                if j not in head_joints:
+                    self.head_solver.mask_dof(j)
+            for j in embodiment.wheels:
+                self.head_solver.mask_dof(j)
+            self.head_solver.enable_joint_limits(True)
+            self.head_solver.enable_velocity_limits(True)
+            self.head_solver.dt = config.dt
+            self.look_at = self.head_solver.add_axisalign_task(spec.cameras["head"], np.array([0.0, 0.0, 1.0]),
+                                                               np.array([1.0, 0.0, 0.0]))
             self.look_at.configure("look_at", "soft", config.look_at_weight)
+            self.head_solver.add_regularization_task(1e-4)
+        for j in embodiment.wheels:
+            self.solver.mask_dof(j)
         if config.self_collisions and spec.collision_pairs:
             constraint = self.solver.add_avoid_self_collisions_constraint()
             constraint.configure("self_collisions", "hard")
@@ -115,12 +133,6 @@ class WholeBodyIK:
 
         for side, T in targets.items():
             self.tcp_tasks[side].T_world_frame = T
-        if self.look_at is not None:
-            head = self.robot.get_T_world_frame(self.embodiment.spec.cameras["head"])[:3, 3]
-            direction = np.mean([T[:3, 3] for T in targets.values()], axis=0) - head
-            norm = np.linalg.norm(direction)
-            if norm > 1e-6:  # AxisAlign turns NaN on a zero axis
-                self.look_at.targetAxis_world = direction / norm
         failures = 0
         for _ in range(iterations or self.config.iterations):
             current = self.joints()  # step tasks damp each QP step; they never pull back
@@ -131,11 +143,26 @@ class WholeBodyIK:
             except RuntimeError:  # placo raises QPError as RuntimeError
                 failures += 1
             self.robot.update_kinematics()
+        if self.head_solver is not None:
+            head = self.robot.get_T_world_frame(self.embodiment.spec.cameras["head"])[:3, 3]
+            direction = np.mean([T[:3, 3] for T in targets.values()], axis=0) - head
+            norm = np.linalg.norm(direction)
+            if norm > 1e-6:  # AxisAlign turns NaN on a zero axis
+                self.look_at.targetAxis_world = direction / norm
+                try:
+                    self.head_solver.solve(True)
+                except RuntimeError:
+                    failures += 1
+                self.robot.update_kinematics()
         return failures
 
     def converge(self, targets: dict[str, np.ndarray]) -> int:
         """Converge fully on the first frame: velocity limits off, many iterations."""
-        self.solver.enable_velocity_limits(False)
+        for solver in filter(None, (self.solver, self.head_solver)):
+            solver.enable_velocity_limits(False)
         self.step(targets, self.config.first_frame_iterations)  # no velocity limits: failures here are not the episode's
-        self.solver.enable_velocity_limits(True)
+        for _ in range(20):
+            self.step(targets, 1)  # let the head settle on the hands too
+        for solver in filter(None, (self.solver, self.head_solver)):
+            solver.enable_velocity_limits(True)
         return self.step(targets)

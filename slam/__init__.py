@@ -1,1 +1,1 @@
-"""slam: see README."""
+"""slam/: metric gripper trajectories and visual aperture from the wrist videos (in progress)."""

@@ -115,3 +115,17 @@ def test_cli_writes_a_readable_episode(truth_dir, tmp_path):
     assert len(table.column("action")[0]) == 25
     report = json.loads((out / "report.json").read_text())
     assert "infeasible_stretches" in report and (out / "summary.txt").read_text().startswith(str(report["frames"]))
+
+
+def test_head_looks_at_the_hands(x2w_result):
+    from umi2robot.robot_model import frame_poses, load_robot_model
+
+    robot = load_robot_model(x2w_result.embodiment)
+    angles = []
+    for k in range(0, len(x2w_result.t), 10):
+        camera = x2w_result.T_world_base[k] @ frame_poses(robot, robot.q_from_joints(x2w_result.joints[k]),
+                                                          ["head_camera"])["head_camera"]
+        mid = (x2w_result.reached["left"][k][:3, 3] + x2w_result.reached["right"][k][:3, 3]) / 2
+        direction = (mid - camera[:3, 3]) / np.linalg.norm(mid - camera[:3, 3])
+        angles.append(np.degrees(np.arccos(np.clip(camera[:3, 2] @ direction, -1, 1))))
+    assert np.median(angles) < 3.0 and np.percentile(angles, 90) < 10.0

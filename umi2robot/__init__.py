@@ -1,0 +1,1 @@
+"""umi2robot: UMI sessions → robot training data; the shared core and the CLI."""
