@@ -147,13 +147,16 @@ def test_same_seed_same_files(tmp_path):
 
 
 def test_tag_occluded_preset_hides_the_world_tag(tmp_path):
-    config = SynthConfig(seed=2, seconds=2.0, resolution=480, preset="tag_occluded")
-    session = load_session(synthesize(tmp_path / "occluded", config))
-    stream = session.cameras["left"]
-    camera, detector = _camera(stream), make_detector()
+    seen = {}
+    for preset in ("default", "tag_occluded"):
+        config = SynthConfig(seed=2, seconds=2.0, resolution=480, preset=preset)
+        stream = load_session(synthesize(tmp_path / preset, config)).cameras["right"]
+        camera, detector = _camera(stream), make_detector()
+        seen[preset] = np.array([bool(detect_tags(g, camera, {0: 0.16}, detector))
+                                 for g in read_frames(stream.video, gray=True)])
     t_true = stream.timestamps - stream.timestamps[0]
-    seen = [bool(detect_tags(g, camera, {0: 0.16}, detector)) for g in read_frames(stream.video, gray=True)]
-    seen = np.array(seen)
     hidden = (t_true > 0.3 * 2.0 + 0.05) & (t_true < 0.6 * 2.0 - 0.05)
-    assert not seen[hidden].any()
-    assert seen[~hidden].mean() > 0.5
+    assert seen["default"][hidden].mean() > 0.5  # the tag would be in view ...
+    assert not seen["tag_occluded"][hidden].any()  # ... but the cloth covers it
+    outside = (t_true < 0.3 * 2.0 - 0.05) | (t_true > 0.6 * 2.0 + 0.05)
+    np.testing.assert_array_equal(seen["tag_occluded"][outside], seen["default"][outside])
