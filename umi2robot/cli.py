@@ -106,6 +106,10 @@ def retarget_cmd(
     table_height: float = typer.Option(0.75, help="Height (m) of the UMI world's z = 0 (the table tag) above the robot's floor."),
 ) -> None:
     """Map both gripper trajectories through whole-body IK onto robot actions and states, with a feasibility report."""
+    _retarget(traj_dir, robot, out, self_collisions, table_height)
+
+
+def _retarget(traj_dir: Path, robot: str, out: Path, self_collisions: bool = True, table_height: float = 0.75) -> None:
     from retarget.pipeline import RetargetConfig, Retargeter, write_result
     from retarget.placement import PlacementConfig
     from retarget.solver import SolverConfig
@@ -146,7 +150,7 @@ def demo(
     if problems:
         _fail("the synthetic session is invalid: " + "; ".join(problems))
     typer.echo("[3/3] retargeting its ground-truth gripper trajectories onto X2W")
-    retarget_cmd(session_dir / "ground_truth", robot="x2w", out=out_dir / "retarget")
+    _retarget(session_dir / "ground_truth", "x2w", out_dir / "retarget")
 
 
 def main() -> None:

@@ -1,0 +1,24 @@
+"""The README's main command works end to end (on a tiny session)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+
+def test_demo_runs_the_main_job(tmp_path):
+    out = tmp_path / "demo"
+    done = subprocess.run([sys.executable, "-m", "umi2robot.cli", "demo", str(out), "--seconds", "2", "--resolution", "160"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    report = json.loads((out / "retarget/report.json").read_text())
+    assert report["reach_rate_both"] > 0.9
+    assert (out / "session/cameras/left/video.mp4").exists()
+
+
+def test_robot_verb_prints_the_layouts():
+    done = subprocess.run([sys.executable, "-m", "umi2robot.cli", "robot", "x2w", "--json"], capture_output=True, text=True)
+    info = json.loads(done.stdout)
+    assert info["action_dim"] == 25 and info["state_dim"] == 89
+    assert info["state_names"][-1] == "wheel_2.effort"
