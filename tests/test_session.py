@@ -97,3 +97,8 @@ def test_cli_validate_and_fast_help(small_session, session_copy):
                             "print(sorted(m for m in ('torch', 'pycolmap', 'placo', 'rerun', 'cv2', 'pinocchio') if m in sys.modules))"],
                            capture_output=True, text=True)
     assert heavy.stdout.strip() == "[]"
+
+
+def test_imu_noise_densities_are_in_the_calibration(small_session):
+    calib = load_session(small_session).cameras["left"].calibration
+    assert calib.imu_noise is not None and calib.imu_noise.rate == 200.0

@@ -63,6 +63,16 @@ class FingerTags(_Strict):
     depth_tolerance: float = 0.008
 
 
+class ImuNoiseSpec(_Strict):
+    """Continuous-time noise densities (as Kalibr writes them) and the IMU rate."""
+
+    accel_noise_density: float = Field(gt=0)  # m/s^2/sqrt(Hz)
+    gyro_noise_density: float = Field(gt=0)  # rad/s/sqrt(Hz)
+    accel_random_walk: float = Field(gt=0)  # m/s^3/sqrt(Hz)
+    gyro_random_walk: float = Field(gt=0)  # rad/s^2/sqrt(Hz)
+    rate: float = Field(gt=0)  # Hz
+
+
 class CameraCalibration(_Strict):
     model: Literal["OPENCV_FISHEYE"]
     width: int = Field(gt=0)
@@ -73,6 +83,7 @@ class CameraCalibration(_Strict):
     finger_tags: FingerTags
     mask: str  # PNG, same size as the video: 255 where the scene is visible, 0 on the gripper / outside the lens
     finger_tag_spacing_closed: float = Field(ge=0)  # tag-centre distance (m) when the gripper is closed
+    imu_noise: ImuNoiseSpec | None = None
 
     @model_validator(mode="after")
     def _unit_quaternions(self):

@@ -105,6 +105,8 @@ def _calibration(config: SynthConfig, camera: Fisheye, geometry: GripperGeometry
             "mask": f"cameras/{side}/mask.png",
             "finger_tag_spacing_closed": geometry.closed_spacing,
         }
+        if config.imu:
+            cams[side]["imu_noise"] = asdict(ImuNoise())
     out = {"cameras": cams}
     if config.world_tag:
         out["world_tag"] = dict(config.world_tag_spec)
