@@ -132,6 +132,46 @@ def _retarget(traj_dir: Path, robot: str, out: Path, self_collisions: bool = Tru
     typer.echo(f"wrote {out}/episode.parquet, report.json, summary.txt")
 
 
+@app.command("model-info")
+def model_info(
+    preset: str = typer.Option("paper", help="Model preset: paper (Qwen3-VL-4B + 18 x 1024 expert), small, tiny."),
+    config: Optional[Path] = typer.Option(None, "--config", help="YAML with backbone/expert/flow keys overriding the preset."),
+    json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
+) -> None:
+    """Parameter counts of an XR-2 configuration, built on the meta device (no weights, no memory)."""
+    import json
+    from dataclasses import replace
+
+    import yaml
+
+    from cotrain.config import PRESETS, BackboneConfig, ExpertConfig, FlowConfig
+    from cotrain.model import parameter_counts
+
+    if preset not in PRESETS:
+        _fail(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    model_config = PRESETS[preset]
+    if config is not None:
+        try:
+            overrides = yaml.safe_load(config.read_text()) or {}
+            parts = {"backbone": BackboneConfig, "expert": ExpertConfig, "flow": FlowConfig}
+            unknown = set(overrides) - set(parts)
+            if unknown:
+                raise TypeError(f"unknown sections {sorted(unknown)}; use backbone, expert, flow")
+            model_config = replace(model_config, **{k: replace(getattr(model_config, k), **v) for k, v in overrides.items()})
+        except (OSError, yaml.YAMLError, TypeError) as e:
+            _fail(f"{config}: {e}")
+    counts = parameter_counts(model_config)
+    if json_out:
+        typer.echo(json.dumps({**counts, "preset": preset, "config": model_config.to_dict()}))
+        return
+    e = model_config.expert
+    typer.echo(f"backbone ({model_config.backbone.kind}, {model_config.backbone.exposed_layers} exposed layers): "
+               f"{counts['backbone'] / 1e9:.3f} B")
+    typer.echo(f"action expert ({e.blocks} blocks x {e.width}, {e.heads} heads / {e.kv_heads} KV heads): "
+               f"{counts['expert'] / 1e9:.3f} B")
+    typer.echo(f"total: {counts['total'] / 1e9:.3f} B parameters")
+
+
 @app.command()
 def demo(
     out_dir: Path = typer.Argument(Path("demo_out"), help="Where the demo writes its session and results."),

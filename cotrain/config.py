@@ -1,0 +1,84 @@
+"""XR-2 model configuration: the paper's sizes as defaults, presets down to a CPU-trainable toy."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Literal
+
+
+@dataclass(frozen=True)
+class BackboneConfig:
+    kind: Literal["small", "qwen3vl"] = "small"
+    exposed_layers: int = 18  # hidden states handed to the expert, one per expert block
+    # small (trained from scratch): patch encoder + text embedding + transformer
+    width: int = 128
+    layers: int = 4
+    heads: int = 4
+    patch: int = 16
+    image_size: int = 64
+    vocab_size: int = 512
+    cameras: int = 3  # camera slots (head, left wrist, right wrist); absent ones are masked
+    # qwen3vl: a local checkpoint folder, or None to build `qwen3vl_config` with random weights
+    path: str | None = None
+    qwen3vl_config: dict | None = None
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    blocks: int = 18
+    width: int = 1024
+    heads: int = 8
+    kv_heads: int = 4  # grouped-query attention
+    mlp_ratio: float = 8 / 3  # SwiGLU hidden = ratio x width (the usual 4x at equal parameters)
+    chunk: int = 50  # K action steps per chunk
+    action_dim: int = 25
+    state_dim: int = 89
+    max_delay: int = 10  # d_max: longest committed prefix seen in training
+
+
+@dataclass(frozen=True)
+class FlowConfig:
+    beta_a: float = 1.0  # t ~ Beta(1.0, 1.5), GR00T's convention: t = 1 is the clean action
+    beta_b: float = 1.5
+    t_max: float = 0.999  # sampled t stays below 1, which means only "committed prefix"
+    steps: int = 5  # Euler steps at inference
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+    flow: FlowConfig = field(default_factory=FlowConfig)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict) -> "ModelConfig":
+        return ModelConfig(BackboneConfig(**d["backbone"]), ExpertConfig(**d["expert"]), FlowConfig(**d["flow"]))
+
+
+# Qwen3-VL-4B-Instruct's published dimensions (text 36 x 2560, GQA 32/8; vision 24 x 1024).
+QWEN3_VL_4B = {
+    "text_config": {
+        "hidden_size": 2560, "intermediate_size": 9728, "num_hidden_layers": 36, "num_attention_heads": 32,
+        "num_key_value_heads": 8, "head_dim": 128, "vocab_size": 151936, "max_position_embeddings": 262144,
+        "rope_parameters": {"rope_type": "default", "rope_theta": 5000000.0, "mrope_section": [24, 20, 20],
+                            "mrope_interleaved": True},
+        "tie_word_embeddings": True,
+    },
+    "vision_config": {
+        "depth": 24, "hidden_size": 1024, "intermediate_size": 4096, "num_heads": 16, "out_hidden_size": 2560,
+        "patch_size": 16, "spatial_merge_size": 2, "temporal_patch_size": 2, "deepstack_visual_indexes": [5, 11, 17],
+        "num_position_embeddings": 2304,
+    },
+    "tie_word_embeddings": True,
+}
+
+PRESETS = {
+    "paper": ModelConfig(BackboneConfig(kind="qwen3vl", exposed_layers=18, qwen3vl_config=QWEN3_VL_4B), ExpertConfig()),
+    "small": ModelConfig(BackboneConfig(kind="small", width=256, layers=6, exposed_layers=6),
+                         ExpertConfig(blocks=6, width=256, heads=8, kv_heads=4)),
+    "tiny": ModelConfig(BackboneConfig(kind="small", width=64, layers=2, heads=4, exposed_layers=2, image_size=32),
+                        ExpertConfig(blocks=2, width=64, heads=4, kv_heads=2, chunk=8, max_delay=3)),
+}
