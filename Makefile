@@ -23,7 +23,7 @@ test-slow: $(BIN)/umi2robot
 
 bench: $(BIN)/umi2robot
 	$(BIN)/pip install -q -c constraints.txt -e '.[bench]'
-	cd benchmarks && ../$(BIN)/python bench_synth.py && ../$(BIN)/python bench_retarget.py
+	cd benchmarks && ../$(BIN)/python bench_synth.py && ../$(BIN)/python bench_retarget.py && ../$(BIN)/python bench_model.py
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT)

@@ -1,1 +1,1 @@
-"""cotrain/: the XR-2 model and co-training (not implemented yet)."""
+"""cotrain/: the XR-2 model (`cotrain.model.XR2`); co-training and the async runtime come next."""
