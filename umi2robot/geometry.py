@@ -63,3 +63,34 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     if rows.shape[1] != 8:
         raise ValueError(f"{path}: a TUM trajectory has 8 columns (t tx ty tz qx qy qz qw), found {rows.shape[1]}")
     return rows[:, 0], rows[:, 1:]
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> tuple[float, np.ndarray, np.ndarray]:
+    """Least-squares similarity dst ≈ s R src + t (Umeyama 1991) for (N, 3) point sets → (s, R, t)."""
+    src, dst = np.asarray(src, float), np.asarray(dst, float)
+    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
+    xs, xd = src - mu_s, dst - mu_d
+    cov = xd.T @ xs / len(src)
+    U, D, Vt = np.linalg.svd(cov)
+    S = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        S[2, 2] = -1
+    R = U @ S @ Vt
+    var = (xs**2).sum() / len(src)
+    s = float(np.trace(np.diag(D) @ S) / var) if with_scale else 1.0
+    return s, R, mu_d - s * R @ mu_s
+
+
+def similarity_matrix(s: float, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = s * R
+    T[:3, 3] = t
+    return T
+
+
+def apply_similarity(s: float, R: np.ndarray, t: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Map rigid poses (N, 4, 4) through x → s R x + t: rotations rotate, positions scale."""
+    out = poses.copy()
+    out[:, :3, :3] = R @ poses[:, :3, :3]
+    out[:, :3, 3] = s * poses[:, :3, 3] @ R.T + t
+    return out
