@@ -62,14 +62,19 @@ def run_ours(emb, trajectory, self_collisions):
 
 
 def run_pink(emb, robot, targets, T_world_base, valid, iterations, dt, posture_weight):
-    """pink on the same fixed-base pinocchio model, targets in the base frame, matched task weights."""
+    """pink on the same fixed-base pinocchio model, targets in the base frame, matched task weights.
+
+    pink weighs a task by cost^2 and placo by its weight, so the costs are the square roots of
+    our weights; pink's damping is linear, like our per-frame step cost on the arms."""
     import pinocchio as pin
     import pink
     from pink.tasks import FrameTask, PostureTask
 
     configuration = pink.Configuration(robot.model, robot.model.createData(), robot.q_from_joints(emb.home_vector()))
-    tasks = {s: FrameTask(emb.spec.tcp_frames[s], position_cost=1.0, orientation_cost=0.5) for s in SIDES}
-    posture = PostureTask(cost=posture_weight)
+    solver = SolverConfig()
+    tasks = {s: FrameTask(emb.spec.tcp_frames[s], position_cost=solver.position_weight ** 0.5,
+                          orientation_cost=solver.orientation_weight ** 0.5) for s in SIDES}
+    posture = PostureTask(cost=posture_weight ** 0.5)
     posture.set_target(robot.q_from_joints(emb.home_vector()))
     all_tasks = [*tasks.values(), posture]
     base_inv = invert(T_world_base[0])
@@ -80,7 +85,8 @@ def run_pink(emb, robot, targets, T_world_base, valid, iterations, dt, posture_w
         for s in SIDES:
             tasks[s].set_target(pin.SE3(base_inv @ targets[s][k]))
         for _ in range(steps):
-            velocity = pink.solve_ik(configuration, all_tasks, step_dt, solver="daqp", damping=1e-4, safety_break=False)
+            velocity = pink.solve_ik(configuration, all_tasks, step_dt, solver="daqp", damping=solver.weight_of("left_arm"),
+                                     safety_break=False)
             configuration.integrate_inplace(velocity, step_dt)
 
     solve(0, 200, 1.0)  # converge the first frame, as ours does

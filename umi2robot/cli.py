@@ -96,6 +96,35 @@ def synth(
                f"in {time.perf_counter() - start:.1f} s")
 
 
+@app.command()
+def slam(
+    session_dir: Path = typer.Argument(..., help="Session folder (see docs/session_format.md)."),
+    out: Path = typer.Option(Path("slam_out"), "--out", help="Output folder."),
+    workers: int = typer.Option(2, help="Processes (one camera each at most)."),
+) -> None:
+    """Recover both grippers' metric TCP trajectories and apertures from the wrist videos."""
+    import json
+
+    from slam.pipeline import run_slam
+    from umi2robot.session import SessionError
+
+    try:
+        report = run_slam(session_dir, out, workers=workers)
+    except SessionError as e:
+        _fail(str(e))
+    for side, g in report["grippers"].items():
+        if g["failure"]:
+            typer.secho(f"{side}: FAILED: {g['failure']}", fg=typer.colors.RED, err=True)
+        else:
+            typer.echo(f"{side}: {g['frames_posed']}/{g['video_frames']} frames posed, scale from {g['scale_source']} "
+                       f"(±{100 * g['scale_uncertainty']:.2f} %), reprojection {g['reprojection_error_px']:.2f} px, "
+                       f"aperture seen in {100 * g['aperture_detection_rate']:.0f} % of frames")
+    typer.echo(f"clock offsets {json.dumps(report['time_offset_s'])}; {report['seconds']:.1f} s; wrote {out}/left.tum, "
+               f"right.tum, grippers.csv, report.json")
+    if any(g["failure"] for g in report["grippers"].values()):
+        raise typer.Exit(code=2)
+
+
 @app.command("retarget")
 def retarget_cmd(
     traj_dir: Path = typer.Argument(..., help="slam output (left.tum, right.tum, grippers.csv) or a synthetic session's ground_truth/."),

@@ -1,0 +1,145 @@
+"""slam/ accuracy and speed on synthetic 960x960 sessions (issue: slam/).
+
+    python benchmarks/bench_slam.py                                  # 3 seeds x 60 s, default preset
+    python benchmarks/bench_slam.py --seeds 1 --seconds 60 --baseline-seconds 15 --presets default fast
+
+Per seed and preset: ATE (absolute, world = tag frame; and after SE(3) alignment), rotation,
+scale, inter-gripper, aperture and time-offset errors on tracked frames, frames posed, and the
+time per gripper video. The baseline, in the same run, is pycolmap's own pipeline: SIFT
+(first_octave 0) + sequential matching + incremental mapping on every 3rd frame of one camera;
+it is compared after SE(3)+scale alignment on the frames it poses (it has no metric scale).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from common import header
+
+from slam.evaluate import evaluate
+from slam.pipeline import run_slam
+from umi2robot.geometry import pose7_to_matrix, read_tum, umeyama
+from umi2robot.synth.generate import SynthConfig, synthesize
+
+
+def baseline(session: Path, work: Path, side: str = "left", stride: int = 3) -> dict:
+    """pycolmap SIFT + sequential matching + incremental mapping on every `stride`-th frame."""
+    import cv2
+    import pycolmap
+    import yaml
+
+    from umi2robot.video import read_frames
+
+    images = work / "images"
+    images.mkdir(parents=True)
+    calib = yaml.safe_load((session / "calibration.yaml").read_text())["cameras"][side]
+    frames = np.loadtxt(session / f"cameras/{side}/frames.csv", delimiter=",", skiprows=1)
+    start = time.perf_counter()
+    names = []
+    for k, rgb in enumerate(read_frames(session / f"cameras/{side}/video.mp4")):
+        if k % stride == 0:
+            names.append(f"{k:06d}.png")
+            cv2.imwrite(str(images / names[-1]), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = "OPENCV_FISHEYE"
+    reader.camera_params = ",".join(str(p) for p in calib["params"])
+    reader.camera_mask_path = str(session / calib["mask"])
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.sift.first_octave = 0
+    extraction.num_threads = 2
+    db = str(work / "database.db")
+    pycolmap.extract_features(db, str(images), camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
+                              extraction_options=extraction)
+    pycolmap.match_sequential(db)
+    options = pycolmap.IncrementalPipelineOptions()
+    options.ba_refine_focal_length = options.ba_refine_principal_point = options.ba_refine_extra_params = False
+    options.num_threads = 2
+    (work / "sparse").mkdir()
+    models = pycolmap.incremental_mapping(db, str(images), str(work / "sparse"), options)
+    seconds = time.perf_counter() - start
+    if not models:
+        return {"seconds": seconds, "posed": 0.0, "ate_sim3_mm": float("nan")}
+    rec = max(models.values(), key=lambda r: r.num_reg_images())
+    _, cam7 = read_tum(session / f"ground_truth/{side}_camera.tum")
+    truth = pose7_to_matrix(cam7)
+    est, ref = [], []
+    for image in rec.images.values():
+        if image.has_pose:
+            k = int(Path(image.name).stem)
+            est.append(image.projection_center())
+            ref.append(truth[k, :3, 3])
+    est, ref = np.array(est), np.array(ref)
+    s, R, t = umeyama(est, ref, with_scale=True)
+    err = np.linalg.norm(s * est @ R.T + t - ref, axis=1)
+    return {"seconds": seconds, "posed": len(est) / len(names), "ate_sim3_mm": 1000 * float(np.sqrt(np.mean(err**2))),
+            "frames": len(frames)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--presets", nargs="+", default=["default"])
+    parser.add_argument("--baseline-seconds", type=float, default=15.0, help="0 skips the baseline")
+    args = parser.parse_args()
+    header("slam on synthetic sessions (960x960)")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for preset in args.presets:
+            for seed in range(args.seeds):
+                session = synthesize(Path(tmp) / f"{preset}{seed}", SynthConfig(seed=seed, seconds=args.seconds, preset=preset))
+                out = Path(tmp) / f"{preset}{seed}_slam"
+                start = time.perf_counter()
+                report = run_slam(session, out, workers=2)
+                seconds = time.perf_counter() - start
+                ev = evaluate(session, out)
+                g = ev["grippers"]
+                row = {"preset": preset, "seed": seed, "wall_s": seconds,
+                       "ate_abs": max(g[s]["ate_abs_rmse_mm"] for s in g), "ate_se3": max(g[s]["ate_se3_rmse_mm"] for s in g),
+                       "rot_deg": max(g[s]["rotation_rmse_deg"] for s in g),
+                       "scale_pct": max(g[s]["scale_error_pct"] for s in g), "inter_mm": ev["inter_gripper_rmse_mm"],
+                       "aperture_mm": max(g[s]["aperture_rmse_mm"] for s in g),
+                       "posed": min(report["grippers"][s]["posed_fraction"] for s in g),
+                       "tracked": min(g[s]["tracked_fraction"] for s in g), "offset_ms": ev["time_offset_error_ms"]}
+                rows.append(row)
+                print(f"{preset:12s} seed {seed}: " + ", ".join(f"{k} {v:.3f}" for k, v in row.items()
+                                                                if k not in ("preset", "seed")), flush=True)
+                for s, gr in report["grippers"].items():
+                    if gr.get("failure"):
+                        print(f"   {s}: {gr['failure']}")
+                    print(f"   {s} timings: {gr.get('timings')}")
+        for preset in args.presets:
+            sub = [r for r in rows if r["preset"] == preset]
+            med = {k: statistics.median(r[k] for r in sub) for k in sub[0] if k not in ("preset", "seed")}
+            print(f"\nmedian over seeds, {preset}: " + ", ".join(f"{k} {v:.3f}" for k, v in med.items()))
+            if preset == "default":
+                checks = {"ATE abs <= 3 mm": med["ate_abs"] <= 3, "ATE SE3 <= 2 mm": med["ate_se3"] <= 2,
+                          "rotation <= 0.3 deg": med["rot_deg"] <= 0.3, "scale <= 0.3 %": med["scale_pct"] <= 0.3,
+                          "inter-gripper <= 3 mm": med["inter_mm"] <= 3, "aperture <= 0.5 mm": med["aperture_mm"] <= 0.5,
+                          ">= 99 % posed": med["posed"] >= 0.99,
+                          "60 s video <= 60 s (two in parallel on 2 cores)": med["wall_s"] <= 60 * args.seconds / 60}
+                for name, ok in checks.items():
+                    print(f"  {'PASS' if ok else 'MISS'}  {name}")
+        if args.baseline_seconds > 0:
+            session = synthesize(Path(tmp) / "base", SynthConfig(seed=0, seconds=args.baseline_seconds))
+            b = baseline(session, Path(tmp) / "base_colmap")
+            out = Path(tmp) / "base_ours"
+            start = time.perf_counter()
+            run_slam(session, out, workers=1)
+            ours_s = time.perf_counter() - start
+            ev = evaluate(session, out)["grippers"]["left"]
+            print(f"\nbaseline on a {args.baseline_seconds:g} s clip, left camera: pycolmap SIFT+sequential+incremental on "
+                  f"every 3rd frame {b['seconds']:.1f} s, {b['posed']:.0%} of those frames posed, ATE after Sim(3) "
+                  f"{b['ate_sim3_mm']:.2f} mm")
+            print(f"ours on the same clip (both cameras, one process): {ours_s:.1f} s, every frame, ATE after SE(3) "
+                  f"{ev['ate_se3_rmse_mm']:.2f} mm, absolute {ev['ate_abs_rmse_mm']:.2f} mm")
+            print(f"speed ratio baseline/ours: {b['seconds'] / (ours_s / 2):.1f}x per camera (target >= 5x)")
+
+
+if __name__ == "__main__":
+    main()

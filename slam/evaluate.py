@@ -1,0 +1,54 @@
+"""Compare slam output with a synthetic session's ground truth (evaluation only: no stage reads it).
+
+Errors are computed on the frames slam marks `tracked` (the hard-case figure) unless asked for
+all frames; ATE uses its own Umeyama alignment.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from umi2robot.geometry import invert, pose7_to_matrix, read_tum, rotation_angle, umeyama
+from umi2robot.trajectory import SIDES, TRACKED, load_trajectory, resample_poses
+
+
+def _rmse(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.asarray(x) ** 2))) if len(x) else float("nan")
+
+
+def evaluate(session_dir: str | Path, slam_dir: str | Path, states: tuple[str, ...] = (TRACKED,)) -> dict:
+    session_dir = Path(session_dir)
+    estimate = load_trajectory(slam_dir)
+    truth_meta = yaml.safe_load((session_dir / "ground_truth/truth.yaml").read_text())
+    out, truth_poses, masks = {"grippers": {}}, {}, {}
+    for side in SIDES:
+        t, pose7 = read_tum(session_dir / f"ground_truth/{side}_tcp.tum")
+        truth, inside = resample_poses(t, pose7_to_matrix(pose7), estimate.t)
+        hand = estimate.hands[side]
+        ok = inside & np.isin(hand.state, states)
+        est, ref = hand.T_world_tcp[ok], truth[ok]
+        err = np.linalg.norm(est[:, :3, 3] - ref[:, :3, 3], axis=1)
+        _, R, tr = umeyama(est[:, :3, 3], ref[:, :3, 3], with_scale=False)
+        aligned = np.linalg.norm(est[:, :3, 3] @ R.T + tr - ref[:, :3, 3], axis=1)
+        s_sim, _, _ = umeyama(est[:, :3, 3], ref[:, :3, 3], with_scale=True)
+        rot = np.degrees(rotation_angle(np.swapaxes(est[:, :3, :3], 1, 2) @ ref[:, :3, :3]))
+        ta, ap = np.loadtxt(session_dir / f"ground_truth/{side}_aperture.csv", delimiter=",", skiprows=1).T
+        ap_err = hand.aperture[ok] - np.interp(estimate.t[ok], ta, ap)
+        out["grippers"][side] = {
+            "frames_evaluated": int(ok.sum()), "tracked_fraction": float(np.mean(hand.state[inside] == TRACKED)),
+            "ate_abs_rmse_mm": 1000 * _rmse(err), "ate_se3_rmse_mm": 1000 * _rmse(aligned),
+            "rotation_rmse_deg": _rmse(rot), "scale_error_pct": 100 * abs(1 / s_sim - 1) if len(err) > 2 else None,
+            "aperture_rmse_mm": 1000 * _rmse(ap_err[np.isfinite(ap_err)]),
+        }
+        truth_poses[side], masks[side] = truth, ok
+    both = masks["left"] & masks["right"]
+    rel_est = invert(estimate.hands["left"].T_world_tcp[both]) @ estimate.hands["right"].T_world_tcp[both]
+    rel_ref = invert(truth_poses["left"][both]) @ truth_poses["right"][both]
+    out["inter_gripper_rmse_mm"] = 1000 * _rmse(np.linalg.norm(rel_est[:, :3, 3] - rel_ref[:, :3, 3], axis=1))
+    report = __import__("json").loads((Path(slam_dir) / "report.json").read_text())
+    true_offset = -truth_meta["clock_offsets"]["right"]["camera_minus_session"]
+    out["time_offset_error_ms"] = 1000 * abs(report["time_offset_s"]["right"] - true_offset)
+    return out
