@@ -1,10 +1,10 @@
 """Metric scale, gravity and accelerometer bias from the IMU: linear visual-inertial alignment.
 
-For three camera times t1 < t2 < t3 a step Δ apart, the map positions p (unknown scale s) and the
+For three posed frames t1 < t2 < t3 (gaps d1, d2), the map positions p (unknown scale s) and the
 preintegrated accelerometer (alpha, beta, rotated by the visual rotations) satisfy, with the
-velocity eliminated,
+velocities eliminated,
 
-    s [(p3 - p2) - (p2 - p1)] - g Δ² + J b = R1 beta12 Δ + R2 alpha23 - R1 alpha12
+    s [(p3 - p2)/d2 - (p2 - p1)/d1] - g (d1 + d2)/2 + J b = R1 beta12 - R1 alpha12/d1 + R2 alpha23/d2
 
 which is linear in (s, g, b); many triplets give a least-squares solution, then |g| is fixed to
 9.81 m/s² and the rest re-solved. The camera rotations come from SLAM; the IMU shares the
@@ -42,49 +42,48 @@ def _preintegrate(t: np.ndarray, R_ref_imu: Rotation, f: np.ndarray):
 
 
 def align_imu(t_cam: np.ndarray, T_map_cam: np.ndarray, imu: np.ndarray, T_cam_imu: np.ndarray,
-              step: float = 0.5, stride: float = 0.1) -> InertialAlignment | None:
-    """imu: (M, 7) t, acc xyz, gyro xyz on the camera's clock. None without enough posed motion."""
+              step: int = 15, stride: int = 3) -> InertialAlignment | None:
+    """imu: (M, 7) t, acc xyz, gyro xyz on the camera's clock; triplets of posed frames `step` apart.
+    None without enough posed motion."""
     ok = np.isfinite(T_map_cam).all(axis=(1, 2))
-    if ok.sum() < 10 or imu is None or len(imu) < 10:
+    if ok.sum() < 3 * step or imu is None or len(imu) < 10:
         return None
-    tc, T = t_cam[ok], T_map_cam[ok]
-    R_map_cam = Slerp(tc, Rotation.from_matrix(T[:, :3, :3]))
     R_cam_imu = Rotation.from_matrix(T_cam_imu[:3, :3])
-    positions = T[:, :3, 3]
-    rows, rhs = [], []
+    lever = T_cam_imu[:3, 3]  # metres: the IMU sits off the camera centre
+    posed = np.flatnonzero(ok)
+    R_map_cam = Slerp(t_cam[posed], Rotation.from_matrix(T_map_cam[posed, :3, :3]))
     t_imu, f = imu[:, 0], imu[:, 1:4]
-    starts = np.arange(tc[0], tc[-1] - 2 * step, stride)
-    for t1 in starts:
-        t2, t3 = t1 + step, t1 + 2 * step
-        # only where the camera was posed continuously (no long gaps)
-        inside = (tc >= t1 - 0.05) & (tc <= t3 + 0.05)
-        if inside.sum() < 2 * step * 25:
+    rows, rhs = [], []
+    for i in range(0, len(t_cam) - 2 * step, stride):
+        k1, k2, k3 = i, i + step, i + 2 * step
+        if not ok[k1:k3 + 1].all() or t_cam[k1] < t_imu[0] or t_cam[k3] > t_imu[-1]:
             continue
-        p1, p2, p3 = (np.array([np.interp(tq, tc, positions[:, i]) for i in range(3)]) for tq in (t1, t2, t3))
+        (t1, t2, t3) = t_cam[[k1, k2, k3]]
+        d1, d2 = t2 - t1, t3 - t2
         terms = []
         for a, b in ((t1, t2), (t2, t3)):
-            sel = (t_imu >= a) & (t_imu <= b)
+            sel = (t_imu > a) & (t_imu < b)
             ts = np.concatenate([[a], t_imu[sel], [b]])
-            ends = np.array([[np.interp(te, t_imu, f[:, i]) for i in range(3)] for te in (a, b)])
-            fs = np.vstack([ends[:1], f[sel], ends[1:]])
-            R_imu = R_map_cam(np.clip(ts, tc[0], tc[-1])) * R_cam_imu
-            alpha, beta = _preintegrate(ts, R_imu, fs)
-            jac = [_preintegrate(ts, R_imu, np.tile(e, (len(ts), 1))) for e in np.eye(3)]
-            R_start = (R_map_cam([np.clip(a, tc[0], tc[-1])]) * R_cam_imu)[0].as_matrix()
-            terms.append((R_start, alpha, beta, np.array([j[0] for j in jac]).T, np.array([j[1] for j in jac]).T))
+            ends = np.array([[np.interp(te, t_imu, f[:, j]) for j in range(3)] for te in (a, b)])
+            R_imu = R_map_cam(ts) * R_cam_imu
+            alpha, beta = _preintegrate(ts, R_imu, np.vstack([ends[:1], f[sel], ends[1:]]))
+            unit = [_preintegrate(ts, R_imu, np.tile(e, (len(ts), 1))) for e in np.eye(3)]
+            R_start = R_imu[0].as_matrix()
+            terms.append((R_start, alpha, beta, np.array([u[0] for u in unit]).T, np.array([u[1] for u in unit]).T))
         (R1, a12, b12, Ja12, Jb12), (R2, a23, _, Ja23, _) = terms
-        # measured f = true + bias: the true-force integrals are alpha - J b
-        lhs_s = (p3 - p2) - (p2 - p1)
-        J_bias = R1 @ Jb12 * step + R2 @ Ja23 - R1 @ Ja12
-        rows.append(np.column_stack([lhs_s, -np.eye(3) * step**2, J_bias]))
-        rhs.append(R1 @ b12 * step + R2 @ a23 - R1 @ a12)
+        p1, p2, p3 = T_map_cam[[k1, k2, k3], :3, 3]
+        Rc = T_map_cam[[k1, k2, k3], :3, :3]
+        lever_term = (Rc[2] @ lever - Rc[1] @ lever) / d2 - (Rc[1] @ lever - Rc[0] @ lever) / d1
+        # measured f = true + bias, so the true-force integrals are (alpha, beta) - J b
+        J_bias = R1 @ Jb12 - R1 @ Ja12 / d1 + R2 @ Ja23 / d2
+        rows.append(np.column_stack([(p3 - p2) / d2 - (p2 - p1) / d1, -np.eye(3) * (d1 + d2) / 2, J_bias]))
+        rhs.append(R1 @ b12 - R1 @ a12 / d1 + R2 @ a23 / d2 - lever_term)
     if len(rows) < 10:
         return None
     A, y = np.vstack(rows), np.concatenate(rhs)
     x, *_ = np.linalg.lstsq(A, y, rcond=None)
     g = x[1:4] / np.linalg.norm(x[1:4]) * GRAVITY  # fix |g|, re-solve scale and bias
-    A2 = A[:, [0, 4, 5, 6]]
-    y2 = y - A[:, 1:4] @ g
+    A2, y2 = A[:, [0, 4, 5, 6]], y - A[:, 1:4] @ g
     x2, *_ = np.linalg.lstsq(A2, y2, rcond=None)
     sigma2 = float(np.sum((A2 @ x2 - y2) ** 2) / max(1, len(y2) - 4))
     cov = sigma2 * np.linalg.inv(A2.T @ A2)

@@ -19,6 +19,7 @@ import numpy as np
 
 from slam.aperture import ApertureTrack, aperture_track
 from slam.frontend import FrontendConfig, KLTFrontend
+from slam.inertial import align_imu
 from slam.mapping import MappingConfig, build_map, localise
 from slam.sync import clock_offset
 from slam.tags import detect_tags, make_detector, refine_tag_pose
@@ -113,13 +114,23 @@ def process_camera(session: Session, side: str, config: SlamConfig = SlamConfig(
     for k in chosen:
         detections[k] = refine_tag_pose(grays[k], world_obs[k], camera, world.size).corners
     alignment = align_to_tag(located.T_map_cam, detections, camera, world.size) if world is not None else None
+    inertial = None
+    if stream.imu is not None:
+        inertial = align_imu(stream.timestamps, located.T_map_cam, stream.imu, pose7_to_matrix(np.array(calib.T_cam_imu)))
+    if inertial is not None:
+        stats.update({"imu_scale_uncertainty": inertial.scale_uncertainty, "imu_accel_bias": inertial.accel_bias.tolist()})
+        if alignment is not None:
+            stats["scale_agreement_imu_vs_tag"] = inertial.scale / alignment.scale - 1
+            g_world = alignment.R @ inertial.gravity_map
+            stats["gravity_vs_tag_normal_deg"] = float(np.degrees(np.arccos(np.clip(-g_world[2] / 9.81, -1, 1))))
     timings["world_s"] = time.perf_counter() - start
     if alignment is None:
         why = ("the session has no world tag" if world is None else
                f"the world tag was seen in only {len(world_obs)} frames")
-        return CameraResult(side, stream.timestamps, nan_poses, aperture,
-                            f"{why}, so the trajectory has no metric scale or world frame (IMU alignment is not "
-                            "implemented yet)", stats)
+        imu = (f"the IMU gives metric scale (±{100 * inertial.scale_uncertainty:.2f} %) and gravity, but without the "
+               "tag or a joint two-camera map (not implemented yet) the grippers share no world frame"
+               if inertial is not None else "and without an IMU track the trajectory has no metric scale")
+        return CameraResult(side, stream.timestamps, nan_poses, aperture, f"{why}: {imu}", stats)
     T_world_cam = apply_similarity(alignment.scale, alignment.R, alignment.t, located.T_map_cam)
     posed = np.isfinite(T_world_cam).all(axis=(1, 2))
     # Reject localisations that jump: a pose implying an impossible speed is wrong, not fast.
@@ -132,7 +143,8 @@ def process_camera(session: Session, side: str, config: SlamConfig = SlamConfig(
             if min(v_in, v_out) > config.max_speed:
                 posed[k] = False
     T_world_cam[~posed] = np.nan
-    stats.update({"frames_posed": int(posed.sum()), "scale_source": "world tag",
+    stats.update({"frames_posed": int(posed.sum()),
+                  "scale_source": "world tag" + (" (IMU agreement in scale_agreement_imu_vs_tag)" if inertial else ""),
                   "scale_uncertainty": alignment.scale_uncertainty, "world_tag_views": alignment.views,
                   "world_tag_corner_residual_mm": alignment.corner_residual * 1000})
     return CameraResult(side, stream.timestamps, T_world_cam, aperture, None, stats)

@@ -36,7 +36,9 @@ def test_pipeline_recovers_both_grippers(slam_session):
     for side in ("left", "right"):
         assert report["grippers"][side]["failure"] is None
         assert report["grippers"][side]["posed_fraction"] > 0.95
-        assert report["grippers"][side]["scale_source"] == "world tag"
+        assert report["grippers"][side]["scale_source"].startswith("world tag")
+        assert abs(report["grippers"][side]["scale_agreement_imu_vs_tag"]) < 0.03  # two independent scales
+        assert report["grippers"][side]["gravity_vs_tag_normal_deg"] < 2.0
     result = evaluate(session, out)
     for side, g in result["grippers"].items():
         assert g["ate_abs_rmse_mm"] < 15.0, (side, g)  # 480 px, 4 s: the 960 px figures are in the benchmark
@@ -146,7 +148,7 @@ def test_no_world_tag_is_reported_not_guessed(tmp_path):
     done = subprocess.run([sys.executable, "-m", "umi2robot.cli", "slam", str(session), "--out", str(tmp_path / "o")],
                           capture_output=True, text=True)
     assert done.returncode == 2
-    assert "no world tag" in done.stderr and "metric" in done.stderr
+    assert "no world tag" in done.stderr and "IMU gives metric scale" in done.stderr
     report = json.loads((tmp_path / "o/report.json").read_text())
     assert all(g["failure"] for g in report["grippers"].values())
     assert (tmp_path / "o/left.tum").exists()  # partial result written, every frame marked lost
