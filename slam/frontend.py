@@ -24,6 +24,7 @@ class FrontendConfig:
     keyframe_flow: float = 40.0  # px median displacement since the last keyframe
     keyframe_survival: float = 0.6  # or fewer of its tracks survive
     max_keyframe_gap: int = 15  # frames
+    loop_features: int = 1500  # ORB features per keyframe for links between distant keyframes (0: none)
 
 
 @dataclass
@@ -33,6 +34,10 @@ class Tracks:
     ids: list[np.ndarray] = field(default_factory=list)
     points: list[np.ndarray] = field(default_factory=list)
     keyframes: list[int] = field(default_factory=list)
+    # per keyframe, for loop links: ORB keypoints (M, 2), descriptors (M, 32), a small thumbnail
+    orb_points: list[np.ndarray] = field(default_factory=list)
+    orb_descriptors: list[np.ndarray] = field(default_factory=list)
+    thumbnails: list[np.ndarray] = field(default_factory=list)
 
 
 class KLTFrontend:
@@ -44,8 +49,8 @@ class KLTFrontend:
         self._ids = np.zeros(0, np.int64)
         self._pts = np.zeros((0, 2), np.float32)
         self._next_id = 0
-        self._kf_ids: set[int] = set()
         self._kf_pts: dict[int, np.ndarray] = {}
+        self._orb = cv2.ORB_create(config.loop_features) if config.loop_features else None
 
     def _detect(self, gray: np.ndarray) -> None:
         cfg = self.config
@@ -102,6 +107,12 @@ class KLTFrontend:
             self._detect(gray)  # new corners start at keyframes, so every track begins in one
             self.tracks.keyframes.append(index)
             self._kf_pts = dict(zip(self._ids.tolist(), self._pts.copy()))
+            if self._orb is not None:
+                keypoints, descriptors = self._orb.detectAndCompute(gray, self.mask)
+                self.tracks.orb_points.append(np.array([k.pt for k in keypoints], np.float32).reshape(-1, 2))
+                self.tracks.orb_descriptors.append(descriptors if descriptors is not None else np.zeros((0, 32), np.uint8))
+                thumb = cv2.resize(gray, (32, 32), interpolation=cv2.INTER_AREA).astype(np.float32)
+                self.tracks.thumbnails.append((thumb - thumb.mean()) / (thumb.std() + 1e-6))
         self.tracks.ids.append(self._ids.copy())
         self.tracks.points.append(self._pts.copy())
         self._prev = gray

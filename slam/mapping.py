@@ -19,7 +19,12 @@ from umi2robot.session import CameraCalibration
 
 @dataclass(frozen=True)
 class MappingConfig:
+    mapper: str = "global"  # GLOMAP (rotation averaging + global positioning), or "incremental"
     match_window: int = 6  # keyframes ahead that each keyframe is matched with
+    loop_candidates: int = 2  # per keyframe: most similar distant keyframes tried for ORB links
+    loop_min_similarity: float = 0.5  # thumbnail correlation
+    loop_min_matches: int = 40
+    loop_max_matches: int = 300  # the best ones by descriptor distance: enough for verification
     min_matches: int = 20
     min_pnp_points: int = 12
     pnp_max_error: float = 2.0  # px
@@ -44,7 +49,7 @@ def colmap_camera(calib: CameraCalibration):
 
 
 def build_map(tracks: Tracks, calib: CameraCalibration, config: MappingConfig = MappingConfig()):
-    """Incremental COLMAP map over the keyframes; returns (reconstruction, keyframe → image id), or (None, {})."""
+    """COLMAP map over the keyframes; returns (reconstruction, keyframe → image id), or (None, {})."""
     import pycolmap
 
     with tempfile.TemporaryDirectory() as work:
@@ -62,7 +67,8 @@ def build_map(tracks: Tracks, calib: CameraCalibration, config: MappingConfig = 
             frame.rig_id = rig_id
             frame.add_data_id(pycolmap.data_t(sensor, image_id))
             db.write_frame(frame)
-            db.write_keypoints(image_id, tracks.points[kf].astype(np.float32))
+            orb = tracks.orb_points[len(image_ids)] if tracks.orb_points else np.zeros((0, 2), np.float32)
+            db.write_keypoints(image_id, np.vstack([tracks.points[kf], orb]).astype(np.float32))
             image_ids[kf] = image_id
         kfs = tracks.keyframes
         for a in range(len(kfs)):
@@ -71,21 +77,64 @@ def build_map(tracks: Tracks, calib: CameraCalibration, config: MappingConfig = 
                 pairs = [(index_a[int(t)], j) for j, t in enumerate(tracks.ids[kfs[b]]) if int(t) in index_a]
                 if len(pairs) >= config.min_matches:
                     db.write_matches(image_ids[kfs[a]], image_ids[kfs[b]], np.array(pairs, np.uint32))
+        for a, b, pairs in loop_links(tracks, config):
+            db.write_matches(image_ids[kfs[a]], image_ids[kfs[b]], pairs)
         db.close()
         pycolmap.geometric_verification(db_path)
-        options = pycolmap.IncrementalPipelineOptions()
-        options.extract_colors = False
-        options.ba_refine_focal_length = False
-        options.ba_refine_principal_point = False
-        options.ba_refine_extra_params = False
-        options.num_threads = config.threads
-        options.multiple_models = False
         (Path(work) / "sparse").mkdir()
-        models = pycolmap.incremental_mapping(db_path, work, str(Path(work) / "sparse"), options)
+        if config.mapper == "global":
+            options = pycolmap.GlobalPipelineOptions()
+            ba = options.mapper.bundle_adjustment
+            ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
+            options.num_threads = config.threads
+            models = pycolmap.global_mapping(db_path, work, str(Path(work) / "sparse"), options)
+        else:
+            options = pycolmap.IncrementalPipelineOptions()
+            options.extract_colors = False
+            options.ba_refine_focal_length = False
+            options.ba_refine_principal_point = False
+            options.ba_refine_extra_params = False
+            options.num_threads = config.threads
+            options.multiple_models = False
+            models = pycolmap.incremental_mapping(db_path, work, str(Path(work) / "sparse"), options)
     if not models:
         return None, {}
     best = max(models.values(), key=lambda r: r.num_reg_images())
     return best, image_ids
+
+
+def loop_links(tracks: Tracks, config: MappingConfig) -> list[tuple[int, int, np.ndarray]]:
+    """ORB matches between keyframes far apart in time that look alike (the demonstration comes
+    back to the same views): the long-range edges that stop the map from drifting.
+    Returns (keyframe a, keyframe b, keypoint index pairs) with ORB indices after the KLT points."""
+    import cv2
+
+    if not tracks.thumbnails:
+        return []
+    thumbs = np.array([t.ravel() for t in tracks.thumbnails])
+    similarity = thumbs @ thumbs.T / thumbs.shape[1]  # correlation of the normalised thumbnails
+    matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
+    links, seen = [], set()
+    n = len(thumbs)
+    for a in range(n):
+        far = [b for b in np.argsort(-similarity[a]) if abs(int(b) - a) > config.match_window]
+        for b in far[: config.loop_candidates]:
+            b = int(b)
+            if similarity[a, b] < config.loop_min_similarity or (min(a, b), max(a, b)) in seen:
+                continue
+            seen.add((min(a, b), max(a, b)))
+            da, db_ = tracks.orb_descriptors[a], tracks.orb_descriptors[b]
+            if len(da) < 2 or len(db_) < 2:
+                continue
+            good = [m for m, m2 in (p for p in matcher.knnMatch(da, db_, k=2) if len(p) == 2)
+                    if m.distance < 0.8 * m2.distance]
+            if len(good) < config.loop_min_matches:
+                continue
+            good = sorted(good, key=lambda m: m.distance)[: config.loop_max_matches]
+            offset_a, offset_b = len(tracks.points[tracks.keyframes[a]]), len(tracks.points[tracks.keyframes[b]])
+            pairs = np.array([(m.queryIdx + offset_a, m.trainIdx + offset_b) for m in good], np.uint32)
+            links.append((a, b, pairs) if a < b else (b, a, pairs[:, ::-1].copy()))
+    return links
 
 
 def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids: dict[int, int],
@@ -98,7 +147,8 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
         if image_id not in reconstruction.images or not reconstruction.images[image_id].has_pose:
             continue
         image = reconstruction.images[image_id]
-        for j, p2d in enumerate(image.points2D):
+        klt = len(tracks.ids[kf])  # keypoints after these are the keyframe's ORB loop features
+        for j, p2d in enumerate(image.points2D[:klt]):
             if p2d.has_point3D():
                 track_point[int(tracks.ids[kf][j])] = p2d.point3D_id
     xyz = {pid: p.xyz for pid, p in reconstruction.points3D.items()}
