@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 DEMO_OUT ?= demo_out
 
-.PHONY: demo test test-slow bench clean
+.PHONY: demo test bench clean
 
 $(BIN)/umi2robot: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -18,12 +18,9 @@ demo: $(BIN)/umi2robot
 test: $(BIN)/umi2robot
 	$(BIN)/python -m pytest -q
 
-test-slow: $(BIN)/umi2robot
-	$(BIN)/python -m pytest -q -m slow
-
 bench: $(BIN)/umi2robot
 	$(BIN)/pip install -q -c constraints.txt -e '.[bench]'
-	cd benchmarks && ../$(BIN)/python bench_synth.py && ../$(BIN)/python bench_retarget.py && ../$(BIN)/python bench_model.py
+	cd benchmarks && ../$(BIN)/python bench_synth.py && ../$(BIN)/python bench_retarget.py && ../$(BIN)/python bench_model.py && ../$(BIN)/python bench_slam.py
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT)

@@ -1,1 +1,1 @@
-"""slam/: metric gripper trajectories and visual aperture from the wrist videos (in progress)."""
+"""slam/: metric gripper trajectories and visual aperture from the two wrist videos (`slam.pipeline.run_slam`)."""

@@ -9,12 +9,13 @@ import sys
 
 def test_demo_runs_the_main_job(tmp_path):
     out = tmp_path / "demo"
-    done = subprocess.run([sys.executable, "-m", "umi2robot.cli", "demo", str(out), "--seconds", "2", "--resolution", "160"],
+    done = subprocess.run([sys.executable, "-m", "umi2robot.cli", "demo", str(out), "--seconds", "3", "--resolution", "480"],
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     report = json.loads((out / "retarget/report.json").read_text())
     assert report["reach_rate_both"] > 0.9
     assert (out / "session/cameras/left/video.mp4").exists()
+    assert json.loads((out / "slam/report.json").read_text())["grippers"]["left"]["failure"] is None
 
 
 def test_robot_verb_prints_the_layouts():

@@ -207,19 +207,26 @@ def demo(
     seconds: float = typer.Option(10.0, help="Length of the synthetic session."),
     resolution: int = typer.Option(960, help="Image size of the synthetic session."),
 ) -> None:
-    """The main job on built-in data: synthesize a session, validate it, retarget it onto X2W."""
+    """The main job on built-in data: synthesize a session, validate it, run slam on its videos, retarget onto X2W."""
+    from slam.pipeline import run_slam
     from umi2robot.session import validate_session
     from umi2robot.synth.generate import SynthConfig, synthesize
 
     session_dir = out_dir / "session"
-    typer.echo(f"[1/3] synthesizing a {seconds:g} s bimanual session in {session_dir}")
+    typer.echo(f"[1/4] synthesizing a {seconds:g} s bimanual session in {session_dir}")
     synthesize(session_dir, SynthConfig(seed=0, seconds=seconds, resolution=resolution), progress=True)
-    typer.echo("[2/3] validating it")
+    typer.echo("[2/4] validating it")
     problems = validate_session(session_dir)
     if problems:
         _fail("the synthetic session is invalid: " + "; ".join(problems))
-    typer.echo("[3/3] retargeting its ground-truth gripper trajectories onto X2W")
-    _retarget(session_dir / "ground_truth", "x2w", out_dir / "retarget")
+    typer.echo("[3/4] recovering both grippers' trajectories and apertures from the wrist videos (slam)")
+    report = run_slam(session_dir, out_dir / "slam")
+    failed = {s: g["failure"] for s, g in report["grippers"].items() if g["failure"]}
+    if failed:
+        _fail(f"slam failed: {failed}")
+    typer.echo(f"      done in {report['seconds']:.0f} s; {out_dir / 'slam'}/left.tum, right.tum, report.json")
+    typer.echo("[4/4] retargeting them onto X2W")
+    _retarget(out_dir / "slam", "x2w", out_dir / "retarget")
 
 
 def main() -> None:
