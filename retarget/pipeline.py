@@ -20,7 +20,7 @@ from retarget.solver import SolverConfig, WholeBodyIK
 from retarget.states import EpisodeArrays, build_episode
 from umi2robot.embodiment import Embodiment
 from umi2robot.geometry import pose7_to_matrix, write_tum
-from umi2robot.robot_model import RobotModel, frame_poses, load_robot_model
+from umi2robot.robot_model import RobotModel, frame_poses, load_robot_model, min_distances
 from umi2robot.trajectory import SIDES, BimanualTrajectory
 
 _REACH_MAPS: dict[tuple, dict[str, ReachMap]] = {}  # per process: built once per embodiment
@@ -91,8 +91,6 @@ class Retargeter:
     def reach_fraction(self, targets, T_world_base: np.ndarray, frames: np.ndarray) -> float:
         """Placement score: track the given (sub-sampled) frames with this base and count the
         frames both hands reach; among equals, more self-collision clearance and less error win."""
-        from retarget.report import min_distances
-
         ik = self._placement_ik
         idx = np.flatnonzero(frames)
         ik.reset(self.embodiment.home_vector(), T_world_base[idx[0]])

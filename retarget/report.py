@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from umi2robot.geometry import invert, rotation_angle
-from umi2robot.robot_model import RobotModel
+from umi2robot.robot_model import RobotModel, min_distances
 
 
 def _stats(x: np.ndarray, scale: float = 1.0) -> dict:
@@ -32,21 +32,6 @@ def stretches(bad: np.ndarray, reasons: dict[str, np.ndarray], t: np.ndarray, me
                      "end_time": float(t[end]), "reasons": why})
         k = end + 1
     return runs
-
-
-def min_distances(robot: RobotModel, joints: np.ndarray) -> np.ndarray:
-    """Smallest distance over the curated collision pairs, per frame (m)."""
-    import pinocchio as pin
-
-    if not robot.collision_model.collisionPairs:
-        return np.full(len(joints), np.inf)
-    data = robot.model.createData()
-    geom_data = pin.GeometryData(robot.collision_model)
-    out = np.empty(len(joints))
-    for k, q in enumerate(robot.q_from_joints(joints)):
-        pin.computeDistances(robot.model, data, robot.collision_model, geom_data, q)
-        out[k] = min(r.min_distance for r in geom_data.distanceResults)
-    return out
 
 
 def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict, valid: np.ndarray,

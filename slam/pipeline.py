@@ -150,15 +150,18 @@ def process_camera(session: Session, side: str, config: SlamConfig = SlamConfig(
     return CameraResult(side, stream.timestamps, T_world_cam, aperture, None, stats)
 
 
+def _failed(session: Session, side: str, why: str) -> CameraResult:
+    n = len(session.cameras[side].timestamps)
+    return CameraResult(side, session.cameras[side].timestamps, np.full((n, 4, 4), np.nan),
+                        ApertureTrack(np.full(n, np.nan), np.zeros(n, bool), np.zeros(n)), why)
+
+
 def _process_to_queue(root, side, config, queue):
     session = load_session(root, check_video=False)
     try:
         queue.put(process_camera(session, side, config))
     except Exception as e:  # a camera that crashes is reported, the other still finishes
-        n = len(session.cameras[side].timestamps)
-        queue.put(CameraResult(side, session.cameras[side].timestamps, np.full((n, 4, 4), np.nan),
-                               ApertureTrack(np.full(n, np.nan), np.zeros(n, bool), np.zeros(n)),
-                               f"processing failed: {type(e).__name__}: {e}"))
+        queue.put(_failed(session, side, f"processing failed: {type(e).__name__}: {e}"))
 
 
 def _states(t_valid: np.ndarray, grid: np.ndarray, fps: float, max_gap: int) -> np.ndarray:
@@ -202,10 +205,7 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
             j.join()
         for s in sides:
             if s not in results:
-                n = len(session.cameras[s].timestamps)
-                results[s] = CameraResult(s, session.cameras[s].timestamps, np.full((n, 4, 4), np.nan),
-                                          ApertureTrack(np.full(n, np.nan), np.zeros(n, bool), np.zeros(n)),
-                                          "the worker process for this camera died")
+                results[s] = _failed(session, s, "the worker process for this camera died")
     else:
         results = {s: process_camera(session, s, config) for s in sides}
     clock = session.meta.annotation_clock

@@ -69,6 +69,21 @@ def frame_poses(robot: RobotModel, q: np.ndarray, frames: list[str]) -> dict[str
     return {f: data.oMf[robot.model.getFrameId(f)].homogeneous.copy() for f in frames}
 
 
+def min_distances(robot: RobotModel, joints: np.ndarray) -> np.ndarray:
+    """Smallest distance (m) over the curated collision pairs for each row of joint positions (N, J)."""
+    import pinocchio as pin
+
+    if not robot.collision_model.collisionPairs:
+        return np.full(len(joints), np.inf)
+    data = robot.model.createData()
+    geom_data = pin.GeometryData(robot.collision_model)
+    out = np.empty(len(joints))
+    for k, q in enumerate(robot.q_from_joints(joints)):
+        pin.computeDistances(robot.model, data, robot.collision_model, geom_data, q)
+        out[k] = min(r.min_distance for r in geom_data.distanceResults)
+    return out
+
+
 def min_collision_distance(robot: RobotModel, q: np.ndarray) -> tuple[float, tuple[str, str]]:
     """Smallest signed distance (m) over the curated collision pairs, and which pair it is."""
     import pinocchio as pin
