@@ -21,6 +21,8 @@ TABLE = (-0.8, 0.8, -0.45, 0.45)  # x0 x1 y0 y1, top at z = 0
 FLOOR_Z, CEILING_Z = -0.75, 1.8
 ROOM = (-2.5, 2.5, -2.5, 2.0)  # x0 x1 y0 y1
 
+# Table and garment textures at 800 px/m (1.25 mm): larger ones cost warp time in cache misses
+# for detail the fisheye rarely resolves.
 # Layers (painter's order): the cameras always stay above the table top, so flat things on it
 # never hide standing things and the table top always hides what is under it.
 ROOM_LAYER, TABLE_LAYER, FLAT_LAYER, TAG_LAYER, OCCLUDER_LAYER, STANDING_LAYER, GRIPPER_LAYER = range(7)
@@ -92,11 +94,11 @@ def build_scene(rng: np.random.Generator, world_tag: dict, preset: str, duration
     tx0, tx1, ty0, ty1 = TABLE
     table_size = (tx1 - tx0, ty1 - ty0)
     quads.append(Quad(_rect(((tx0 + tx1) / 2, (ty0 + ty1) / 2, 0.0), (1, 0, 0), (0, -1, 0), *(s / 2 for s in table_size)),
-                      _texture_for(table_size, 1100, lambda h, w: textures.table_top(rng, h, w)), TABLE_LAYER))
+                      _texture_for(table_size, 800, lambda h, w: textures.table_top(rng, h, w)), TABLE_LAYER))
     quads.append(Quad(_rect(((tx0 + tx1) / 2, ty0, -0.05), (1, 0, 0), (0, 0, -1), table_size[0] / 2, 0.05),
                       _texture_for((table_size[0], 0.1), 600, lambda h, w: textures.box_face(rng, h, w)), TABLE_LAYER))
     for _, color, (gx, gy), (gw, gh) in GARMENTS:
-        tex = _texture_for((gw, gh), 1100, lambda h, w: textures.cloth(rng, h, w, color))
+        tex = _texture_for((gw, gh), 800, lambda h, w: textures.cloth(rng, h, w, color))
         quads.append(Quad(_rect((gx, gy, 0.002), (1, 0, 0), (0, -1, 0), gw / 2, gh / 2), tex, FLAT_LAYER))
     tag_tex = textures.aruco_tag(world_tag["dictionary"], world_tag["id"], cell_px=40)
     half = world_tag["size"] / 2 * textures.tag_padding_ratio(world_tag["dictionary"])
