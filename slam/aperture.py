@@ -47,6 +47,9 @@ def aperture_track(per_frame: list[dict[int, TagObservation]], tags: FingerTags,
     idx = np.flatnonzero(measured)
     aperture = np.interp(np.arange(n), idx, width[idx])
     # confidence decays with the distance to the nearest measurement; long gaps stay flagged at 0
-    nearest = np.min(np.abs(np.arange(n)[:, None] - idx[None, :]), axis=1) if n * len(idx) < 4e7 else np.zeros(n)
+    frames = np.arange(n)
+    after = np.clip(np.searchsorted(idx, frames), 0, len(idx) - 1)
+    before = np.clip(after - 1, 0, len(idx) - 1)
+    nearest = np.minimum(np.abs(idx[after] - frames), np.abs(frames - idx[before]))
     confidence = np.where(measured, 1.0, np.clip(1 - nearest / max_gap, 0, 1) * 0.5)
     return ApertureTrack(aperture, measured, confidence)

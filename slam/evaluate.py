@@ -6,6 +6,7 @@ all frames; ATE uses its own Umeyama alignment.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +49,7 @@ def evaluate(session_dir: str | Path, slam_dir: str | Path, states: tuple[str, .
     rel_est = invert(estimate.hands["left"].T_world_tcp[both]) @ estimate.hands["right"].T_world_tcp[both]
     rel_ref = invert(truth_poses["left"][both]) @ truth_poses["right"][both]
     out["inter_gripper_rmse_mm"] = 1000 * _rmse(np.linalg.norm(rel_est[:, :3, 3] - rel_ref[:, :3, 3], axis=1))
-    report = __import__("json").loads((Path(slam_dir) / "report.json").read_text())
+    report = json.loads((Path(slam_dir) / "report.json").read_text())
     true_offset = -truth_meta["clock_offsets"]["right"]["camera_minus_session"]
     out["time_offset_error_ms"] = 1000 * abs(report["time_offset_s"]["right"] - true_offset)
     return out
