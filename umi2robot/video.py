@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 from typing import Iterator
 
@@ -59,12 +60,18 @@ class VideoWriter:
 
     def __init__(self, path: str | Path, fps: int, codec: str = "h264", crf: int = 18, gop: int | None = None,
                  preset: str | None = None):
+        import os
+
         import av
 
+        os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole configuration at info level
         self._container = av.open(str(path), mode="w")
+        self._fps = fps
         name = {"h264": "libx264", "av1": "libsvtav1"}[codec]
         self._stream = self._container.add_stream(name, rate=fps)
         self._stream.pix_fmt = "yuv420p"
+        self._stream.time_base = Fraction(1, fps)
+        self._frames = 0  # explicit pts: frame k shows at k / fps exactly (LeRobot checks to 1e-4 s)
         options = {"crf": str(crf)}
         if codec == "h264":
             options["preset"] = preset or "veryfast"
@@ -88,6 +95,8 @@ class VideoWriter:
         rgb = cv2.cvtColor(rgb, code) if code is not None else rgb
         yuv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2YUV_I420)
         frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
+        frame.pts, frame.time_base = self._frames, Fraction(1, self._fps)
+        self._frames += 1
         for packet in self._stream.encode(frame):
             self._container.mux(packet)
 

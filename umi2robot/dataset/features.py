@@ -1,0 +1,66 @@
+"""Feature specs of our datasets, as LeRobot's info.json declares them.
+
+One spec per embodiment and source family: `umi_features` (retargeted UMI sessions: two wrist
+cameras, the UMI-native TCP poses and apertures kept) and `robot_features` (teleoperation and DAgger
+data: head camera too, `is_intervention`). Both carry the action/state masks: a dimension a source
+cannot supply is False in the mask, never a silent zero.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from umi2robot.embodiment import Embodiment
+
+# Columns every LeRobot dataset has; the reader and the assembler fill them.
+INDEX_COLUMNS = {
+    "timestamp": {"dtype": "float32", "shape": [1], "names": None},
+    "frame_index": {"dtype": "int64", "shape": [1], "names": None},
+    "episode_index": {"dtype": "int64", "shape": [1], "names": None},
+    "index": {"dtype": "int64", "shape": [1], "names": None},
+    "task_index": {"dtype": "int64", "shape": [1], "names": None},
+}
+SOURCES = ("umi", "robot", "dagger")
+POSE_NAMES = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+
+
+@dataclass
+class FeatureSet:
+    """Per-frame data features (name → dtype/shape/names) and the camera keys stored as video."""
+
+    data: dict[str, dict]
+    cameras: list[str]  # full keys, e.g. observation.images.left_wrist
+    robot_type: str
+    fps: int = 30
+    extra_info: dict = field(default_factory=dict)
+
+    def video_key(self, camera: str) -> str:
+        return f"observation.images.{camera}"
+
+
+def _common(emb: Embodiment) -> dict[str, dict]:
+    return {
+        "action": {"dtype": "float32", "shape": [emb.action.dim], "names": list(emb.action.names)},
+        "observation.state": {"dtype": "float32", "shape": [emb.state.dim], "names": list(emb.state.names)},
+        "action_mask": {"dtype": "bool", "shape": [emb.action.dim], "names": list(emb.action.names)},
+        "observation.state_mask": {"dtype": "bool", "shape": [emb.state.dim], "names": list(emb.state.names)},
+        "annotation.step": {"dtype": "string", "shape": [1], "names": None},
+        "source": {"dtype": "string", "shape": [1], "names": None},
+    }
+
+
+def umi_features(emb: Embodiment) -> FeatureSet:
+    data = _common(emb)
+    for side in ("left", "right"):
+        data[f"umi.{side}.tcp_pose"] = {"dtype": "float32", "shape": [7], "names": POSE_NAMES}
+        data[f"umi.{side}.aperture"] = {"dtype": "float32", "shape": [1], "names": None}
+        data[f"umi.{side}.aperture_confidence"] = {"dtype": "float32", "shape": [1], "names": None}
+        data[f"umi.{side}.interpolated"] = {"dtype": "bool", "shape": [1], "names": None}
+    return FeatureSet(data, [f"observation.images.{c}" for c in ("left_wrist", "right_wrist")], emb.name)
+
+
+def robot_features(emb: Embodiment) -> FeatureSet:
+    data = _common(emb)
+    data["is_intervention"] = {"dtype": "bool", "shape": [1], "names": None}
+    cameras = [f"observation.images.{c}" for c in ("head", "left_wrist", "right_wrist")]
+    return FeatureSet(data, cameras, emb.name)
