@@ -161,6 +161,37 @@ def _retarget(traj_dir: Path, robot: str, out: Path, self_collisions: bool = Tru
     typer.echo(f"wrote {out}/episode.parquet, report.json, summary.txt")
 
 
+@app.command()
+def convert(
+    sessions: list[Path] = typer.Argument(..., help="Session folders (see docs/session_format.md)."),
+    out: Path = typer.Option(..., "--out", help="Dataset folder (LeRobot); its work folder is OUT.work."),
+    robot: str = typer.Option("x2w", "--robot", help="Shipped robot (x2w, dualarm) or an embodiment YAML."),
+    workers: int = typer.Option(2, help="Sessions converted at the same time."),
+    executor: str = typer.Option("local", help="local (a process pool) or ray."),
+    address: Optional[str] = typer.Option(None, help="Ray cluster address (default: start a local Ray instance)."),
+    dataset_format: str = typer.Option("v3", "--format", help="v3 (LeRobot v3.0) or v2.1 (what openpi reads)."),
+    resolution: int = typer.Option(0, help="Square image size of the stored videos; 0 keeps the sessions' (e.g. 960)."),
+    codec: str = typer.Option("av1", help="Video codec: av1 (what LeRobot writes) or h264."),
+    from_ground_truth: bool = typer.Option(False, "--from-ground-truth",
+                                           help="Synthetic sessions: use ground_truth/ instead of running slam."),
+    min_frames: int = typer.Option(24, help="Episode pieces shorter than this are dropped."),
+    task: str = typer.Option("bimanual manipulation", help="Task text for sessions without annotated items."),
+) -> None:
+    """Convert many UMI sessions into one LeRobot dataset (validate → slam → retarget → episodes); re-run to resume."""
+    from umi2robot.convert.cli_view import run_convert
+
+    if executor not in ("local", "ray"):
+        _fail(f"--executor {executor!r}: use local or ray")
+    if dataset_format not in ("v3", "v2.1"):
+        _fail(f"--format {dataset_format!r}: use v3 or v2.1")
+    if codec not in ("av1", "h264"):
+        _fail(f"--codec {codec!r}: use av1 or h264")
+    code = run_convert(sessions, out, robot=robot, workers=workers, executor=executor, address=address,
+                       dataset_format=dataset_format, resolution=resolution, codec=codec,
+                       from_ground_truth=from_ground_truth, min_frames=min_frames, task=task)
+    raise typer.Exit(code=code)
+
+
 @app.command("model-info")
 def model_info(
     preset: str = typer.Option("paper", help="Model preset: paper (Qwen3-VL-4B + 18 x 1024 expert), small, tiny."),

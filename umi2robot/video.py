@@ -59,7 +59,7 @@ class VideoWriter:
     """`with VideoWriter(path, fps, codec="h264") as w: w.write(rgb)`; codec h264 (libx264) or av1 (SVT-AV1)."""
 
     def __init__(self, path: str | Path, fps: int, codec: str = "h264", crf: int = 18, gop: int | None = None,
-                 preset: str | None = None):
+                 preset: str | None = None, b_frames: bool = True):
         import os
 
         import av
@@ -79,6 +79,8 @@ class VideoWriter:
             options["preset"] = preset or "12"
         if gop:
             options["g"] = str(gop)
+        if not b_frames and codec == "h264":
+            options["bf"] = "0"
         self._stream.options = options
         self._opened = False
 

@@ -81,8 +81,16 @@ def assemble(shards: list[str | Path], out: str | Path, features: FeatureSet, ex
     video_shape = {}
     episode_rows, episode_stats, tables = [], [], []
     next_episode, next_index = 0, 0
-    for file_number, (shard, meta) in enumerate(zip(shards, metas)):
+    file_number = 0
+    for shard, meta in zip(shards, metas):
+        reports = Path(shard) / "reports"
+        if reports.is_dir():
+            for f in sorted(reports.iterdir()):
+                _link_or_copy(f, staging / "meta" / "reports" / f.name)
+        if not meta["episodes"]:
+            continue
         chunk, file_index = divmod(file_number, CHUNKS_SIZE)
+        file_number += 1
         table = pq.read_table(Path(shard) / "data.parquet")
         n = table.num_rows
         task_ids = pa.array([task_index[t] for t in table.column("task").to_pylist()], pa.int64())
@@ -124,10 +132,9 @@ def assemble(shards: list[str | Path], out: str | Path, features: FeatureSet, ex
             offset += ep["length"]
             next_episode += 1
         next_index += n
-        reports = Path(shard) / "reports"
-        if reports.is_dir():
-            for f in sorted(reports.iterdir()):
-                _link_or_copy(f, staging / "meta" / "reports" / f.name)
+    if not episode_rows:
+        shutil.rmtree(staging)
+        raise ValueError("the shards hold no episodes")
     episodes_path = staging / EPISODES_PATH
     episodes_path.parent.mkdir(parents=True)
     pq.write_table(pa.Table.from_pylist(episode_rows), episodes_path)

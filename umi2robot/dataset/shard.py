@@ -68,7 +68,8 @@ class ShardWriter:
         if key not in self._writers:
             extension = "mp4"
             self._writers[key] = VideoWriter(self.tmp / f"{key}.{extension}", self.features.fps, codec=self.codec,
-                                             crf=self.crf, gop=2)
+                                             crf=self.crf, gop=2,
+                                             b_frames=False)  # dataset readers seek per episode
         return self._writers[key]
 
     def add_episode(self, task: str, columns: dict[str, np.ndarray], videos: dict[str, Iterable[np.ndarray]],
@@ -125,15 +126,21 @@ class ShardWriter:
         self._episodes.append({"episode": episode, "task": task, "length": n, "videos": videos_meta, "stats": stats,
                                "extra": extra or {}})
 
+    def add_file(self, relative: str, text: str) -> None:
+        """A side file (e.g. reports/<session>.json) that travels with the shard into the dataset's meta/."""
+        path = self.tmp / relative
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+
     def close(self) -> Path:
+        """Commit the shard (a shard may hold no episodes: the session was converted, nothing was usable)."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        if not self._episodes:
-            raise ShardError(f"{self.folder}: no episodes to write")
         for w in self._writers.values():
             w.close()
-        pq.write_table(pa.concat_tables(self._tables), self.tmp / "data.parquet")
+        if self._tables:
+            pq.write_table(pa.concat_tables(self._tables), self.tmp / "data.parquet")
         meta = {"fps": self.features.fps, "robot_type": self.features.robot_type, "codec": self.codec,
                 "video_shape": {k: list(v) for k, v in self._video_shape.items()}, "episodes": self._episodes}
         (self.tmp / SHARD_FILE).write_text(json.dumps(meta))

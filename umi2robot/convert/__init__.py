@@ -1,0 +1,1 @@
+"""`umi2robot convert`: UMI sessions → one LeRobot dataset (validate → slam → retarget → episodes → shard)."""

@@ -1,0 +1,108 @@
+"""Where session jobs run: a local process pool (default) or a Ray cluster, same results either way.
+
+Both yield (key, session, shard, outcome) as jobs finish; outcome is the job's summary dict or the
+failure reason. A job's shard is committed by the job itself (atomic rename), so a run killed
+at any point keeps every session that had finished.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import traceback
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+from queue import Empty
+
+from umi2robot.convert.job import ConvertOptions, SessionFailed, convert_session
+
+
+def run_one(key: str, session: str, shard: str, options: ConvertOptions, events=None) -> dict | str:
+    """The job as every executor runs it: a summary on success, one sentence on failure."""
+    def on_stage(stage: str) -> None:
+        if events is not None:
+            events.put((key, "stage", stage))
+
+    try:
+        return convert_session(session, shard, options, on_stage)
+    except SessionFailed as e:
+        return str(e)
+    except Exception as e:  # a bug or a broken file: the batch goes on, the reason is kept
+        last = traceback.extract_tb(e.__traceback__)[-1]
+        return f"{type(e).__name__}: {e} (at {Path(last.filename).name}:{last.lineno})"
+
+
+def run_jobs(todo, options: ConvertOptions, executor: str, workers: int, address: str | None, on_event):
+    if not todo:
+        return
+    if executor == "local":
+        yield from _local(todo, options, workers, on_event)
+    elif executor == "ray":
+        yield from _ray(todo, options, workers, address, on_event)
+    else:
+        raise ValueError(f"unknown executor {executor!r}; use local or ray")
+
+
+def _drain(events, on_event) -> None:
+    while True:
+        try:
+            on_event(*events.get_nowait())
+        except Empty:
+            return
+
+
+def _local(todo, options, workers, on_event):
+    context = mp.get_context("spawn")  # fork hangs OpenCV's thread pool
+    with context.Manager() as manager, ProcessPoolExecutor(max(1, workers), mp_context=context) as pool:
+        events = manager.Queue()
+        futures = {pool.submit(run_one, key, str(s), str(shard), options, events): (key, s, shard) for key, s, shard in todo}
+        pending = set(futures)
+        while pending:
+            finished = {f for f in pending if f.done()}
+            _drain(events, on_event)
+            for f in finished:
+                key, session, shard = futures[f]
+                try:
+                    outcome = f.result()
+                except Exception as e:  # the worker process itself died
+                    outcome = f"the worker process died ({type(e).__name__}: {e})"
+                on_event(key, "done" if isinstance(outcome, dict) else "failed",
+                         "" if isinstance(outcome, dict) else outcome)
+                yield key, session, shard, outcome
+            pending -= finished
+            if pending:
+                _wait(pending)
+
+
+def _wait(pending, seconds: float = 0.2) -> None:
+    wait(pending, timeout=seconds, return_when=FIRST_COMPLETED)
+
+
+def _ray(todo, options, workers, address, on_event):
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("the ray executor needs Ray: pip install 'umi2robot[ray]'") from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_one)
+        refs = {remote.remote(key, str(s), str(shard), options): (key, s, shard) for key, s, shard in todo}
+        for key, _, _ in todo:
+            on_event(key, "stage", "queued on ray")
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            key, session, shard = refs[ready[0]]
+            try:
+                outcome = ray.get(ready[0])
+            except Exception as e:  # the task's worker died
+                outcome = f"the ray task failed ({type(e).__name__}: {e})"
+            on_event(key, "done" if isinstance(outcome, dict) else "failed", "" if isinstance(outcome, dict) else outcome)
+            yield key, session, shard, outcome
+    finally:
+        if started_here:
+            ray.shutdown()

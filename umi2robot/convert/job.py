@@ -1,0 +1,170 @@
+"""One session → one dataset shard: validate, slam (or ground truth), retarget, cut, write.
+
+Runs in a worker process (local pool or a Ray task); reports its stage through `on_stage` and
+returns a small summary. Any failure raises `SessionFailed` with one sentence.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+from umi2robot.trajectory import INTERPOLATED, SIDES
+
+STAGES = ("validate", "slam", "retarget", "write")
+
+
+class SessionFailed(RuntimeError):
+    pass
+
+
+@dataclass(frozen=True)
+class ConvertOptions:
+    robot: str = "x2w"
+    from_ground_truth: bool = False
+    codec: str = "av1"
+    resolution: int = 0  # 0: keep the session's resolution
+    min_frames: int = 24
+    default_task: str = "bimanual manipulation"
+    table_height: float = 0.75
+    self_collisions: bool = True
+
+    def fingerprint(self) -> dict:
+        return asdict(self)
+
+
+class FramePicker:
+    """One sequential decode of a camera's video: the frame nearest each requested session time."""
+
+    def __init__(self, video: Path, session_times: np.ndarray):
+        from umi2robot.video import read_frames
+
+        self._frames = read_frames(video)
+        self._times = session_times
+        self._index, self._frame = -1, None
+
+    def frames(self, times: np.ndarray) -> Iterator[np.ndarray]:
+        for t in times:
+            k = int(np.clip(np.searchsorted(self._times, t), 1, len(self._times) - 1))
+            k -= int(t - self._times[k - 1] < self._times[k] - t)
+            if k < self._index:
+                raise SessionFailed("episode frames were requested out of time order")
+            while self._index < k:
+                self._frame = next(self._frames)
+                self._index += 1
+            yield self._frame
+
+
+def _trajectory(session, session_dir: Path, work: Path, options: ConvertOptions):
+    """(trajectory, per-camera offset to the session clock, slam report or None)."""
+    import yaml
+
+    from umi2robot.trajectory import from_ground_truth, load_trajectory
+
+    if options.from_ground_truth:
+        truth_dir = session_dir / "ground_truth"
+        if not (truth_dir / "truth.yaml").exists():
+            raise SessionFailed(f"{session_dir}: --from-ground-truth needs a synthetic session's ground_truth/ folder")
+        truth = yaml.safe_load((truth_dir / "truth.yaml").read_text())
+        offsets = {s: -float(truth["clock_offsets"][s]["camera_minus_session"]) for s in SIDES}
+        return from_ground_truth(truth_dir), offsets, None
+    from slam.pipeline import run_slam
+
+    report = run_slam(session_dir, work / "slam", workers=1)
+    failed = {s: g["failure"] for s, g in report["grippers"].items() if g["failure"]}
+    if failed:
+        raise SessionFailed("slam failed: " + "; ".join(f"{s}: {why}" for s, why in failed.items()))
+    return load_trajectory(work / "slam"), {s: float(v) for s, v in report["time_offset_s"].items()}, report
+
+
+def convert_session(session_dir: str | Path, shard_dir: str | Path, options: ConvertOptions,
+                    on_stage: Callable[[str], None] = lambda stage: None) -> dict:
+    from retarget.pipeline import RetargetConfig, Retargeter
+    from retarget.placement import PlacementConfig
+    from retarget.solver import SolverConfig
+    from umi2robot.dataset import ShardWriter, umi_features
+    from umi2robot.embodiment import load_embodiment
+    from umi2robot.episodes import cut_episodes, step_labels
+    from umi2robot.geometry import matrix_to_pose7
+    from umi2robot.session import SessionError, load_session
+
+    session_dir, shard_dir = Path(session_dir), Path(shard_dir)
+    timing = {}
+    start = time.perf_counter()
+    on_stage("validate")
+    try:
+        session = load_session(session_dir)
+    except SessionError as e:
+        raise SessionFailed(str(e)) from None
+    timing["validate"] = time.perf_counter() - start
+    work = shard_dir.with_name(shard_dir.name + ".work")
+    on_stage("slam")
+    t0 = time.perf_counter()
+    trajectory, offsets, slam_report = _trajectory(session, session_dir, work, options)
+    timing["ground_truth" if options.from_ground_truth else "slam"] = time.perf_counter() - t0
+    if len(trajectory) < 2:
+        raise SessionFailed(f"{session_dir}: the trajectory has {len(trajectory)} frame(s)")
+    on_stage("retarget")
+    t0 = time.perf_counter()
+    embodiment = load_embodiment(options.robot)
+    config = RetargetConfig(solver=SolverConfig(self_collisions=options.self_collisions),
+                            placement=PlacementConfig(table_height=options.table_height))
+    result = Retargeter(embodiment, config).run(trajectory)
+    timing["retarget"] = time.perf_counter() - t0
+    on_stage("write")
+    t0 = time.perf_counter()
+    feasible = np.ones(len(result.t), bool)
+    for s in result.report["infeasible_stretches"]:
+        feasible[s["start_frame"]:s["end_frame"]] = False
+    usable = result.valid & feasible
+    cuts, dropped = cut_episodes(trajectory.t, usable, session.annotations.items, options.default_task, options.min_frames)
+    steps = np.array(step_labels(trajectory.t, session.annotations.steps), dtype=object)
+    features = umi_features(embodiment)
+    writer = ShardWriter(shard_dir, features, codec=options.codec, resolution=options.resolution or None)
+    pickers = {s: FramePicker(session.cameras[s].video, session.cameras[s].timestamps + offsets[s]) for s in SIDES}
+    ep = result.episode
+    try:
+        for cut in cuts:
+            k = slice(cut.start, cut.end)
+            n = len(cut)
+            columns = {"action": ep.action[k], "observation.state": ep.state[k],
+                       "action_mask": np.tile(ep.action_mask, (n, 1)), "observation.state_mask": np.tile(ep.state_mask, (n, 1)),
+                       "annotation.step": steps[k], "source": ["umi"] * n}
+            for s in SIDES:
+                hand = trajectory.hands[s]
+                aperture = np.interp(np.arange(len(hand.aperture)), np.flatnonzero(np.isfinite(hand.aperture)),
+                                     hand.aperture[np.isfinite(hand.aperture)]) if np.isfinite(hand.aperture).any() \
+                    else np.zeros(len(hand.aperture))
+                columns[f"umi.{s}.tcp_pose"] = matrix_to_pose7(hand.T_world_tcp[k])
+                columns[f"umi.{s}.aperture"] = aperture[k]
+                columns[f"umi.{s}.aperture_confidence"] = hand.aperture_confidence[k]
+                columns[f"umi.{s}.interpolated"] = hand.state[k] == INTERPOLATED
+            videos = {f"observation.images.{s}_wrist": pickers[s].frames(trajectory.t[k]) for s in SIDES}
+            writer.add_episode(cut.task, columns, videos,
+                               extra={"session": session.id, "source": "umi", "session_start_s": float(trajectory.t[cut.start]),
+                                      "session_end_s": float(trajectory.t[cut.end - 1])})
+        timing["write"] = time.perf_counter() - t0
+        timing["total"] = time.perf_counter() - start
+        summary = {"session": session.id, "path": str(session_dir), "frames": int(len(trajectory)),
+                   "seconds": float(trajectory.t[-1] - trajectory.t[0]), "episodes": len(cuts),
+                   "episode_frames": int(sum(len(c) for c in cuts)), "dropped": [asdict(d) for d in dropped],
+                   "feasible_fraction": result.report["feasible_fraction"], "valid_fraction": float(result.valid.mean()),
+                   "reach_rate_both": result.report["reach_rate_both"], "timing_s": timing}
+        report = {**summary, "episodes": [asdict(c) for c in cuts], "retarget": result.report, "slam": slam_report,
+                  "trajectory_source": "ground truth" if options.from_ground_truth else "slam"}
+        writer.add_file(f"reports/{_safe(session.id)}.json", json.dumps(report, indent=1, default=float))
+        writer.add_file("summary.json", json.dumps(summary, default=float))
+        writer.close()
+    except BaseException:
+        writer.abort()
+        raise
+    return summary
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
