@@ -9,7 +9,7 @@ DEMO_OUT ?= demo_out
 $(BIN)/umi2robot: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -c constraints.txt -e '.[dev]'
+	$(BIN)/pip install -q -c constraints.txt -e '.[dev,ray]'
 	touch $@
 
 demo: $(BIN)/umi2robot

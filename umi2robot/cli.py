@@ -192,6 +192,35 @@ def convert(
     raise typer.Exit(code=code)
 
 
+@app.command("synth-robot")
+def synth_robot(
+    out: Path = typer.Argument(..., help="Dataset folder to write (LeRobot v3.0; replaced if it exists)."),
+    episodes: int = typer.Option(4, help="Teleoperation-like rollouts (each gives one episode per folded item)."),
+    dagger: int = typer.Option(0, "--dagger", help="DAgger rollouts with alternating policy and human segments."),
+    seconds: float = typer.Option(12.0, help="Length of each rollout."),
+    resolution: int = typer.Option(224, help="Square size of the head and wrist images."),
+    seed: int = typer.Option(0, help="Random seed: same seed, same dataset."),
+    codec: str = typer.Option("av1", help="Video codec: av1 or h264."),
+    robot: str = typer.Option("x2w", "--robot", help="Shipped robot or an embodiment YAML."),
+) -> None:
+    """Write synthetic X2W robot demos (and DAgger rollouts) of the synthetic task family as a LeRobot dataset."""
+    from rich.progress import Progress
+
+    from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
+
+    if episodes < 0 or dagger < 0 or episodes + dagger == 0:
+        _fail("ask for at least one rollout (--episodes N and/or --dagger N)")
+    if codec not in ("av1", "h264"):
+        _fail(f"--codec {codec!r}: use av1 or h264")
+    config = RobotDemoConfig(episodes=episodes, dagger_rollouts=dagger, seconds=seconds, resolution=resolution,
+                             seed=seed, codec=codec)
+    with Progress() as bar:
+        task = bar.add_task(f"rendering {episodes + dagger} rollouts", total=episodes + dagger)
+        info = write_robot_demos(out, config, robot, progress=lambda: bar.advance(task))
+    typer.echo(f"wrote {out}: {info['total_episodes']} episodes, {info['total_frames']} frames "
+               f"({info['total_frames'] / info['fps'] / 60:.1f} min) of {info['robot_type']} data")
+
+
 @app.command("model-info")
 def model_info(
     preset: str = typer.Option("paper", help="Model preset: paper (Qwen3-VL-4B + 18 x 1024 expert), small, tiny."),

@@ -202,6 +202,12 @@ class Embodiment:
         frac = (np.asarray(aperture, dtype=float) - lo_ap) / (hi_ap - lo_ap)
         return limits[0] + np.clip(frac, 0.0, 1.0) * (limits[1] - limits[0])
 
+    def aperture_for_joint(self, side: str, q: np.ndarray, limits: tuple[float, float]) -> np.ndarray:
+        """The inverse of `joint_for_aperture`: the aperture (m) a gripper joint position gives."""
+        lo_ap, hi_ap = self.spec.grippers[side].aperture_range
+        frac = (np.asarray(q, dtype=float) - limits[0]) / (limits[1] - limits[0])
+        return lo_ap + np.clip(frac, 0.0, 1.0) * (hi_ap - lo_ap)
+
     def wheel_velocities(self, v_base: np.ndarray) -> np.ndarray:
         """Omnidirectional base twist (vx, vy, wz) in the base frame → wheel angular velocities (rad/s)."""
         base = self.spec.base

@@ -13,8 +13,9 @@ and an uninterrupted one write the same dataset.
 from __future__ import annotations
 
 import json
+import os
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -79,6 +80,9 @@ def convert_batch(sessions: list[Path], out: Path, options: ConvertOptions, exec
             on_event(key, "skipped", "converted in an earlier run")
         else:
             todo.append((key, Path(session), shard))
+    if executor == "local":  # share this machine's cores: a lone session's slam takes both cameras at once
+        cores = os.cpu_count() or 1
+        options = replace(options, slam_workers=max(1, min(2, cores // max(1, min(workers, len(todo) or 1)))))
     for key, session, shard, outcome in run_jobs(todo, options, executor, workers, address, on_event):
         failure = work / "failed" / f"{key}.json"
         if isinstance(outcome, dict):

@@ -8,6 +8,7 @@ at any point keeps every session that had finished.
 from __future__ import annotations
 
 import multiprocessing as mp
+import sys
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -52,7 +53,10 @@ def _drain(events, on_event) -> None:
 
 def _local(todo, options, workers, on_event):
     context = mp.get_context("spawn")  # fork hangs OpenCV's thread pool
-    with context.Manager() as manager, ProcessPoolExecutor(max(1, workers), mp_context=context) as pool:
+    # A fresh process per session: results then do not depend on what ran before in the same
+    # worker (cached reach maps, allocator state changed the last bits), so resumed = uninterrupted.
+    fresh = {"max_tasks_per_child": 1} if sys.version_info >= (3, 11) else {}
+    with context.Manager() as manager, ProcessPoolExecutor(max(1, workers), mp_context=context, **fresh) as pool:
         events = manager.Queue()
         futures = {pool.submit(run_one, key, str(s), str(shard), options, events): (key, s, shard) for key, s, shard in todo}
         pending = set(futures)
@@ -89,7 +93,7 @@ def _ray(todo, options, workers, address, on_event):
         else:
             ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
     try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(run_one)
+        remote = ray.remote(num_cpus=1, max_retries=0, max_calls=1)(run_one)  # fresh worker, as locally
         refs = {remote.remote(key, str(s), str(shard), options): (key, s, shard) for key, s, shard in todo}
         for key, _, _ in todo:
             on_event(key, "stage", "queued on ray")

@@ -33,9 +33,11 @@ class ConvertOptions:
     default_task: str = "bimanual manipulation"
     table_height: float = 0.75
     self_collisions: bool = True
+    slam_workers: int = 2  # processes for one session's slam (its two cameras); not part of the result
 
     def fingerprint(self) -> dict:
-        return asdict(self)
+        """What decides the dataset's contents (how many processes ran it does not)."""
+        return {k: v for k, v in asdict(self).items() if k != "slam_workers"}
 
 
 class FramePicker:
@@ -75,7 +77,7 @@ def _trajectory(session, session_dir: Path, work: Path, options: ConvertOptions)
         return from_ground_truth(truth_dir), offsets, None
     from slam.pipeline import run_slam
 
-    report = run_slam(session_dir, work / "slam", workers=1)
+    report = run_slam(session_dir, work / "slam", workers=options.slam_workers)
     failed = {s: g["failure"] for s, g in report["grippers"].items() if g["failure"]}
     if failed:
         raise SessionFailed("slam failed: " + "; ".join(f"{s}: {why}" for s, why in failed.items()))

@@ -1,0 +1,183 @@
+"""Synthetic X2W robot data for co-training: teleoperation-like demos and DAgger rollouts.
+
+The same task family as the synthetic UMI sessions (the folding motion), executed by the robot:
+the hands' motion is retargeted onto X2W, the robot's own head and wrist cameras are rendered in
+the same household scene from its forward kinematics, and actions/states come from the solved
+joints. The robot's fingers carry no tags and its gripper body looks different from the UMI
+gripper's: the appearance gap co-training has to bridge.
+
+DAgger rollouts alternate policy and human segments: during a policy segment the arms drift away
+from the demonstration (an imperfect policy), during the human segment that follows the operator
+brings them back; `is_intervention` marks the human frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from umi2robot.fisheye import Fisheye
+from umi2robot.geometry import invert
+from umi2robot.session import Segment
+from umi2robot.synth import textures
+from umi2robot.synth.generate import THETA_MAX, fisheye_for
+from umi2robot.synth.motion import fold_motion
+from umi2robot.synth.render import FisheyeRenderer
+from umi2robot.synth.scene import GripperGeometry, build_scene, finger_quads, gripper_body
+from umi2robot.trajectory import SIDES, TRACKED, BimanualTrajectory, HandTrack
+
+FPS = 30
+HEAD_THETA_MAX = np.deg2rad(50.0)  # the head camera's half field of view
+
+
+@dataclass(frozen=True)
+class RobotDemoConfig:
+    episodes: int = 4  # teleoperation rollouts (each gives one episode per folded item)
+    dagger_rollouts: int = 0
+    seconds: float = 12.0
+    resolution: int = 224
+    seed: int = 0
+    codec: str = "av1"
+    policy_segment_s: tuple[float, float] = (1.0, 2.0)  # DAgger: policy segment length range
+    human_segment_s: tuple[float, float] = (0.8, 1.5)
+    drift_rad: float = 0.12  # DAgger: how far the arms drift during a policy segment
+
+
+def hand_trajectory(seed: int, seconds: float) -> tuple[BimanualTrajectory, list[Segment], list[Segment]]:
+    """The folding motion on the 30 Hz grid, as a perfectly tracked trajectory, with its annotations."""
+    motion = fold_motion(np.random.default_rng([seed, 3]), seconds)
+    t = np.arange(int(seconds * FPS)) / FPS
+    hands = {}
+    for side in SIDES:
+        pos, rot, aperture = motion.hands[side].evaluate(t)
+        T = np.tile(np.eye(4), (len(t), 1, 1))
+        T[:, :3, :3], T[:, :3, 3] = rot.as_matrix(), pos
+        hands[side] = HandTrack(T, aperture, np.full(len(t), TRACKED, dtype=object), np.ones(len(t)))
+    items = [Segment(start=s, end=min(e, seconds), text=x) for s, e, x in motion.items if s < seconds - 0.5]
+    steps = [Segment(start=s, end=min(e, seconds), text=x) for s, e, x in motion.steps if s < seconds - 0.1]
+    return BimanualTrajectory(t, hands), items, steps
+
+
+class RobotCameras:
+    """Renders X2W's head and wrist cameras in the synthetic scene."""
+
+    def __init__(self, seed: int, seconds: float, resolution: int):
+        cv2.setNumThreads(1)
+        self.quads = build_scene(np.random.default_rng([seed, 1]), {"dictionary": "DICT_4X4_50", "id": 0, "size": 0.16},
+                                 "default", seconds)
+        self.wrist = FisheyeRenderer(fisheye_for(resolution), THETA_MAX)
+        f = (resolution / 2 - 2) / HEAD_THETA_MAX
+        c = (resolution - 1) / 2
+        self.head = FisheyeRenderer(Fisheye(resolution, resolution, (f, f, c, c, 0.0, 0.0, 0.0, 0.0)), HEAD_THETA_MAX)
+        self.geometry = GripperGeometry(body_sin_elevation=0.55)
+        self.body = gripper_body(self.wrist.camera, self.geometry).astype(np.uint8)
+        self.body_rgb = np.full((resolution, resolution, 3), (70, 72, 78), np.uint8)  # the robot's grey wrist
+        plain = np.full((80, 80, 3), 40, np.uint8)  # robot fingers: no tags
+        self.finger_textures = (plain, plain)
+        self.padding = textures.tag_padding_ratio("DICT_4X4_50")
+
+    def head_frame(self, T_world_cam: np.ndarray, t: float) -> np.ndarray:
+        return self.head.render(invert(T_world_cam), self.quads, t)
+
+    def wrist_frame(self, T_world_cam: np.ndarray, aperture: float, t: float) -> np.ndarray:
+        fingers = finger_quads(self.geometry, aperture, self.finger_textures, 0.016, self.padding)
+        img = self.wrist.render(invert(T_world_cam), self.quads + fingers, t)
+        cv2.copyTo(self.body_rgb, self.body, dst=img)
+        return img
+
+
+def dagger_drift(n: int, joints_in_arms: np.ndarray, rng: np.random.Generator, config: RobotDemoConfig):
+    """(N, J) joint offsets and the (N,) is_intervention flags of one rollout."""
+    offset = np.zeros((n, len(joints_in_arms)))
+    human = np.zeros(n, bool)
+    k = 0
+    policy = True
+    while k < n:
+        lo, hi = config.policy_segment_s if policy else config.human_segment_s
+        length = min(n - k, max(2, int(rng.uniform(lo, hi) * FPS)))
+        s = np.linspace(0, 1, length)
+        if policy:  # drift smoothly towards a random offset
+            start = offset[k - 1] if k else np.zeros(len(joints_in_arms))
+            goal = start + rng.normal(0, config.drift_rad, len(joints_in_arms)) * joints_in_arms
+            offset[k:k + length] = start + (goal - start) * (3 * s**2 - 2 * s**3)[:, None]
+        else:  # the operator takes over and brings the arms back onto the demonstration
+            start = offset[k - 1] if k else np.zeros(len(joints_in_arms))
+            offset[k:k + length] = start * (1 - (3 * s**2 - 2 * s**3))[:, None]
+            human[k:k + length] = True
+        k += length
+        policy = not policy
+    return offset, human
+
+
+def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig(), robot: str = "x2w",
+                      progress=None) -> dict:
+    """Write the demos (source 'robot') and DAgger rollouts (source 'dagger') into one LeRobot dataset."""
+    from retarget.pipeline import Retargeter
+    from retarget.states import build_episode
+    from umi2robot.dataset import ShardWriter, assemble, robot_features
+    from umi2robot.embodiment import load_embodiment
+    from umi2robot.episodes import cut_episodes, step_labels
+    from umi2robot.robot_model import frame_poses
+
+    out = Path(out)
+    emb = load_embodiment(robot)
+    features = robot_features(emb)
+    retargeter = Retargeter(emb)
+    cams = emb.spec.cameras
+    shard = out.with_name(out.name + ".work") / "demos"
+    writer = ShardWriter(shard, features, codec=config.codec)
+    arm_joints = np.array([any(j in emb.spec.groups.get(g, []) for g in ("left_arm", "right_arm")) for j in emb.joints], float)
+    gripper_index = {s: emb.joints.index(emb.spec.grippers[s].joint) for s in SIDES}
+    rollouts = [("robot", i) for i in range(config.episodes)] + [("dagger", i) for i in range(config.dagger_rollouts)]
+    try:
+        for source, i in rollouts:
+            seed = config.seed * 1000 + (i if source == "robot" else 500 + i)
+            trajectory, items, steps = hand_trajectory(seed, config.seconds)
+            result = retargeter.run(trajectory)
+            joints, human = result.joints, np.zeros(len(trajectory), bool)
+            lower, upper = retargeter.robot.lower_upper()
+            if source == "dagger":
+                offset, human = dagger_drift(len(joints), arm_joints, np.random.default_rng([seed, 17]), config)
+                joints = np.clip(joints + offset, lower, upper)
+            episode = build_episode(retargeter.robot, joints, result.T_world_base, 1 / FPS)
+            renderer = RobotCameras(seed, config.seconds, config.resolution)
+            qs = retargeter.robot.q_from_joints(joints)
+            labels = np.array(step_labels(trajectory.t, steps), dtype=object)
+            cuts, _ = cut_episodes(trajectory.t, np.ones(len(trajectory), bool), items, "fold the garment")
+            if source == "dagger":  # a rollout is one episode: its segments only make sense together
+                cuts = [type(cuts[0])(cuts[0].start, cuts[-1].end, cuts[0].task)] if cuts else []
+            for cut in cuts:
+                k = np.arange(cut.start, cut.end)
+                n = len(k)
+                poses = [frame_poses(retargeter.robot, qs[j], list(cams.values())) for j in k]
+                world = [result.T_world_base[j] for j in k]
+
+                def frames(camera: str):
+                    for m, j in enumerate(k):
+                        T = world[m] @ poses[m][cams[camera]]
+                        if camera == "head":
+                            yield renderer.head_frame(T, float(trajectory.t[j]))
+                        else:
+                            side = camera.split("_")[0]
+                            g = gripper_index[side]
+                            aperture = float(emb.aperture_for_joint(side, joints[j, g], (lower[g], upper[g])))
+                            yield renderer.wrist_frame(T, aperture, float(trajectory.t[j]))
+
+                columns = {"action": episode.action[k], "observation.state": episode.state[k],
+                           "action_mask": np.ones((n, emb.action.dim), bool),
+                           "observation.state_mask": np.ones((n, emb.state.dim), bool),
+                           "annotation.step": labels[k], "source": [source] * n, "is_intervention": human[k]}
+                videos = {f"observation.images.{c}": frames(c) for c in ("head", "left_wrist", "right_wrist")}
+                writer.add_episode(cut.task, columns, videos, extra={"source": source, "rollout": i, "seed": seed,
+                                                                       "rollout_start_frame": int(cut.start)})
+            if progress:
+                progress()
+        writer.close()
+    except BaseException:
+        writer.abort()
+        raise
+    return assemble([shard], out, features, extra_meta={"written_by": "umi2robot synth-robot",
+                                                        "config": {k: v for k, v in config.__dict__.items()}})
