@@ -82,3 +82,18 @@ PRESETS = {
     "tiny": ModelConfig(BackboneConfig(kind="small", width=64, layers=2, heads=4, exposed_layers=2, image_size=32),
                         ExpertConfig(blocks=2, width=64, heads=4, kv_heads=2, chunk=8, max_delay=3)),
 }
+
+
+def model_config_from(preset: str, overrides: dict | None = None) -> ModelConfig:
+    """A preset with backbone/expert/flow keys overridden; unknown sections or keys raise TypeError."""
+    from dataclasses import replace
+
+    if preset not in PRESETS:
+        raise TypeError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    config = PRESETS[preset]
+    overrides = {k: v for k, v in (overrides or {}).items() if v}
+    parts = ("backbone", "expert", "flow")
+    unknown = set(overrides) - set(parts)
+    if unknown:
+        raise TypeError(f"unknown sections {sorted(unknown)}; use backbone, expert, flow")
+    return replace(config, **{k: replace(getattr(config, k), **v) for k, v in overrides.items()})

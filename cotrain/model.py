@@ -73,6 +73,10 @@ class XR2(nn.Module):
         error = (flow - (actions - noise)) ** 2
         return (error * weight).sum() / weight.sum().clamp(min=1)
 
+    def forward(self, *args, **kwargs) -> torch.Tensor:
+        """The training loss (so that DistributedDataParallel, which wraps forward, syncs its gradients)."""
+        return self.loss(*args, **kwargs)
+
     # ---- inference ----
     @torch.no_grad()
     def sample(self, obs: Observation, action_mask: torch.Tensor, prefix: torch.Tensor | None = None,

@@ -160,7 +160,7 @@ def _rate_limited(x: np.ndarray, max_step: float) -> np.ndarray:
     return out
 
 
-def write_result(result: RetargetResult, out: str | Path) -> Path:
+def write_result(result: RetargetResult, out: str | Path, trajectory_dir: str | Path | None = None) -> Path:
     """episode.parquet (timestamp, action, observation.state, flags), base.tum, meta.json, report.json, summary.txt."""
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -185,6 +185,7 @@ def write_result(result: RetargetResult, out: str | Path) -> Path:
         write_tum(out / f"{s}_target.tum", result.t, result.targets[s])
         write_tum(out / f"{s}_reached.tum", result.t, result.reached[s])
     meta = {"robot": emb.name, "embodiment": str(emb.path), "session_clock_start": float(result.t[0]),
+            "trajectory_dir": str(Path(trajectory_dir).resolve()) if trajectory_dir else None,
             "action_names": list(emb.action.names), "state_names": list(emb.state.names),
             "action_mask": ep.action_mask.tolist(), "state_mask": ep.state_mask.tolist(),
             "estimated": {"joint_position": "whole-body IK", "joint_velocity": "finite differences",

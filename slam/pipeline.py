@@ -48,6 +48,7 @@ class CameraResult:
     aperture: ApertureTrack
     failure: str | None = None
     stats: dict = field(default_factory=dict)
+    map_points: np.ndarray | None = None  # (M, 3) sparse map points in the world frame, for viewing
 
 
 def _camera(stream) -> Fisheye:
@@ -147,7 +148,8 @@ def process_camera(session: Session, side: str, config: SlamConfig = SlamConfig(
                   "scale_source": "world tag" + (" (IMU agreement in scale_agreement_imu_vs_tag)" if inertial else ""),
                   "scale_uncertainty": alignment.scale_uncertainty, "world_tag_views": alignment.views,
                   "world_tag_corner_residual_mm": alignment.corner_residual * 1000})
-    return CameraResult(side, stream.timestamps, T_world_cam, aperture, None, stats)
+    points = alignment.scale * np.asarray(located.points3d, float).reshape(-1, 3) @ alignment.R.T + alignment.t
+    return CameraResult(side, stream.timestamps, T_world_cam, aperture, None, stats, points.astype(np.float32))
 
 
 def _failed(session: Session, side: str, why: str) -> CameraResult:
@@ -249,8 +251,13 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
             f.write(header + "\n")
             for row, state in zip(rows, hands[s].state):
                 f.write(f"{row[0]:.6f},{state}," + ",".join(f"{v:.6f}" for v in row[1:]) + "\n")
+    for s in sides:
+        if results[s].map_points is not None:
+            np.savetxt(out / f"{s}_map_points.csv", results[s].map_points, delimiter=",", header="x,y,z", comments="",
+                       fmt="%.5f")
     report = {
         "session": session.id,
+        "session_dir": str(Path(session_dir).resolve()),
         "grid": {"fps": config.fps, "frames": len(grid), "clock": f"{clock} camera"},
         "time_offset_s": {s: offsets[s] for s in sides},
         "time_sync": {"method": "cross-correlation of the two hands' speed profiles", "peak": sync_peak},

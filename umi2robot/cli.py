@@ -156,7 +156,7 @@ def _retarget(traj_dir: Path, robot: str, out: Path, self_collisions: bool = Tru
                             placement=PlacementConfig(table_height=table_height))
     typer.echo(f"retargeting {len(trajectory)} frames ({trajectory.t[-1] - trajectory.t[0]:.1f} s) onto {embodiment.name}")
     result = Retargeter(embodiment, config).run(trajectory)
-    write_result(result, out)
+    write_result(result, out, traj_dir)
     typer.echo((out / "summary.txt").read_text(), nl=False)
     typer.echo(f"wrote {out}/episode.parquet, report.json, summary.txt")
 
@@ -221,6 +221,121 @@ def synth_robot(
                f"({info['total_frames'] / info['fps'] / 60:.1f} min) of {info['robot_type']} data")
 
 
+@app.command()
+def view(
+    path: Path = typer.Argument(..., help="A retarget output, a slam output, or a LeRobot dataset (with --episode)."),
+    episode: int = typer.Option(0, help="Episode index, for a dataset."),
+    save: Optional[Path] = typer.Option(None, "--save", help="Write the recording to this .rrd file."),
+    spawn: bool = typer.Option(False, "--spawn", help="Open the Rerun viewer on it."),
+) -> None:
+    """See a retargeting in Rerun: the robot animated, TCP targets vs reached, videos, errors, annotations."""
+    import time
+
+    from umi2robot.view.sources import ViewError, load_view
+
+    if save is None and not spawn:
+        _fail("say where the recording goes: --save out.rrd and/or --spawn")
+    try:
+        data = load_view(path, episode)
+    except (ViewError, FileNotFoundError) as e:
+        _fail(str(e))
+    import rerun as rr
+
+    from umi2robot.view.log import log_view
+
+    start = time.perf_counter()
+    rec = rr.RecordingStream("umi2robot", recording_id=f"view-{path.resolve().name}-{episode}")
+    if save is not None:
+        rec.save(save)
+    if spawn:
+        rec.spawn()
+    log_view(data, rec)
+    rec.flush()
+    typer.echo(f"{data.title}: {len(data.t)} frames ({data.t[-1]:.1f} s) logged in {time.perf_counter() - start:.1f} s"
+               + (f"; wrote {save}" if save else ""))
+
+
+@app.command("dagger-alloc")
+def dagger_alloc(
+    success: list[str] = typer.Option([], "--success", help="NAME=RATE per sub-task (rate in [0, 1]); repeatable."),
+    file: Optional[Path] = typer.Option(None, "--file", help="YAML/JSON mapping sub-task → success rate."),
+    budget: int = typer.Option(100, help="DAgger trajectories to collect in this round."),
+    w_min: float = typer.Option(0.05, "--w-min", help="Floor of every sub-task's share."),
+    epsilon: float = typer.Option(0.05, help="Keeps a solved sub-task's share positive."),
+    alpha: float = typer.Option(1.0, help="How sharply the budget concentrates on weak sub-tasks (0: uniform)."),
+    json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
+) -> None:
+    """Split a DAgger budget over sub-tasks by their success rates (XR-2's allocation rule)."""
+    import json
+
+    import yaml
+
+    from cotrain.mixture import allocate_trajectories, dagger_allocation
+
+    rates: dict[str, float] = {}
+    if file is not None:
+        try:
+            loaded = yaml.safe_load(file.read_text())
+        except (OSError, yaml.YAMLError) as e:
+            _fail(f"{file}: {e}")
+        if not isinstance(loaded, dict):
+            _fail(f"{file}: expected a mapping of sub-task names to success rates")
+        rates.update({str(k): v for k, v in loaded.items()})
+    for item in success:
+        name, sep, value = item.rpartition("=")
+        if not sep or not name:
+            _fail(f"--success {item!r}: write NAME=RATE, e.g. --success fold=0.8")
+        rates[name] = value
+    if not rates:
+        _fail("give the sub-tasks' success rates with --success NAME=RATE or --file")
+    try:
+        values = [float(v) for v in rates.values()]
+        fractions = dagger_allocation(values, w_min, epsilon, alpha)
+    except (TypeError, ValueError) as e:
+        _fail(str(e))
+    if budget < 0:
+        _fail("--budget must be ≥ 0")
+    counts = allocate_trajectories(fractions, budget)
+    rows = [{"subtask": k, "success": v, "fraction": float(f), "trajectories": int(c)}
+            for k, v, f, c in zip(rates, values, fractions, counts)]
+    if json_out:
+        typer.echo(json.dumps({"budget": budget, "w_min": w_min, "epsilon": epsilon, "alpha": alpha, "subtasks": rows}))
+        return
+    width = max(len(r["subtask"]) for r in rows)
+    typer.echo(f"{'sub-task':<{width}}  success  fraction  trajectories")
+    for r in rows:
+        typer.echo(f"{r['subtask']:<{width}}  {r['success']:7.2f}  {r['fraction']:8.3f}  {r['trajectories']:12d}")
+    typer.echo(f"{'total':<{width}}  {'':7}  {fractions.sum():8.3f}  {int(counts.sum()):12d}")
+
+
+@app.command()
+def train(
+    config: Path = typer.Option(..., "--config", help="Run configuration YAML (see examples/cotrain.yaml)."),
+    overrides: list[str] = typer.Option([], "--set", help="key.path=value overriding the YAML; repeatable."),
+    resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue from the newest checkpoint in checkpoint_dir."),
+) -> None:
+    """Co-train XR-2 on a mixture of LeRobot datasets (robot, UMI, DAgger). Multi-GPU: torchrun -m umi2robot.cli train."""
+    from cotrain.train_config import ConfigError, load_train_config
+
+    try:
+        run = load_train_config(config, overrides)
+    except ConfigError as e:
+        _fail(str(e))
+    from cotrain.train import train as run_training
+    from umi2robot.dataset.reader import DatasetError
+
+    try:
+        result = run_training(run, resume=resume, progress=True, log=typer.echo)
+    except (DatasetError, ValueError, FileNotFoundError) as e:
+        _fail(str(e))
+    if result.checkpoint is not None:
+        typer.echo(f"checkpoint: {result.checkpoint}; metrics: {run.checkpoint_dir}/metrics.csv, curves.png")
+    if result.evaluation:
+        e = result.evaluation
+        typer.echo(f"held-out action error over the chunk (mean abs): {e['overall_chunk']:.4f}; per group: "
+                   + ", ".join(f"{g} {v:.4f}" for g, v in e["chunk"].items()))
+
+
 @app.command("model-info")
 def model_info(
     preset: str = typer.Option("paper", help="Model preset: paper (Qwen3-VL-4B + 18 x 1024 expert), small, tiny."),
@@ -229,26 +344,17 @@ def model_info(
 ) -> None:
     """Parameter counts of an XR-2 configuration, built on the meta device (no weights, no memory)."""
     import json
-    from dataclasses import replace
 
     import yaml
 
-    from cotrain.config import PRESETS, BackboneConfig, ExpertConfig, FlowConfig
+    from cotrain.config import model_config_from
     from cotrain.model import parameter_counts
 
-    if preset not in PRESETS:
-        _fail(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
-    model_config = PRESETS[preset]
-    if config is not None:
-        try:
-            overrides = yaml.safe_load(config.read_text()) or {}
-            parts = {"backbone": BackboneConfig, "expert": ExpertConfig, "flow": FlowConfig}
-            unknown = set(overrides) - set(parts)
-            if unknown:
-                raise TypeError(f"unknown sections {sorted(unknown)}; use backbone, expert, flow")
-            model_config = replace(model_config, **{k: replace(getattr(model_config, k), **v) for k, v in overrides.items()})
-        except (OSError, yaml.YAMLError, TypeError) as e:
-            _fail(f"{config}: {e}")
+    try:
+        overrides = (yaml.safe_load(config.read_text()) or {}) if config is not None else {}
+        model_config = model_config_from(preset, overrides)
+    except (OSError, yaml.YAMLError, TypeError) as e:
+        _fail(f"{config or 'preset'}: {e}")
     counts = parameter_counts(model_config)
     if json_out:
         typer.echo(json.dumps({**counts, "preset": preset, "config": model_config.to_dict()}))

@@ -136,7 +136,8 @@ def convert_session(session_dir: str | Path, shard_dir: str | Path, options: Con
             n = len(cut)
             columns = {"action": ep.action[k], "observation.state": ep.state[k],
                        "action_mask": np.tile(ep.action_mask, (n, 1)), "observation.state_mask": np.tile(ep.state_mask, (n, 1)),
-                       "annotation.step": steps[k], "source": ["umi"] * n}
+                       "annotation.step": steps[k], "source": ["umi"] * n,
+                       "retarget.base_pose": matrix_to_pose7(result.T_world_base[k])}
             for s in SIDES:
                 hand = trajectory.hands[s]
                 aperture = np.interp(np.arange(len(hand.aperture)), np.flatnonzero(np.isfinite(hand.aperture)),

@@ -56,6 +56,7 @@ def umi_features(emb: Embodiment) -> FeatureSet:
         data[f"umi.{side}.aperture"] = {"dtype": "float32", "shape": [1], "names": None}
         data[f"umi.{side}.aperture_confidence"] = {"dtype": "float32", "shape": [1], "names": None}
         data[f"umi.{side}.interpolated"] = {"dtype": "bool", "shape": [1], "names": None}
+    data["retarget.base_pose"] = {"dtype": "float32", "shape": [7], "names": POSE_NAMES}  # robot base in the UMI world
     return FeatureSet(data, [f"observation.images.{c}" for c in ("left_wrist", "right_wrist")], emb.name)
 
 

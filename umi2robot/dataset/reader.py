@@ -90,6 +90,8 @@ class LeRobotV3:
         frames = []
         with av.open(str(self.video_path(key, index))) as container:
             stream = container.streams.video[0]
+            if t0 > 0:  # jump to the keyframe before the episode instead of decoding the file from its start
+                container.seek(int(max(0.0, t0 - 1.0) / stream.time_base), stream=stream, backward=True)
             for frame in container.decode(stream):
                 t = float(frame.pts * stream.time_base)
                 if t < t0 - 0.5 / self.fps:

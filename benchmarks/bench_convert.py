@@ -1,0 +1,63 @@
+"""End-to-end conversion speed (issue: batch conversion): 60 s bimanual 960x960 sessions → LeRobot.
+
+    python benchmarks/bench_convert.py                    # slam path, 1 session, then 2 with --workers 2
+    python benchmarks/bench_convert.py --seconds 20 --ground-truth-only
+
+Prints the time per stage of one session (target: ≤ 180 s end to end), and the time of two
+sessions with --workers 2 against twice one session measured in the same run (target: clearly < 2x).
+The same is measured with --from-ground-truth (retarget + write only) so that slam's share shows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from common import header
+
+from umi2robot.convert.batch import convert_batch
+from umi2robot.convert.job import ConvertOptions
+from umi2robot.synth.generate import SynthConfig, synthesize
+
+
+def timed(sessions, out: Path, options: ConvertOptions, workers: int) -> tuple[float, list[dict]]:
+    shutil.rmtree(out, ignore_errors=True)
+    shutil.rmtree(out.with_name(out.name + ".work"), ignore_errors=True)
+    start = time.perf_counter()
+    result = convert_batch(sessions, out, options, workers=workers)
+    elapsed = time.perf_counter() - start
+    if result.failed:
+        raise SystemExit(f"conversion failed: {result.failed}")
+    return elapsed, result.converted
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--resolution", type=int, default=960)
+    parser.add_argument("--ground-truth-only", action="store_true", help="skip the slam path")
+    args = parser.parse_args()
+    header("convert: UMI sessions → LeRobot v3.0 (AV1 videos at the sessions' resolution)")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        t0 = time.perf_counter()
+        sessions = [synthesize(tmp / f"seed{s}", SynthConfig(seed=s, seconds=args.seconds, resolution=args.resolution))
+                    for s in (0, 1)]
+        print(f"synthesized 2 sessions of {args.seconds:g} s at {args.resolution} px in {time.perf_counter() - t0:.0f} s")
+        modes = [("ground truth", True)] + ([] if args.ground_truth_only else [("slam", False)])
+        print("| trajectory | one session (s) | stages of one session (s) | two, --workers 2 (s) | ratio to 2x one | target |")
+        print("|---|---|---|---|---|---|")
+        for label, gt in modes:
+            options = ConvertOptions(from_ground_truth=gt)
+            one, converted = timed(sessions[:1], tmp / "one", options, workers=1)
+            two, _ = timed(sessions, tmp / "two", options, workers=2)
+            stages = ", ".join(f"{k} {v:.1f}" for k, v in converted[0]["timing_s"].items())
+            target = "≤ 180 s: " + ("PASS" if one <= 180 else "MISS") if not gt else "-"
+            print(f"| {label} | {one:.1f} | {stages} | {two:.1f} | {two / (2 * one):.2f} | {target} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,174 @@
+"""Co-training data: episodes of LeRobot datasets in memory, quantile normalisation, batches.
+
+Each dataset entry maps its own keys onto the model's (actions, states, masks, camera slots);
+a camera or a state dimension a source lacks is masked, never fed as a silent zero. Statistics
+are quantiles per embodiment and source over the training episodes (held-out ones excluded).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cotrain.train_config import DatasetEntry, NormalisationConfig
+
+CAMERA_SLOTS = ("head", "left_wrist", "right_wrist")
+TOKENS = 32  # instruction length (byte-level tokens)
+
+
+@dataclass
+class EpisodeData:
+    source: str
+    embodiment: str
+    task: str
+    actions: np.ndarray  # (N, A) float32
+    states: np.ndarray  # (N, S)
+    action_mask: np.ndarray  # (N, A) bool
+    state_mask: np.ndarray  # (N, S) bool
+    images: dict[str, np.ndarray]  # slot → (N, h, w, 3) uint8, only the cameras this dataset has
+    subtasks: list[str]
+    name: str = ""
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+def load_episodes(entry: DatasetEntry, image_size: int, held_out: int = 0, progress=None
+                  ) -> tuple[list[EpisodeData], list[EpisodeData]]:
+    """(training episodes, held-out episodes: the last `held_out` ones) of one dataset."""
+    import cv2
+
+    from umi2robot.dataset.reader import LeRobotV3
+
+    ds = LeRobotV3(entry.path)
+    keys = entry.keys
+    missing = [k for k in (keys.action, keys.state) if k not in ds.features]
+    if missing:
+        raise ValueError(f"{entry.path}: no feature {missing} (map the dataset's names in datasets[].keys)")
+    cameras = {slot: key for slot, key in keys.cameras.items() if key in ds.video_keys}
+    if not cameras:
+        raise ValueError(f"{entry.path}: none of the cameras {list(keys.cameras.values())} is in the dataset "
+                         f"(it has {ds.video_keys})")
+    unknown = set(cameras) - set(CAMERA_SLOTS)
+    if unknown:
+        raise ValueError(f"{entry.path}: camera slots {sorted(unknown)} unknown; the model has {list(CAMERA_SLOTS)}")
+    count = len(ds.episodes) if entry.max_episodes is None else min(entry.max_episodes + held_out, len(ds.episodes))
+    out = []
+    for i in range(count):
+        ep = ds.episode(i)
+        n = len(ep[keys.action])
+        actions, states = ep[keys.action].astype(np.float32), ep[keys.state].astype(np.float32)
+        action_mask = ep[keys.action_mask] if keys.action_mask in ep else np.isfinite(actions)
+        state_mask = ep[keys.state_mask] if keys.state_mask in ep else np.isfinite(states)
+        images = {}
+        for slot, key in cameras.items():
+            frames = ds.video_frames(key, i)
+            images[slot] = np.stack([cv2.resize(f, (image_size, image_size), interpolation=cv2.INTER_AREA) for f in frames])
+        subtasks = list(ep[keys.subtask]) if keys.subtask and keys.subtask in ep else [""] * n
+        task = ds.tasks[int(ep["task_index"][0])] if "task_index" in ep else ""
+        out.append(EpisodeData(entry.source, ds.info.get("robot_type", ""), task, np.nan_to_num(actions),
+                               np.nan_to_num(states), action_mask.astype(bool), state_mask.astype(bool), images,
+                               subtasks, f"{entry.path}#{i}"))
+        if progress:
+            progress()
+    split = max(0, len(out) - held_out) if held_out else len(out)
+    return out[:split], out[split:]
+
+
+@dataclass
+class Normaliser:
+    """x → (x − centre) / half_range per (embodiment/source) and dim; dims with a tiny range are only centred."""
+
+    centre: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # group → {"action", "state"} → (D,)
+    half_range: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+
+    @staticmethod
+    def fit(episodes: list[EpisodeData], config: NormalisationConfig) -> "Normaliser":
+        q = {"q01": 0.01, "q10": 0.10, "q50": 0.5, "q90": 0.9, "q99": 0.99}
+        lo_q, hi_q = q[config.low], q[config.high]
+        norm = Normaliser()
+        for group in sorted({_group(e) for e in episodes}):
+            eps = [e for e in episodes if _group(e) == group]
+            norm.centre[group], norm.half_range[group] = {}, {}
+            for kind in ("action", "state"):
+                x = np.concatenate([e.actions if kind == "action" else e.states for e in eps]).astype(np.float64)
+                m = np.concatenate([e.action_mask if kind == "action" else e.state_mask for e in eps])
+                lo, hi = np.zeros(x.shape[1]), np.zeros(x.shape[1])
+                for d in range(x.shape[1]):
+                    values = x[m[:, d], d]
+                    if len(values):
+                        lo[d], hi[d] = np.quantile(values, [lo_q, hi_q])
+                half = (hi - lo) / 2
+                norm.centre[group][kind] = ((hi + lo) / 2).astype(np.float32)
+                norm.half_range[group][kind] = np.where(half < config.min_range / 2, 1.0, half).astype(np.float32)
+        return norm
+
+    def normalise(self, group: str, kind: str, x: np.ndarray) -> np.ndarray:
+        return (x - self.centre[group][kind]) / self.half_range[group][kind]
+
+    def unnormalise(self, group: str, kind: str, y: np.ndarray) -> np.ndarray:
+        return y * self.half_range[group][kind] + self.centre[group][kind]
+
+    def tensors(self) -> dict:
+        """For the checkpoint (safetensors): flat name → array."""
+        out = {}
+        for group in self.centre:
+            for kind in ("action", "state"):
+                out[f"{group}/{kind}/centre"] = self.centre[group][kind]
+                out[f"{group}/{kind}/half_range"] = self.half_range[group][kind]
+        return out
+
+    @staticmethod
+    def from_tensors(flat: dict) -> "Normaliser":
+        norm = Normaliser()
+        for name, value in flat.items():
+            group, kind, what = name.rsplit("/", 2)
+            target = norm.centre if what == "centre" else norm.half_range
+            target.setdefault(group, {})[kind] = np.asarray(value, np.float32)
+        return norm
+
+
+def _group(e: EpisodeData) -> str:
+    return f"{e.embodiment}/{e.source}"
+
+
+def tokenize(text: str, vocab: int, length: int = TOKENS) -> tuple[np.ndarray, np.ndarray]:
+    """Byte-level ids (0 = padding) for the small backbone's text embedding."""
+    ids = [2 + b % (vocab - 2) for b in text.encode("utf-8")][:length]
+    tokens = np.zeros(length, np.int64)
+    tokens[:len(ids)] = ids
+    return tokens, tokens > 0
+
+
+def make_batch(samples: list[tuple[EpisodeData, int]], norm: Normaliser, chunk: int, vocab: int):
+    """Model inputs for (episode, frame) pairs: a chunk of the next `chunk` actions from the frame."""
+    import torch
+
+    from cotrain.model import Observation
+
+    b = len(samples)
+    e0 = samples[0][0]
+    size = next(iter(e0.images.values())).shape[1]
+    images = np.zeros((b, len(CAMERA_SLOTS), 3, size, size), np.float32)
+    camera_mask = np.zeros((b, len(CAMERA_SLOTS)), bool)
+    tokens, token_mask = np.zeros((b, TOKENS), np.int64), np.zeros((b, TOKENS), bool)
+    a_dim, s_dim = e0.actions.shape[1], e0.states.shape[1]
+    actions, frame_mask = np.zeros((b, chunk, a_dim), np.float32), np.zeros((b, chunk), bool)
+    state, state_mask, action_mask = np.zeros((b, s_dim), np.float32), np.zeros((b, s_dim), bool), np.zeros((b, a_dim), bool)
+    for i, (ep, k) in enumerate(samples):
+        group = _group(ep)
+        for c, slot in enumerate(CAMERA_SLOTS):
+            if slot in ep.images:
+                images[i, c] = ep.images[slot][k].transpose(2, 0, 1) / 255.0
+                camera_mask[i, c] = True
+        tokens[i], token_mask[i] = tokenize(f"{ep.task}: {ep.subtasks[k]}", vocab)
+        end = min(len(ep), k + chunk)
+        actions[i, :end - k] = norm.normalise(group, "action", ep.actions[k:end])
+        actions[i, end - k:] = actions[i, end - k - 1]  # past the end: hold the last action, no loss (frame_mask)
+        frame_mask[i, :end - k] = True
+        state_mask[i], action_mask[i] = ep.state_mask[k], ep.action_mask[k]
+        state[i] = np.where(state_mask[i], norm.normalise(group, "state", ep.states[k]), 0.0)
+    obs = Observation(torch.from_numpy(images), torch.from_numpy(camera_mask), torch.from_numpy(tokens),
+                      torch.from_numpy(token_mask), torch.from_numpy(state), torch.from_numpy(state_mask))
+    return obs, torch.from_numpy(actions), torch.from_numpy(action_mask), torch.from_numpy(frame_mask)

@@ -1,0 +1,250 @@
+"""The co-training loop: mixture sampling, flow-matching steps, EMA, checkpoints, exact resume, DDP.
+
+    result = train(load_train_config("examples/cotrain.yaml"))
+
+Every random draw of step s (which frames, the flow noise, t and the delay) comes from generators
+seeded by (seed, rank, step, micro-batch), so a run resumed from a checkpoint takes exactly the
+steps the uninterrupted run would have. Under `torchrun` each rank draws its own samples and DDP
+averages the gradients (gloo on CPU, nccl on GPU).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cotrain.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from cotrain.config import model_config_from
+from cotrain.data import EpisodeData, Normaliser, load_episodes, make_batch
+from cotrain.mixture import MixtureSampler, Trajectory
+from cotrain.model import XR2
+from cotrain.train_config import TrainConfig
+
+
+@dataclass
+class TrainResult:
+    losses: list[float]  # per optimiser step, this run
+    first_step: int  # where this run started (> 0 when resumed)
+    checkpoint: Path | None
+    evaluation: dict | None
+
+
+def _distributed() -> tuple[int, int]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return (torch.distributed.get_rank() if world > 1 else 0), world
+
+
+def learning_rate(config: TrainConfig, step: int) -> float:
+    o = config.optimiser
+    if step < o.warmup_steps:
+        return o.lr * (step + 1) / o.warmup_steps
+    if o.schedule == "constant":
+        return o.lr
+    progress = (step - o.warmup_steps) / max(1, config.steps - o.warmup_steps)
+    return o.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+def load_data(config: TrainConfig, image_size: int, progress=None) -> tuple[list[EpisodeData], list[EpisodeData]]:
+    train_eps, held_out = [], []
+    for entry in config.datasets:
+        keep = config.eval.held_out_episodes if entry.source == "robot" else 0
+        a, b = load_episodes(entry, image_size, keep, progress)
+        train_eps += a
+        held_out += b
+    if config.eval.dataset is not None:
+        held_out += load_episodes(config.eval.dataset, image_size, 0, progress)[0]
+    if not train_eps:
+        raise ValueError("the datasets leave no training episodes (all held out?)")
+    return train_eps, held_out
+
+
+def _sampler(config: TrainConfig, episodes: list[EpisodeData]) -> MixtureSampler:
+    trajectories = [Trajectory(e.source, len(e), e.subtasks[0] or e.task, key=i) for i, e in enumerate(episodes)]
+    m = config.mixture
+    return MixtureSampler(trajectories, m.umi_share, m.dagger_to_expert, m.subtask_weights)
+
+
+def _check_dims(model_config, episodes: list[EpisodeData]) -> None:
+    e = model_config.expert
+    dims = {(ep.actions.shape[1], ep.states.shape[1]) for ep in episodes}
+    if dims != {(e.action_dim, e.state_dim)}:
+        raise ValueError(f"the datasets have (action, state) dims {sorted(dims)}; the model expects "
+                         f"({e.action_dim}, {e.state_dim}) (set model.expert.action_dim / state_dim)")
+
+
+def train(config: TrainConfig, resume: bool = True, progress: bool = False, log=print) -> TrainResult:
+    rank, world = _distributed()
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    model_config = model_config_from(config.model.preset, config.model.model_dump(exclude={"preset"}))
+    image_size = model_config.backbone.image_size
+    episodes, held_out = load_data(config, image_size)
+    _check_dims(model_config, episodes)
+    torch.manual_seed(config.seed)  # same initial weights on every rank
+    model = XR2(model_config)
+    optimiser = torch.optim.AdamW(model.parameters(), lr=config.optimiser.lr, weight_decay=config.optimiser.weight_decay)
+    ckpt_dir = Path(config.checkpoint_dir)
+    normaliser = Normaliser.fit(episodes, config.normalisation)
+    ema = {k: v.detach().clone() for k, v in model.state_dict().items()} if config.ema else None
+    step = 0
+    found = latest_checkpoint(ckpt_dir) if resume else None
+    if found is not None:
+        step, ema_loaded, normaliser = load_checkpoint(found, model, optimiser)
+        ema = ema_loaded if config.ema else None
+        if rank == 0:
+            log(f"resumed from {found} at step {step}")
+    net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    sampler = _sampler(config, episodes)
+    vocab = model_config.backbone.vocab_size
+    chunk = model_config.expert.chunk
+    autocast = config.precision == "bf16" and torch.cuda.is_available()
+    metrics_path = ckpt_dir / "metrics.csv"
+    if rank == 0:
+        ckpt_dir.mkdir(parents=True, exist_ok=True)
+        if step == 0 or not metrics_path.exists():
+            metrics_path.write_text("step,loss,lr,samples_per_s\n")
+    bar = None
+    if progress and rank == 0:
+        from tqdm import tqdm
+
+        bar = tqdm(total=config.steps, initial=step, desc="train", unit="step")
+    first_step, losses = step, []
+    extra = {"train": config.model_dump(), "embodiments": sorted({e.embodiment for e in episodes})}
+    evaluation = None
+    while step < config.steps:
+        start = time.perf_counter()
+        lr = learning_rate(config, step)
+        for group in optimiser.param_groups:
+            group["lr"] = lr
+        total = 0.0
+        for micro in range(config.grad_accumulation):
+            rng = np.random.default_rng([config.seed, rank, step, micro])
+            generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+            draws = [sampler.draw(rng) for _ in range(config.batch_size)]
+            obs, actions, action_mask, frame_mask = make_batch([(episodes[t.key], k) for _, t, k in draws],
+                                                               normaliser, chunk, vocab)
+            last = micro == config.grad_accumulation - 1
+            sync = contextlib.nullcontext() if last or world == 1 else net.no_sync()  # all-reduce once per step
+            with sync, torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
+                loss = net(obs, actions, action_mask, frame_mask, generator=generator) / config.grad_accumulation
+                loss.backward()
+            total += float(loss.detach())
+        torch.nn.utils.clip_grad_norm_(model.parameters(), config.optimiser.grad_clip)
+        optimiser.step()
+        optimiser.zero_grad(set_to_none=True)
+        if ema is not None:
+            with torch.no_grad():
+                for k, v in model.state_dict().items():
+                    if v.dtype.is_floating_point:
+                        ema[k].mul_(config.ema).add_(v.detach(), alpha=1 - config.ema)
+                    else:
+                        ema[k].copy_(v)
+        step += 1
+        losses.append(total)
+        rate = config.batch_size * config.grad_accumulation * world / (time.perf_counter() - start)
+        if rank == 0:
+            with open(metrics_path, "a") as f:
+                f.write(f"{step},{total:.6f},{lr:.3e},{rate:.2f}\n")
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{total:.4f}", samples_s=f"{rate:.1f}")
+            elif step % config.log_every == 0:
+                log(f"step {step}/{config.steps} loss {total:.4f} lr {lr:.2e} {rate:.1f} samples/s")
+            due = config.checkpoint_every and step % config.checkpoint_every == 0
+            if due or step == config.steps:
+                save_checkpoint(ckpt_dir, model, ema, optimiser, normaliser, step, extra)
+        if config.eval.every and step % config.eval.every == 0 and held_out and rank == 0:
+            evaluation = evaluate(model, ema, normaliser, held_out, config)
+    if bar is not None:
+        bar.close()
+    if rank == 0:
+        plot_metrics(metrics_path, ckpt_dir / "curves.png")
+        if held_out:
+            evaluation = evaluate(model, ema, normaliser, held_out, config)
+            (ckpt_dir / "evaluation.json").write_text(json.dumps(evaluation, indent=1))
+    if world > 1:
+        torch.distributed.barrier()
+    return TrainResult(losses, first_step, latest_checkpoint(ckpt_dir), evaluation)
+
+
+def plot_metrics(csv_path: Path, png_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(csv_path) as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return
+    steps = [int(r["step"]) for r in rows]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+    axes[0].plot(steps, [float(r["loss"]) for r in rows])
+    axes[0].set(xlabel="step", ylabel="flow-matching loss", yscale="log")
+    axes[1].plot(steps, [float(r["lr"]) for r in rows])
+    axes[1].set(xlabel="step", ylabel="learning rate")
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=90)
+    plt.close(fig)
+
+
+def action_groups(embodiment_name: str) -> dict[str, list[int]]:
+    """Action dims per evaluation group (arms, grippers, waist, head, wheels) from the embodiment YAML."""
+    from umi2robot.embodiment import load_embodiment
+
+    emb = load_embodiment(embodiment_name)
+    names = list(emb.action.names)
+    groups = {}
+    for group, joints in emb.spec.groups.items():
+        groups[group] = [i for i, n in enumerate(names) if n.split(".")[0] in joints]
+    return {g: idx for g, idx in groups.items() if idx}
+
+
+@torch.no_grad()
+def evaluate(model: XR2, ema: dict | None, normaliser: Normaliser, episodes: list[EpisodeData], config: TrainConfig) -> dict:
+    """Held-out action error (un-normalised, mean absolute) per dim group and per sub-task, at the
+    chunk's first step and over the chunk; EMA weights when kept."""
+    if ema is not None:
+        live = {k: v.clone() for k, v in model.state_dict().items()}
+        model.load_state_dict(ema)
+    model.eval()
+    chunk, vocab = model.config.expert.chunk, model.config.backbone.vocab_size
+    groups = action_groups(episodes[0].embodiment)
+    first, whole = {g: [] for g in groups}, {g: [] for g in groups}
+    by_subtask: dict[str, list[float]] = {}
+    for e_index, ep in enumerate(episodes):
+        frames = np.linspace(0, len(ep) - 1, min(len(ep), config.eval.max_frames)).astype(int)
+        for start in range(0, len(frames), 16):
+            samples = [(ep, int(k)) for k in frames[start:start + 16]]
+            obs, actions, action_mask, frame_mask = make_batch(samples, normaliser, chunk, vocab)
+            noise = torch.randn(actions.shape, generator=torch.Generator().manual_seed(1000 * e_index + start))
+            predicted = model.sample(obs, action_mask, noise=noise).numpy()
+            group_key = f"{ep.embodiment}/{ep.source}"
+            truth = normaliser.unnormalise(group_key, "action", actions.numpy())
+            pred = normaliser.unnormalise(group_key, "action", predicted)
+            error = np.abs(pred - truth)  # (B, K, A)
+            valid = frame_mask.numpy()
+            for g, idx in groups.items():
+                first[g].append(error[:, 0, idx].mean(axis=1))
+                whole[g].append(np.array([error[b, valid[b]][:, idx].mean() for b in range(len(samples))]))
+            for (_, k), b in zip(samples, range(len(samples))):
+                by_subtask.setdefault(ep.subtasks[k] or ep.task, []).append(float(error[b, valid[b]].mean()))
+    if ema is not None:
+        model.load_state_dict(live)
+    model.train()
+    return {"first_step": {g: float(np.concatenate(v).mean()) for g, v in first.items()},
+            "chunk": {g: float(np.concatenate(v).mean()) for g, v in whole.items()},
+            "per_subtask_chunk": {s: float(np.mean(v)) for s, v in sorted(by_subtask.items())},
+            "overall_chunk": float(np.mean([x for v in by_subtask.values() for x in v])),
+            "episodes": len(episodes)}

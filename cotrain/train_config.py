@@ -1,0 +1,140 @@
+"""`umi2robot train --config run.yaml [--set key.path=value ...]`: the typed run configuration.
+
+A wrong key or a wrong type is one error naming it (pydantic, extra keys forbidden). Datasets
+from elsewhere map their feature keys and camera names onto ours in `keys`; nothing below
+assumes the key names of our own writer.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal, Optional
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class KeyMap(_Strict):
+    """Where a dataset keeps each thing (LeRobot feature names); None: the dataset does not have it."""
+
+    action: str = "action"
+    state: str = "observation.state"
+    action_mask: Optional[str] = "action_mask"
+    state_mask: Optional[str] = "observation.state_mask"
+    subtask: Optional[str] = "annotation.step"
+    # model camera slot → the dataset's video key
+    cameras: dict[str, str] = Field(default_factory=lambda: {"head": "observation.images.head",
+                                                             "left_wrist": "observation.images.left_wrist",
+                                                             "right_wrist": "observation.images.right_wrist"})
+
+
+class DatasetEntry(_Strict):
+    path: str
+    source: Literal["robot", "umi", "dagger"]
+    keys: KeyMap = Field(default_factory=KeyMap)
+    max_episodes: Optional[int] = Field(None, ge=1, description="use only the first N episodes")
+
+
+class MixtureConfig(_Strict):
+    umi_share: float = Field(0.0, ge=0.0, lt=1.0, description="share of samples drawn from UMI trajectories")
+    dagger_to_expert: float = Field(1.0, gt=0.0, description="DAgger : expert ratio by trajectory count")
+    subtask_weights: dict[str, float] = Field(default_factory=dict, description="DAgger per-sub-task weights")
+
+
+class NormalisationConfig(_Strict):
+    low: str = "q01"
+    high: str = "q99"
+    min_range: float = Field(1e-3, gt=0, description="a dimension whose q99 - q01 is smaller is only centred")
+
+
+class ModelSection(_Strict):
+    preset: Literal["tiny", "small", "paper"] = "tiny"
+    backbone: dict = Field(default_factory=dict)
+    expert: dict = Field(default_factory=dict)
+    flow: dict = Field(default_factory=dict)
+
+
+class OptimiserConfig(_Strict):
+    lr: float = Field(3e-4, gt=0)
+    weight_decay: float = Field(0.01, ge=0)
+    warmup_steps: int = Field(20, ge=0)
+    schedule: Literal["cosine", "constant"] = "cosine"
+    grad_clip: float = Field(1.0, gt=0)
+
+
+class EvalConfig(_Strict):
+    dataset: Optional[DatasetEntry] = Field(None, description="a held-out dataset evaluated whole (e.g. robot test demos)")
+    held_out_episodes: int = Field(2, ge=0, description="last N episodes of each robot dataset, never trained on")
+    every: int = Field(0, ge=0, description="evaluate every N steps (0: at the end only)")
+    max_frames: int = Field(64, ge=1, description="frames per held-out episode evaluated")
+
+
+class TrainConfig(_Strict):
+    datasets: list[DatasetEntry] = Field(min_length=1)
+    mixture: MixtureConfig = Field(default_factory=MixtureConfig)
+    normalisation: NormalisationConfig = Field(default_factory=NormalisationConfig)
+    model: ModelSection = Field(default_factory=ModelSection)
+    optimiser: OptimiserConfig = Field(default_factory=OptimiserConfig)
+    batch_size: int = Field(8, ge=1)
+    grad_accumulation: int = Field(1, ge=1)
+    steps: int = Field(100, ge=1)
+    precision: Literal["fp32", "bf16"] = "fp32"  # bf16: autocast on GPU; CPU runs stay fp32
+    ema: Optional[float] = Field(0.99, gt=0, lt=1)
+    seed: int = 0
+    checkpoint_dir: str = "checkpoints"
+    checkpoint_every: int = Field(0, ge=0, description="0: only at the end")
+    log_every: int = Field(10, ge=1)
+    eval: EvalConfig = Field(default_factory=EvalConfig)
+    threads: Optional[int] = Field(None, ge=1, description="torch CPU threads (default: torch's)")
+
+    @model_validator(mode="after")
+    def _has_training_data(self):
+        if not any(d.source in ("robot", "dagger", "umi") for d in self.datasets):
+            raise ValueError("no dataset to train on")
+        return self
+
+
+class ConfigError(ValueError):
+    pass
+
+
+def _set(tree: dict, dotted: str, value) -> None:
+    keys = dotted.split(".")
+    node = tree
+    for k in keys[:-1]:
+        if k.isdigit() and isinstance(node, list):
+            node = node[int(k)]
+        else:
+            node = node.setdefault(k, {})
+    last = keys[-1]
+    if last.isdigit() and isinstance(node, list):
+        node[int(last)] = value
+    else:
+        node[last] = value
+
+
+def load_train_config(path: str | Path | None, overrides: list[str] = (), data: dict | None = None) -> TrainConfig:
+    """YAML file (or a dict) + `key.path=value` overrides (values parsed as YAML) → TrainConfig."""
+    where = str(path) if path else "config"
+    if data is None:
+        try:
+            data = yaml.safe_load(Path(path).read_text()) or {}
+        except (OSError, yaml.YAMLError) as e:
+            raise ConfigError(f"{where}: {e}") from None
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set {item!r}: write key.path=value, e.g. --set steps=200")
+        try:
+            _set(data, key, yaml.safe_load(value))
+        except (IndexError, AttributeError, TypeError) as e:
+            raise ConfigError(f"--set {item!r}: {e}") from None
+    try:
+        return TrainConfig.model_validate(data)
+    except ValidationError as e:
+        problems = "; ".join(f"{'.'.join(str(p) for p in err['loc']) or '(top)'}: {err['msg']}" for err in e.errors())
+        raise ConfigError(f"{where}: {problems}") from None

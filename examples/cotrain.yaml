@@ -1,0 +1,27 @@
+# Co-train XR-2 on synthetic X2W robot demos + converted UMI sessions (a CPU-sized run).
+# Make the data first:
+#   umi2robot synth-robot data/robot --episodes 6 --dagger 2 --seconds 12 --resolution 64
+#   umi2robot synth data/sessions/s0 --seconds 20 --resolution 320 && \
+#   umi2robot convert data/sessions/s0 --out data/umi --from-ground-truth --resolution 64
+# Then: umi2robot train --config examples/cotrain.yaml [--set steps=400 --set batch_size=16]
+datasets:
+  - {path: data/robot, source: robot}
+  - {path: data/umi, source: umi}
+mixture:
+  umi_share: 0.5          # half the samples from UMI trajectories; robot vs DAgger 1:1 by trajectory count
+  dagger_to_expert: 1.0
+normalisation: {low: q01, high: q99, min_range: 0.001}
+model:
+  preset: tiny            # tiny / small on CPU; paper = Qwen3-VL-4B + 18 x 1024 expert (GPU)
+  backbone: {image_size: 32}
+optimiser: {lr: 3.0e-4, warmup_steps: 20, schedule: cosine, grad_clip: 1.0}
+batch_size: 8
+grad_accumulation: 1
+steps: 200
+precision: fp32           # bf16 autocast on GPU
+ema: 0.99
+seed: 0
+checkpoint_dir: runs/cotrain
+checkpoint_every: 100
+eval: {held_out_episodes: 2, max_frames: 32}
+threads: 1

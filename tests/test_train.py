@@ -1,0 +1,107 @@
+"""Co-training runs: config errors, loss goes down, exact resume, masks and normalisation, DDP on gloo."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cotrain.train_config import ConfigError, load_train_config
+
+
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory):
+    from umi2robot.convert.batch import convert_batch
+    from umi2robot.convert.job import ConvertOptions
+    from umi2robot.synth.generate import SynthConfig, synthesize
+    from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
+
+    root = tmp_path_factory.mktemp("train")
+    write_robot_demos(root / "robot", RobotDemoConfig(episodes=2, dagger_rollouts=1, seconds=5.0, resolution=32,
+                                                      codec="h264"))
+    session = synthesize(root / "session", SynthConfig(seed=4, seconds=5.0, resolution=160))
+    result = convert_batch([session], root / "umi", ConvertOptions(from_ground_truth=True, codec="h264", resolution=32),
+                           workers=1)
+    assert not result.failed
+    return root
+
+
+def _config(root: Path, tmp: Path, **overrides):
+    data = {"datasets": [{"path": str(root / "robot"), "source": "robot"}, {"path": str(root / "umi"), "source": "umi"}],
+            "mixture": {"umi_share": 0.4}, "model": {"preset": "tiny", "backbone": {"image_size": 32}},
+            "batch_size": 4, "steps": 6, "checkpoint_dir": str(tmp / "ckpt"), "eval": {"held_out_episodes": 1,
+                                                                                       "max_frames": 8},
+            "threads": 1, "optimiser": {"warmup_steps": 2}}
+    data.update(overrides)
+    return load_train_config(None, data=data)
+
+
+def test_config_errors_name_the_key(tmp_path):
+    with pytest.raises(ConfigError, match="batch_sise"):
+        load_train_config(None, data={"datasets": [{"path": "x", "source": "robot"}], "batch_sise": 4})
+    with pytest.raises(ConfigError, match="steps"):
+        load_train_config(None, data={"datasets": [{"path": "x", "source": "robot"}], "steps": "many"})
+    with pytest.raises(ConfigError, match="source"):
+        load_train_config(None, data={"datasets": [{"path": "x", "source": "youtube"}]})
+    config = load_train_config(None, ["steps=7", "mixture.umi_share=0.25", "datasets.0.path=y"],
+                               data={"datasets": [{"path": "x", "source": "robot"}]})
+    assert config.steps == 7 and config.mixture.umi_share == 0.25 and config.datasets[0].path == "y"
+
+
+def test_batches_mask_what_a_source_lacks(datasets):
+    from cotrain.data import CAMERA_SLOTS, Normaliser, load_episodes, make_batch
+    from cotrain.train_config import DatasetEntry, NormalisationConfig
+
+    robot, _ = load_episodes(DatasetEntry(path=str(datasets / "robot"), source="robot"), 32)
+    umi, _ = load_episodes(DatasetEntry(path=str(datasets / "umi"), source="umi"), 32)
+    norm = Normaliser.fit(robot + umi, NormalisationConfig())
+    obs, actions, action_mask, frame_mask = make_batch([(umi[0], 0), (robot[0], len(robot[0]) - 2)], norm, 8, 512)
+    head = CAMERA_SLOTS.index("head")
+    assert not obs.camera_mask[0, head] and obs.camera_mask[1, head]  # UMI has no head camera
+    assert float(obs.images[0, head].abs().sum()) == 0.0
+    assert not obs.state_mask[0].all() and obs.state_mask[1].all()  # UMI: wheel effort not measured
+    assert frame_mask[1].sum() == 2  # the chunk runs past the episode's end
+    # normalisation: robot actions land in about [-1, 1]; a constant dim is centred, not blown up
+    y = norm.normalise("x2w/robot", "action", robot[0].actions)
+    assert np.nanpercentile(np.abs(y), 98) <= 1.2
+    constant = np.flatnonzero(np.ptp(np.concatenate([e.actions for e in robot]), axis=0) < 1e-6)
+    if len(constant):
+        assert np.abs(y[:, constant]).max() < 1e-3
+
+
+def test_training_reduces_the_loss(datasets, tmp_path):
+    from cotrain.train import train
+
+    config = _config(datasets, tmp_path, steps=100, optimiser={"lr": 3e-3, "warmup_steps": 5})
+    result = train(config, log=lambda *a: None)
+    assert np.mean(result.losses[-10:]) < 0.6 * np.mean(result.losses[:10])
+    assert (tmp_path / "ckpt" / "curves.png").stat().st_size > 1000
+    assert result.evaluation and set(result.evaluation["chunk"]) >= {"left_arm", "right_arm", "grippers", "wheels"}
+
+
+def test_resume_reproduces_the_next_losses(datasets, tmp_path):
+    from cotrain.train import train
+
+    straight = train(_config(datasets, tmp_path / "a", checkpoint_every=3), log=lambda *a: None).losses
+    train(_config(datasets, tmp_path / "b", steps=3), log=lambda *a: None)
+    resumed = train(_config(datasets, tmp_path / "b", steps=6), log=lambda *a: None)
+    assert resumed.first_step == 3
+    np.testing.assert_allclose(resumed.losses, straight[3:], rtol=1e-5)
+
+
+def test_two_process_ddp_on_gloo(datasets, tmp_path):
+    import yaml
+
+    config = _config(datasets, tmp_path, steps=2).model_dump()
+    path = tmp_path / "run.yaml"
+    path.write_text(yaml.safe_dump(config))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    run = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517",
+                          "-m", "umi2robot.cli", "train", "--config", str(path)], capture_output=True, text=True,
+                         timeout=300, env=env)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert (tmp_path / "ckpt" / "step-000002" / "model.safetensors").exists()
