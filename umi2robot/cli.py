@@ -336,6 +336,70 @@ def train(
                    + ", ".join(f"{g} {v:.4f}" for g, v in e["chunk"].items()))
 
 
+@app.command()
+def serve(
+    checkpoint: Path = typer.Argument(..., help="A checkpoint folder (step-NNNNNN) or a run folder (its latest)."),
+    host: str = typer.Option("127.0.0.1", help="Address to bind; anything but loopback needs --token."),
+    port: int = typer.Option(8765, help="TCP port."),
+    token: Optional[str] = typer.Option(None, envvar="UMI2ROBOT_TOKEN", help="Access token clients must present."),
+    embodiment: Optional[str] = typer.Option(None, help="Embodiment to serve when the checkpoint has several."),
+    max_mb: float = typer.Option(32.0, help="Largest message accepted (MiB)."),
+) -> None:
+    """Serve a policy to robot clients (cotrain/wire.py's format: JSON + raw arrays, never pickle)."""
+    from cotrain.policy import CheckpointError, Policy
+    from cotrain.serve import PolicyServer
+
+    try:
+        policy = Policy.load(checkpoint, embodiment=embodiment)
+        server = PolicyServer(policy, host=host, port=port, token=token, max_bytes=int(max_mb * 2**20))
+    except (CheckpointError, ValueError, OSError) as e:
+        _fail(str(e))
+    spec = policy.spec
+    typer.echo(f"serving {checkpoint} ({spec.embodiment}: {spec.chunk}-step chunks of {spec.action_dim}-D actions, "
+               f"prefix up to {spec.max_delay}) on {server.address[0]}:{server.address[1]}; Ctrl-C stops")
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        server.close()
+
+
+@app.command()
+def evaluate(
+    checkpoint: Path = typer.Argument(..., help="A checkpoint folder (step-NNNNNN) or a run folder (its latest)."),
+    seeds: list[int] = typer.Option([99000, 99001], "--seed", help="Held-out demonstration seeds; repeatable."),
+    latency_ms: float = typer.Option(0.0, help="Latency injected into every inference (ms)."),
+    prefix: bool = typer.Option(True, "--prefix/--no-prefix", help="Action-prefix conditioning (off: naive async)."),
+    resolution: int = typer.Option(64, help="Camera image size rendered for the policy."),
+    success_out: Optional[Path] = typer.Option(None, help="Write sub-task success rates here (what dagger-alloc --file reads)."),
+    json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
+) -> None:
+    """Closed-loop evaluation in the kinematic X2W simulation: success per sub-task under injected latency."""
+    import json
+
+    from cotrain.closed_loop import ClosedLoopConfig, evaluate_closed_loop
+    from cotrain.policy import CheckpointError, Policy
+    from cotrain.runtime import RuntimeConfig
+
+    try:
+        policy = Policy.load(checkpoint)
+    except CheckpointError as e:
+        _fail(str(e))
+    config = ClosedLoopConfig(seeds=tuple(seeds), resolution=resolution)
+    runtime = RuntimeConfig(max_delay=policy.spec.max_delay, prefix=prefix)
+    result = evaluate_closed_loop(policy, config, latency_s=latency_ms / 1000, runtime=runtime)
+    if success_out is not None:
+        success_out.write_text(json.dumps(result["per_subtask"], indent=1))
+    if json_out:
+        typer.echo(json.dumps(result))
+        return
+    width = max(len(k) for k in result["per_subtask"])
+    typer.echo(f"{'sub-task':<{width}}  success   ({len(seeds)} held-out items, latency {latency_ms:g} ms, "
+               f"prefix {'on' if prefix else 'off'})")
+    for k, v in result["per_subtask"].items():
+        typer.echo(f"{k:<{width}}  {v:7.2f}")
+    typer.echo(f"{'overall':<{width}}  {result['overall']:7.2f}; delay estimate off by {result['delay_error_steps']:.2f} steps")
+
+
 @app.command("model-info")
 def model_info(
     preset: str = typer.Option("paper", help="Model preset: paper (Qwen3-VL-4B + 18 x 1024 expert), small, tiny."),

@@ -1,0 +1,223 @@
+"""Closed-loop evaluation on the synthetic task family: a kinematic X2W and the synthetic renderer.
+
+    result = evaluate_closed_loop(policy, ClosedLoopConfig(seeds=(99000, 99001)), latency_s=0.2)
+    result["per_subtask"]        # {"reach": 1.0, "grasp": 0.5, ...}: what `dagger-alloc --file` reads
+
+An evaluation episode is one folded item of a held-out demonstration (`synth-robot`'s generator
+with a seed never trained on): the robot starts where the demonstration starts, the policy sees the
+robot's head and wrist cameras and its 89-D state, and its 25-D commands move the joints (rate
+limited to the URDF's velocity limits) and the omnidirectional base. Each sub-task is attempted
+on its own from the demonstration's state at its start (so a failed grasp does not hide how well
+the policy folds): it succeeds when both TCPs come within `position_tol` of where the
+demonstration's TCPs end it and both grippers within `aperture_tol` of its apertures, before the
+demonstration's duration for it plus `slack_s`. The instruction is "<item>: <sub-task>", as in
+training.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cotrain.runtime import RuntimeConfig, simulate_latency
+from umi2robot.trajectory import SIDES
+
+FPS = 30
+
+
+@dataclass(frozen=True)
+class ClosedLoopConfig:
+    seeds: tuple[int, ...] = (99000, 99001)  # held-out demonstrations (bench_cotrain's test set)
+    seconds: float = 12.0
+    resolution: int = 64
+    max_items: int = 1  # items (garments) evaluated per seed
+    position_tol: float = 0.03  # m
+    aperture_tol: float = 0.015  # m
+    slack_s: float = 1.0
+    robot: str = "x2w"
+
+
+@dataclass
+class Reference:
+    """A held-out demonstration, cut to one item."""
+
+    seed: int
+    task: str
+    joints: np.ndarray  # (N, J)
+    T_world_base: np.ndarray  # (N, 4, 4)
+    actions: np.ndarray  # (N, A)
+    subtasks: list[tuple[int, int, str]]  # (start, end) frames within the item, label
+    t0: float  # the item's start time in the demonstration (the renderer's clock)
+
+
+def references(config: ClosedLoopConfig, retargeter) -> list[Reference]:
+    from retarget.states import build_episode
+    from umi2robot.episodes import cut_episodes, step_labels
+    from umi2robot.synth.robot_demos import hand_trajectory
+
+    out = []
+    for seed in config.seeds:
+        trajectory, items, steps = hand_trajectory(seed, config.seconds)
+        result = retargeter.run(trajectory)
+        episode = build_episode(retargeter.robot, result.joints, result.T_world_base, 1 / FPS)
+        labels = step_labels(trajectory.t, steps)
+        cuts, _ = cut_episodes(trajectory.t, np.ones(len(trajectory), bool), items, "fold the garment")
+        for cut in cuts[:config.max_items]:
+            k = slice(cut.start, cut.end)
+            item_labels = labels[k]
+            segments, start = [], 0
+            for i in range(1, len(item_labels) + 1):
+                if i == len(item_labels) or item_labels[i] != item_labels[start]:
+                    if item_labels[start]:
+                        segments.append((start, i, item_labels[start]))
+                    start = i
+            out.append(Reference(seed, cut.task, result.joints[k], result.T_world_base[k], episode.action[k], segments,
+                                 float(trajectory.t[cut.start])))
+    return out
+
+
+class KinematicX2W:
+    """Joints follow their targets at up to the URDF velocity limits; the base integrates the wheels."""
+
+    def __init__(self, robot, reference: Reference, start: int, cameras):
+        self.robot, self.emb, self.cameras = robot, robot.embodiment, cameras
+        self.lower, self.upper = self.robot.lower_upper()
+        self.v_max = self.robot.velocity_limits()
+        self.joints = [reference.joints[start].copy()]
+        self.bases = [reference.T_world_base[start].copy()]
+        self.wheel_position = np.zeros(len(self.emb.wheels))
+        self.t0 = reference.t0 + start / FPS
+        base = self.emb.spec.base
+        angles = np.asarray(base.wheel_angles)
+        self.wheel_rows = np.stack([-np.sin(angles), np.cos(angles), np.full(3, base.base_radius)], axis=1) / base.wheel_radius
+
+    def hold_action(self) -> np.ndarray:
+        action, _ = self.emb.action.pack({"joint_position": self.joints[-1][None],
+                                          "wheel_velocity": np.zeros((1, len(self.emb.wheels)))})
+        return action[0]
+
+    def step(self, action: np.ndarray) -> None:
+        blocks = self.emb.action.unpack(np.asarray(action)[None])
+        q, dt = self.joints[-1], 1 / FPS
+        target = np.clip(blocks["joint_position"][0], self.lower, self.upper)
+        self.joints.append(q + np.clip(target - q, -self.v_max * dt, self.v_max * dt))
+        wheels = blocks["wheel_velocity"][0]
+        vx, vy, wz = np.linalg.solve(self.wheel_rows, wheels)
+        delta = np.eye(4)
+        c, s = np.cos(wz * dt), np.sin(wz * dt)
+        delta[:2, :2] = [[c, -s], [s, c]]
+        delta[:2, 3] = vx * dt, vy * dt
+        self.bases.append(self.bases[-1] @ delta)
+        self.wheel_position = self.wheel_position + wheels * dt
+
+    def state(self) -> np.ndarray:
+        from retarget.states import build_episode
+
+        window = min(3, len(self.joints))
+        episode = build_episode(self.robot, np.array(self.joints[-window:]), np.array(self.bases[-window:]), 1 / FPS)
+        state = episode.state[-1].copy()
+        state[self.emb.state.block("wheel_position").slice] = self.wheel_position
+        return np.where(episode.state_mask, state, np.nan)
+
+    def tcp_world(self) -> dict[str, np.ndarray]:
+        return tcp_world(self.robot, self.joints[-1], self.bases[-1])
+
+    def apertures(self) -> dict[str, float]:
+        return apertures(self.robot, self.joints[-1])
+
+    def images(self, n: int) -> dict[str, np.ndarray]:
+        from umi2robot.robot_model import frame_poses
+
+        cams = self.emb.spec.cameras
+        poses = frame_poses(self.robot, self.robot.q_from_joints(self.joints[-1][None])[0], list(cams.values()))
+        t = self.t0 + n / FPS
+        out = {}
+        for slot, frame in cams.items():
+            T = self.bases[-1] @ poses[frame]
+            if slot == "head":
+                out[slot] = self.cameras.head_frame(T, t)
+            else:
+                side = slot.split("_")[0]
+                out[slot] = self.cameras.wrist_frame(T, self.apertures()[side], t)
+        return out
+
+
+def tcp_world(robot, joints: np.ndarray, T_world_base: np.ndarray) -> dict[str, np.ndarray]:
+    from umi2robot.robot_model import frame_poses
+
+    frames = [robot.embodiment.spec.tcp_frames[s] for s in SIDES]
+    poses = frame_poses(robot, robot.q_from_joints(joints[None])[0], frames)
+    return {s: T_world_base @ poses[f] for s, f in zip(SIDES, frames)}
+
+
+def apertures(robot, joints: np.ndarray) -> dict[str, float]:
+    emb = robot.embodiment
+    lower, upper = robot.lower_upper()
+    out = {}
+    for s in SIDES:
+        g = emb.joints.index(emb.spec.grippers[s].joint)
+        out[s] = float(emb.aperture_for_joint(s, joints[g], (lower[g], upper[g])))
+    return out
+
+
+def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), latency_s: float = 0.0,
+                         runtime: RuntimeConfig | None = None, progress=None, refs: list[Reference] | None = None) -> dict:
+    """Success per sub-task over the held-out items, with `latency_s` injected into every inference."""
+    from retarget.pipeline import Retargeter
+    from umi2robot.embodiment import load_embodiment
+    from umi2robot.synth.robot_demos import RobotCameras
+
+    retargeter = Retargeter(load_embodiment(config.robot))
+    robot = retargeter.robot
+    max_delay = getattr(getattr(policy, "spec", None), "max_delay", 10)
+    runtime = runtime or RuntimeConfig(max_delay=max_delay)
+    per_subtask: dict[str, list[bool]] = {}
+    attempts, delays = [], []
+    for index, reference in enumerate(refs if refs is not None else references(config, retargeter)):
+        cameras = RobotCameras(reference.seed, config.seconds, config.resolution)
+        for start, end, label in reference.subtasks:
+            sim = KinematicX2W(robot, reference, start, cameras)
+            goal_tcp = {s: T[:3, 3] for s, T in tcp_world(robot, reference.joints[end - 1], reference.T_world_base[end - 1]).items()}
+            goal_aperture = apertures(robot, reference.joints[end - 1])
+            instruction = f"{reference.task}: {label}"
+            success = []
+
+            def observe(n: int) -> dict:
+                return {"images": sim.images(n), "state": sim.state(), "task": instruction, "step": start + n,
+                        "episode": index}
+
+            def act(n: int, action: np.ndarray) -> bool:
+                sim.step(action)
+                tcp, ap = sim.tcp_world(), sim.apertures()
+                if all(np.linalg.norm(tcp[s][:3, 3] - goal_tcp[s]) < config.position_tol and
+                       abs(ap[s] - goal_aperture[s]) < config.aperture_tol for s in SIDES):
+                    success.append(n + 1)
+                    return False
+                return True
+
+            steps = end - start + int(config.slack_s * FPS)
+            log = simulate_latency(policy, observe, act, sim.hold_action(), steps, runtime, lambda _: latency_s)
+            per_subtask.setdefault(label, []).append(bool(success))
+            attempts.append({"seed": reference.seed, "task": reference.task, "subtask": label, "success": bool(success),
+                             "steps": len(log.commands), "demonstration_steps": end - start, "held_steps": log.held_steps})
+            delays += [(r.estimated_delay, r.true_delay) for r in log.rounds]
+            if progress:
+                progress()
+    rates = {k: float(np.mean(v)) for k, v in per_subtask.items()}
+    return {"per_subtask": rates, "overall": float(np.mean([x for v in per_subtask.values() for x in v])) if rates else 0.0,
+            "attempts": attempts, "latency_s": latency_s, "prefix": runtime.prefix,
+            "delay_error_steps": float(np.mean([abs(a - b) for a, b in delays])) if delays else 0.0}
+
+
+class ReplayPolicy:
+    """The demonstration's own actions, chunk by chunk (indexed by the observation's step): an upper
+    bound for the judge, and a check that the simulation reproduces the demonstration."""
+
+    def __init__(self, references: list[Reference], chunk: int = 50):
+        self.references, self.chunk = references, chunk
+
+    def __call__(self, observation: dict, prefix: np.ndarray) -> np.ndarray:
+        actions = self.references[observation["episode"]].actions
+        n = observation["step"]
+        return actions[np.clip(np.arange(n, n + self.chunk), 0, len(actions) - 1)]
