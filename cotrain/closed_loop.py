@@ -10,7 +10,8 @@ limited to the URDF's velocity limits) and the omnidirectional base. Each sub-ta
 on its own from the demonstration's state at its start (so a failed grasp does not hide how well
 the policy folds): it succeeds when both TCPs come within `position_tol` of where the
 demonstration's TCPs end it and both grippers within `aperture_tol` of its apertures, before the
-demonstration's duration for it plus `slack_s`. The instruction is "<item>: <sub-task>", as in
+demonstration's duration for it plus `slack_s`. Reported with it: how close the worse hand came
+(mm) and the largest step between two joint commands. The instruction is "<item>: <sub-task>", as in
 training.
 """
 
@@ -181,7 +182,7 @@ def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), 
             goal_tcp = {s: T[:3, 3] for s, T in tcp_world(robot, reference.joints[end - 1], reference.T_world_base[end - 1]).items()}
             goal_aperture = apertures(robot, reference.joints[end - 1])
             instruction = f"{reference.task}: {label}"
-            success = []
+            success, closest = [], [np.inf]
 
             def observe(n: int) -> dict:
                 return {"images": sim.images(n), "state": sim.state(), "task": instruction, "step": start + n,
@@ -190,8 +191,9 @@ def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), 
             def act(n: int, action: np.ndarray) -> bool:
                 sim.step(action)
                 tcp, ap = sim.tcp_world(), sim.apertures()
-                if all(np.linalg.norm(tcp[s][:3, 3] - goal_tcp[s]) < config.position_tol and
-                       abs(ap[s] - goal_aperture[s]) < config.aperture_tol for s in SIDES):
+                distance = max(np.linalg.norm(tcp[s][:3, 3] - goal_tcp[s]) for s in SIDES)
+                closest[0] = min(closest[0], distance)
+                if distance < config.position_tol and all(abs(ap[s] - goal_aperture[s]) < config.aperture_tol for s in SIDES):
                     success.append(n + 1)
                     return False
                 return True
@@ -199,13 +201,20 @@ def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), 
             steps = end - start + int(config.slack_s * FPS)
             log = simulate_latency(policy, observe, act, sim.hold_action(), steps, runtime, lambda _: latency_s)
             per_subtask.setdefault(label, []).append(bool(success))
+            joints = sim.emb.action.unpack(log.commands)["joint_position"]
             attempts.append({"seed": reference.seed, "task": reference.task, "subtask": label, "success": bool(success),
-                             "steps": len(log.commands), "demonstration_steps": end - start, "held_steps": log.held_steps})
+                             "closest_mm": float(closest[0] * 1000), "steps": len(log.commands),
+                             "demonstration_steps": end - start, "held_steps": log.held_steps,
+                             "max_command_step_rad": float(np.abs(np.diff(joints, axis=0)).max()) if len(joints) > 1 else 0.0})
             delays += [(r.estimated_delay, r.true_delay) for r in log.rounds]
             if progress:
                 progress()
     rates = {k: float(np.mean(v)) for k, v in per_subtask.items()}
     return {"per_subtask": rates, "overall": float(np.mean([x for v in per_subtask.values() for x in v])) if rates else 0.0,
+            # continuous companions of the success rate: how close the worse hand came to the goal (median
+            # over attempts), and the largest joint-command step between two 30 Hz commands
+            "closest_mm": float(np.median([a["closest_mm"] for a in attempts])) if attempts else float("nan"),
+            "max_command_step_rad": max((a["max_command_step_rad"] for a in attempts), default=0.0),
             "attempts": attempts, "latency_s": latency_s, "prefix": runtime.prefix,
             "delay_error_steps": float(np.mean([abs(a - b) for a, b in delays])) if delays else 0.0}
 

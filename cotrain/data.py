@@ -78,22 +78,30 @@ def load_episodes(entry: DatasetEntry, image_size: int, held_out: int = 0, progr
 
 @dataclass
 class Normaliser:
-    """x → (x − centre) / half_range per (embodiment/source) and dim; dims with a tiny range are only centred."""
+    """x → (x − centre) / half_range per (embodiment/source) and dim; dims with a tiny range are only centred.
+    Pooled statistics (`per_source: false`) are stored under every source's group all the same."""
 
     centre: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # group → {"action", "state"} → (D,)
     half_range: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
     @staticmethod
-    def fit(episodes: list[EpisodeData], config: NormalisationConfig) -> "Normaliser":
+    def fit(episodes: list[EpisodeData], config: NormalisationConfig, actions: str = "absolute",
+            chunk: int = 1) -> "Normaliser":
+        """Statistics of what the model sees: for delta actions, of the chunks (every 4th start
+        frame, all `chunk` offsets) relative to their first frame's state."""
         q = {"q01": 0.01, "q10": 0.10, "q50": 0.5, "q90": 0.9, "q99": 0.99}
         lo_q, hi_q = q[config.low], q[config.high]
         norm = Normaliser()
         for group in sorted({_group(e) for e in episodes}):
-            eps = [e for e in episodes if _group(e) == group]
+            pooled = lambda e: e.embodiment == group.split("/")[0]  # noqa: E731
+            eps = [e for e in episodes if (_group(e) == group if config.per_source else pooled(e))]
             norm.centre[group], norm.half_range[group] = {}, {}
             for kind in ("action", "state"):
-                x = np.concatenate([e.actions if kind == "action" else e.states for e in eps]).astype(np.float64)
-                m = np.concatenate([e.action_mask if kind == "action" else e.state_mask for e in eps])
+                if kind == "action" and actions != "absolute":
+                    x, m = _chunk_samples(eps, actions, chunk)
+                else:
+                    x = np.concatenate([e.actions if kind == "action" else e.states for e in eps]).astype(np.float64)
+                    m = np.concatenate([e.action_mask if kind == "action" else e.state_mask for e in eps])
                 lo, hi = np.zeros(x.shape[1]), np.zeros(x.shape[1])
                 for d in range(x.shape[1]):
                     values = x[m[:, d], d]
@@ -129,6 +137,18 @@ class Normaliser:
         return norm
 
 
+def _chunk_samples(episodes: list[EpisodeData], actions: str, chunk: int, stride: int = 4):
+    from cotrain.transforms import action_transform
+
+    xs, ms = [], []
+    for e in episodes:
+        t = action_transform(actions, e.embodiment)
+        for k in range(0, len(e), stride):
+            xs.append(t.encode(e.actions[k:k + chunk].astype(np.float64), e.states[k]))
+            ms.append(e.action_mask[k:k + chunk])
+    return np.concatenate(xs), np.concatenate(ms)
+
+
 def _group(e: EpisodeData) -> str:
     return f"{e.embodiment}/{e.source}"
 
@@ -141,11 +161,14 @@ def tokenize(text: str, vocab: int, length: int = TOKENS) -> tuple[np.ndarray, n
     return tokens, tokens > 0
 
 
-def make_batch(samples: list[tuple[EpisodeData, int]], norm: Normaliser, chunk: int, vocab: int):
-    """Model inputs for (episode, frame) pairs: a chunk of the next `chunk` actions from the frame."""
+def make_batch(samples: list[tuple[EpisodeData, int]], norm: Normaliser, chunk: int, vocab: int,
+               actions_as: str = "absolute"):
+    """Model inputs for (episode, frame) pairs: a chunk of the next `chunk` actions from the frame,
+    in the representation `actions_as` (cotrain/transforms.py), normalised."""
     import torch
 
     from cotrain.model import Observation
+    from cotrain.transforms import action_transform
 
     b = len(samples)
     e0 = samples[0][0]
@@ -164,7 +187,8 @@ def make_batch(samples: list[tuple[EpisodeData, int]], norm: Normaliser, chunk: 
                 camera_mask[i, c] = True
         tokens[i], token_mask[i] = tokenize(f"{ep.task}: {ep.subtasks[k]}", vocab)
         end = min(len(ep), k + chunk)
-        actions[i, :end - k] = norm.normalise(group, "action", ep.actions[k:end])
+        target = action_transform(actions_as, ep.embodiment).encode(ep.actions[k:end], ep.states[k])
+        actions[i, :end - k] = norm.normalise(group, "action", target)
         actions[i, end - k:] = actions[i, end - k - 1]  # past the end: hold the last action, no loss (frame_mask)
         frame_mask[i, :end - k] = True
         state_mask[i], action_mask[i] = ep.state_mask[k], ep.action_mask[k]

@@ -56,8 +56,10 @@ def checkpoint_folder(path: str | Path) -> Path:
 
 
 class Policy:
-    def __init__(self, model, normaliser, embodiment: str, source: str = "robot"):
+    def __init__(self, model, normaliser, embodiment: str, source: str = "robot", actions: str = "absolute"):
         import torch
+
+        from cotrain.transforms import action_transform
 
         self.model, self.normaliser = model.eval(), normaliser
         self.group = f"{embodiment}/{source}"
@@ -66,6 +68,7 @@ class Policy:
         c = model.config
         self.spec = PolicySpec(embodiment, c.expert.action_dim, c.expert.state_dim, c.expert.chunk, c.expert.max_delay,
                                CAMERA_SLOTS, c.backbone.image_size)
+        self.transform = action_transform(actions, embodiment)
         self.generator = torch.Generator().manual_seed(0)
 
     @staticmethod
@@ -81,12 +84,13 @@ class Policy:
         if (folder / "ema.safetensors").exists():
             model.load_state_dict(load_file(str(folder / "ema.safetensors")))
         normaliser = Normaliser.from_tensors({k: np.asarray(v) for k, v in load_numpy(str(folder / "normaliser.safetensors")).items()})
-        known = json.loads((folder / "config.json").read_text()).get("embodiments", [])
+        saved = json.loads((folder / "config.json").read_text())
+        known = saved.get("embodiments", [])
         if embodiment is None:
             if len(known) != 1:
                 raise CheckpointError(f"{folder}: trained on embodiments {known}; say which one to serve")
             embodiment = known[0]
-        return Policy(model, normaliser, embodiment, source)
+        return Policy(model, normaliser, embodiment, source, saved.get("train", {}).get("actions", "absolute"))
 
     def __call__(self, observation: dict, prefix: np.ndarray | None = None) -> np.ndarray:
         """observation: images {slot: (H, W, 3) uint8} (missing slots are masked), state (S,) with
@@ -127,10 +131,12 @@ class Policy:
                 raise ValueError(f"prefix has shape {prefix.shape}; expected (d, {s.action_dim})")
             if len(prefix) > s.max_delay:
                 raise ValueError(f"a prefix of {len(prefix)} steps exceeds the model's maximum delay {s.max_delay}")
-            prefix_t = torch.from_numpy(self.normaliser.normalise(self.group, "action", prefix)[None].astype(np.float32))
+            encoded = self.transform.encode(prefix, np.nan_to_num(state))
+            prefix_t = torch.from_numpy(self.normaliser.normalise(self.group, "action", encoded)[None].astype(np.float32))
         noise = torch.randn(1, s.chunk, s.action_dim, generator=self.generator)
         out = self.model.sample(obs, action_mask, prefix=prefix_t, noise=noise)[0].numpy()
-        chunk = self.normaliser.unnormalise(self.group, "action", out).astype(np.float64)
+        chunk = self.transform.decode(self.normaliser.unnormalise(self.group, "action", out).astype(np.float64),
+                                      np.nan_to_num(state).astype(np.float64))
         if prefix_t is not None:
             chunk[:len(prefix)] = prefix  # exactly what was committed, not its round trip through normalisation
         return chunk

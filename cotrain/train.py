@@ -95,7 +95,7 @@ def train(config: TrainConfig, resume: bool = True, progress: bool = False, log=
     model = XR2(model_config)
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.optimiser.lr, weight_decay=config.optimiser.weight_decay)
     ckpt_dir = Path(config.checkpoint_dir)
-    normaliser = Normaliser.fit(episodes, config.normalisation)
+    normaliser = Normaliser.fit(episodes, config.normalisation, config.actions, model_config.expert.chunk)
     ema = {k: v.detach().clone() for k, v in model.state_dict().items()} if config.ema else None
     step = 0
     found = latest_checkpoint(ckpt_dir) if resume else None
@@ -133,7 +133,7 @@ def train(config: TrainConfig, resume: bool = True, progress: bool = False, log=
             generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
             draws = [sampler.draw(rng) for _ in range(config.batch_size)]
             obs, actions, action_mask, frame_mask = make_batch([(episodes[t.key], k) for _, t, k in draws],
-                                                               normaliser, chunk, vocab)
+                                                               normaliser, chunk, vocab, config.actions)
             last = micro == config.grad_accumulation - 1
             sync = contextlib.nullcontext() if last or world == 1 else net.no_sync()  # all-reduce once per step
             with sync, torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
@@ -227,7 +227,8 @@ def evaluate(model: XR2, ema: dict | None, normaliser: Normaliser, episodes: lis
         frames = np.linspace(0, len(ep) - 1, min(len(ep), config.eval.max_frames)).astype(int)
         for start in range(0, len(frames), 16):
             samples = [(ep, int(k)) for k in frames[start:start + 16]]
-            obs, actions, action_mask, frame_mask = make_batch(samples, normaliser, chunk, vocab)
+            # errors in the model's representation equal errors in joint targets: the state offset cancels
+            obs, actions, action_mask, frame_mask = make_batch(samples, normaliser, chunk, vocab, config.actions)
             noise = torch.randn(actions.shape, generator=torch.Generator().manual_seed(1000 * e_index + start))
             predicted = model.sample(obs, action_mask, noise=noise).numpy()
             group_key = f"{ep.embodiment}/{ep.source}"

@@ -49,10 +49,12 @@ class NormalisationConfig(_Strict):
     low: str = "q01"
     high: str = "q99"
     min_range: float = Field(1e-3, gt=0, description="a dimension whose q99 - q01 is smaller is only centred")
+    per_source: bool = Field(True, description="statistics per embodiment and source; false: one set per embodiment, "
+                                               "pooled over its sources (same physical action, same normalised value)")
 
 
 class ModelSection(_Strict):
-    preset: Literal["tiny", "small", "paper"] = "tiny"
+    preset: Literal["tiny", "mini", "small", "paper"] = "tiny"
     backbone: dict = Field(default_factory=dict)
     expert: dict = Field(default_factory=dict)
     flow: dict = Field(default_factory=dict)
@@ -78,6 +80,8 @@ class TrainConfig(_Strict):
     mixture: MixtureConfig = Field(default_factory=MixtureConfig)
     normalisation: NormalisationConfig = Field(default_factory=NormalisationConfig)
     model: ModelSection = Field(default_factory=ModelSection)
+    actions: Literal["absolute", "delta"] = Field("absolute", description="what the model predicts: joint targets, or "
+                                                  "joint targets relative to the state's joint positions")
     optimiser: OptimiserConfig = Field(default_factory=OptimiserConfig)
     batch_size: int = Field(8, ge=1)
     grad_accumulation: int = Field(1, ge=1)

@@ -10,9 +10,9 @@ datasets:
 mixture:
   umi_share: 0.5          # half the samples from UMI trajectories; robot vs DAgger 1:1 by trajectory count
   dagger_to_expert: 1.0
-normalisation: {low: q01, high: q99, min_range: 0.001}
+normalisation: {low: q01, high: q99, min_range: 0.001, per_source: true}   # false: pooled per embodiment
 model:
-  preset: tiny            # tiny / small on CPU; paper = Qwen3-VL-4B + 18 x 1024 expert (GPU)
+  preset: tiny            # tiny / mini / small on CPU; paper = Qwen3-VL-4B + 18 x 1024 expert (GPU)
   backbone: {image_size: 32}
 optimiser: {lr: 3.0e-4, warmup_steps: 20, schedule: cosine, grad_clip: 1.0}
 batch_size: 8

@@ -199,3 +199,17 @@ def test_evaluate_writes_success_rates_that_dagger_alloc_reads(checkpoint, tmp_p
     assert sum(r["trajectories"] for r in rows) == 60 and len(rows) == 6
     result = runner.invoke(app, ["evaluate", str(tmp_path)])
     assert result.exit_code != 0 and "model.safetensors" in result.output
+
+
+def test_the_runtime_drives_a_remote_policy(server):
+    from cotrain.runtime import RealTimeRunner, RuntimeConfig
+    from cotrain.serve import PolicyClient
+
+    sent = []
+    obs = observation(np.random.default_rng(2))
+    with PolicyClient(server.address, "x2w", 25, 89) as client:
+        runner = RealTimeRunner(client, lambda: obs, sent.append, np.zeros(25), RuntimeConfig(max_delay=client.spec["max_delay"]))
+        runner.run(1.0)
+    assert len(sent) == 30 and len(runner.scheduler.rounds) >= 3
+    first = runner.scheduler.rounds[0].start_step
+    assert np.isfinite(np.array(sent)).all() and first == 0

@@ -71,6 +71,14 @@ def test_batches_mask_what_a_source_lacks(datasets):
     constant = np.flatnonzero(np.ptp(np.concatenate([e.actions for e in robot]), axis=0) < 1e-6)
     if len(constant):
         assert np.abs(y[:, constant]).max() < 1e-3
+    # pooled statistics: one set per embodiment, the pooled quantiles of robot and UMI together
+    pooled = Normaliser.fit(robot + umi, NormalisationConfig(per_source=False))
+    for kind in ("action", "state"):
+        np.testing.assert_array_equal(pooled.centre["x2w/robot"][kind], pooled.centre["x2w/umi"][kind])
+    both = np.concatenate([e.actions for e in robot + umi])[:, 0]
+    lo, hi = np.quantile(both, [0.01, 0.99])
+    assert pooled.centre["x2w/umi"]["action"][0] == pytest.approx((lo + hi) / 2, abs=1e-6)
+    assert not np.allclose(norm.centre["x2w/robot"]["action"], norm.centre["x2w/umi"]["action"])
 
 
 def test_training_reduces_the_loss(datasets, tmp_path):
@@ -81,6 +89,31 @@ def test_training_reduces_the_loss(datasets, tmp_path):
     assert np.mean(result.losses[-10:]) < 0.6 * np.mean(result.losses[:10])
     assert (tmp_path / "ckpt" / "curves.png").stat().st_size > 1000
     assert result.evaluation and set(result.evaluation["chunk"]) >= {"left_arm", "right_arm", "grippers", "wheels"}
+
+
+def test_delta_actions_round_trip_through_training_and_the_policy(datasets, tmp_path):
+    from cotrain.data import load_episodes
+    from cotrain.policy import Policy
+    from cotrain.train import train
+    from cotrain.train_config import DatasetEntry
+    from cotrain.transforms import action_transform
+
+    t = action_transform("delta", "x2w")
+    robot, _ = load_episodes(DatasetEntry(path=str(datasets / "robot"), source="robot"), 32)
+    ep = robot[0]
+    chunk, state = ep.actions[5:13], ep.states[5]
+    delta = t.encode(chunk, state)
+    np.testing.assert_allclose(t.decode(delta, state), chunk, atol=1e-6)
+    assert np.abs(delta[0, :22]).max() < 0.1 < np.abs(chunk[0, :22]).max()  # the next target is near the pose
+    np.testing.assert_array_equal(delta[:, 22:], chunk[:, 22:])  # wheel velocities stay absolute
+    result = train(_config(datasets, tmp_path, actions="delta"), log=lambda *a: None)
+    policy = Policy.load(result.checkpoint)
+    assert policy.transform.kind == "delta"
+    images = {s: ep.images[s][5] for s in ep.images}
+    prefix = ep.actions[5:7].astype(np.float64)
+    out = policy({"images": images, "state": state, "task": ep.task}, prefix)
+    np.testing.assert_array_equal(out[:2], prefix)
+    assert np.abs(out[2:, :22] - state[:22]).max() < 3.0  # decoded around the pose, in joint units
 
 
 def test_resume_reproduces_the_next_losses(datasets, tmp_path):
