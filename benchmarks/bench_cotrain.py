@@ -101,7 +101,8 @@ def main() -> None:
             if with_umi:
                 datasets.append({"path": str(root / "umi"), "source": "umi"})
             config = load_train_config(None, data={
-                "datasets": datasets, "mixture": {"umi_share": 0.5 if with_umi else 0.0},
+                "datasets": datasets, "mixture": {"umi_share": 0.5 if with_umi else 0.0}, "actions": args.actions,
+                "normalisation": {"per_source": args.normalisation == "per-source"},
                 "model": {"preset": args.preset, "backbone": {"image_size": SIZE}}, "batch_size": args.batch,
                 "steps": args.steps, "checkpoint_dir": str(root / run_name(n, with_umi, args)),
                 "log_every": 10**9, "optimiser": {"lr": 3e-4, "warmup_steps": 50},

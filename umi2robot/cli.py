@@ -386,7 +386,10 @@ def evaluate(
         _fail(str(e))
     config = ClosedLoopConfig(seeds=tuple(seeds), resolution=resolution)
     runtime = RuntimeConfig(max_delay=policy.spec.max_delay, prefix=prefix)
-    result = evaluate_closed_loop(policy, config, latency_s=latency_ms / 1000, runtime=runtime)
+    from tqdm import tqdm
+
+    with tqdm(desc="sub-task attempts", unit="attempt", disable=json_out) as bar:
+        result = evaluate_closed_loop(policy, config, latency_s=latency_ms / 1000, runtime=runtime, progress=bar.update)
     if success_out is not None:
         success_out.write_text(json.dumps(result["per_subtask"], indent=1))
     if json_out:
@@ -397,7 +400,8 @@ def evaluate(
                f"prefix {'on' if prefix else 'off'})")
     for k, v in result["per_subtask"].items():
         typer.echo(f"{k:<{width}}  {v:7.2f}")
-    typer.echo(f"{'overall':<{width}}  {result['overall']:7.2f}; delay estimate off by {result['delay_error_steps']:.2f} steps")
+    typer.echo(f"{'overall':<{width}}  {result['overall']:7.2f}; the worse hand came within {result['closest_mm']:.0f} mm "
+               f"of the goal (median); delay estimate off by {result['delay_error_steps']:.2f} steps")
 
 
 @app.command("model-info")
