@@ -89,9 +89,6 @@ class KinematicX2W:
         self.bases = [reference.T_world_base[start].copy()]
         self.wheel_position = np.zeros(len(self.emb.wheels))
         self.t0 = reference.t0 + start / FPS
-        base = self.emb.spec.base
-        angles = np.asarray(base.wheel_angles)
-        self.wheel_rows = np.stack([-np.sin(angles), np.cos(angles), np.full(3, base.base_radius)], axis=1) / base.wheel_radius
 
     def hold_action(self) -> np.ndarray:
         action, _ = self.emb.action.pack({"joint_position": self.joints[-1][None],
@@ -103,13 +100,10 @@ class KinematicX2W:
         q, dt = self.joints[-1], 1 / FPS
         target = np.clip(blocks["joint_position"][0], self.lower, self.upper)
         self.joints.append(q + np.clip(target - q, -self.v_max * dt, self.v_max * dt))
+        from retarget.states import integrate_base
+
         wheels = blocks["wheel_velocity"][0]
-        vx, vy, wz = np.linalg.solve(self.wheel_rows, wheels)
-        delta = np.eye(4)
-        c, s = np.cos(wz * dt), np.sin(wz * dt)
-        delta[:2, :2] = [[c, -s], [s, c]]
-        delta[:2, 3] = vx * dt, vy * dt
-        self.bases.append(self.bases[-1] @ delta)
+        self.bases.append(integrate_base(self.bases[-1], self.emb.base_twist(wheels), dt)[-1])
         self.wheel_position = self.wheel_position + wheels * dt
 
     def state(self) -> np.ndarray:

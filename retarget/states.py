@@ -49,6 +49,18 @@ def base_twists(T_world_base: np.ndarray, dt: float) -> np.ndarray:
     return twist
 
 
+def integrate_base(T_start: np.ndarray, twists: np.ndarray, dt: float) -> np.ndarray:
+    """The inverse of `base_twists`: poses (N + 1, 4, 4) from a start pose and N planar twists."""
+    poses = [np.asarray(T_start, dtype=float)]
+    for vx, vy, wz in np.asarray(twists, dtype=float).reshape(-1, 3):
+        delta = np.eye(4)
+        c, s = np.cos(wz * dt), np.sin(wz * dt)
+        delta[:2, :2] = [[c, -s], [s, c]]
+        delta[:2, 3] = vx * dt, vy * dt
+        poses.append(poses[-1] @ delta)
+    return np.array(poses)
+
+
 def build_episode(robot: RobotModel, joints: np.ndarray, T_world_base: np.ndarray, dt: float) -> EpisodeArrays:
     import pinocchio as pin
 

@@ -111,3 +111,13 @@ def test_wheel_geometry_must_match_the_urdf(tmp_path):
     path = _broken_copy(tmp_path, lambda s: s["base"].update(base_radius=0.3))
     with pytest.raises(EmbodimentError, match="wheel 'wheel_0' sits at"):
         load_embodiment(path)
+
+
+def test_base_twist_inverts_the_wheel_kinematics_and_odometry_the_twists():
+    from retarget.states import base_twists, integrate_base
+
+    emb = load_embodiment("x2w")
+    twist = np.random.default_rng(0).normal(size=(20, 3))
+    np.testing.assert_allclose(emb.base_twist(emb.wheel_velocities(twist)), twist, atol=1e-12)
+    poses = integrate_base(np.eye(4), twist, 1 / 30)
+    np.testing.assert_allclose(base_twists(poses, 1 / 30)[:-1], twist, atol=1e-9)

@@ -96,3 +96,28 @@ def test_view_refuses_what_it_cannot_show(tmp_path):
     run = subprocess.run([sys.executable, "-m", "umi2robot.cli", "view", str(tmp_path), "--save", str(tmp_path / "x.rrd")],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 1 and "not a retarget output" in run.stderr
+
+
+def test_view_of_a_dataset_episode(tmp_path):
+    """A robot-demo episode: the robot animated from observation.state, head + wrist videos, its step annotations."""
+    from umi2robot.dataset.reader import LeRobotV3
+    from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
+
+    dataset = tmp_path / "robot"
+    write_robot_demos(dataset, RobotDemoConfig(episodes=1, seconds=3.0, resolution=32, codec="av1"))
+    ds = LeRobotV3(dataset)
+    states = ds.episode(0)["observation.state"]
+    rrd = tmp_path / "episode.rrd"
+    run = subprocess.run([sys.executable, "-m", "umi2robot.cli", "view", str(dataset), "--episode", "0", "--save", str(rrd)],
+                         capture_output=True, text=True, timeout=120, env=os.environ)
+    assert run.returncode == 0, run.stderr
+    chunks = _read(rrd)
+    for entity in ("/cameras/head", "/cameras/left_wrist", "/cameras/right_wrist", "/transforms/left_elbow",
+                   "/annotation/step"):
+        assert entity in chunks, entity
+    assert len(_column(chunks["/cameras/head"], "timestamp")) == len(states)
+    elbow = ds.info["features"]["observation.state"]["names"].index("left_elbow.pos")
+    quats = np.array([q for row in _column(chunks["/transforms/left_elbow"], "quaternion") for q in row])
+    np.testing.assert_allclose(2 * np.arccos(np.clip(np.abs(quats[:, 3]), 0, 1)), np.abs(states[:, elbow]), atol=1e-4)
+    steps = [t for row in _column(chunks["/annotation/step"], "text") for t in (row if isinstance(row, list) else [row])]
+    assert "reach" in steps

@@ -210,14 +210,20 @@ class Embodiment:
 
     def wheel_velocities(self, v_base: np.ndarray) -> np.ndarray:
         """Omnidirectional base twist (vx, vy, wz) in the base frame → wheel angular velocities (rad/s)."""
+        return np.asarray(v_base, dtype=float) @ self._wheel_matrix().T
+
+    def base_twist(self, wheel_velocity: np.ndarray) -> np.ndarray:
+        """The inverse: wheel angular velocities (rad/s) → base twist (vx, vy, wz)."""
+        return np.asarray(wheel_velocity, dtype=float) @ np.linalg.inv(self._wheel_matrix()).T
+
+    def _wheel_matrix(self) -> np.ndarray:
         base = self.spec.base
         if not isinstance(base, OmniBase):
             raise EmbodimentError(f"{self.path}: robot {self.name!r} has a fixed base and no wheels")
-        v = np.asarray(v_base, dtype=float)
         angles = np.asarray(base.wheel_angles)
         # Each wheel rolls along the tangent of its mounting circle.
         rows = np.stack([-np.sin(angles), np.cos(angles), np.full(3, base.base_radius)], axis=1)
-        return v @ rows.T / base.wheel_radius
+        return rows / base.wheel_radius
 
 
 def _urdf_summary(urdf: Path) -> tuple[dict[str, dict], set[str]]:

@@ -159,6 +159,13 @@ def _from_dataset(path: Path, episode: int) -> ViewData:
                     _block(emb, state, "joint_position"), _block(emb, state, "wheel_position"))
     if "retarget.base_pose" in ep:
         view.T_world_base = pose7_to_matrix(ep["retarget.base_pose"])
+    elif emb.wheels:  # robot data: the base's own odometry from its wheel speeds, starting at the origin
+        from retarget.states import integrate_base
+
+        wheels = _block(emb, state, "wheel_velocity")
+        view.T_world_base = integrate_base(np.eye(4), emb.base_twist(wheels[:-1]), 1 / ds.fps)
+    else:
+        view.T_world_base = np.tile(np.eye(4), (n, 1, 1))
     T_umi_robot = pose7_to_matrix(np.array(emb.spec.umi_tcp_to_robot_tcp))
     for side in SIDES:
         if f"umi.{side}.tcp_pose" in ep:
