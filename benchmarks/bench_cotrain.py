@@ -62,8 +62,9 @@ def hold_still_error(test: Path, chunk: int = 50, max_frames: int = 64) -> float
 
 
 def run_name(robot: int, with_umi: bool, args) -> str:
-    return (f"run-robot{robot}{'-umi' if with_umi else ''}{'-pooled' if args.normalisation == 'pooled' else ''}"
-            f"{'-delta' if args.actions == 'delta' else ''}")
+    pooled = with_umi and args.normalisation == "pooled"  # with one source, pooled statistics are per-source ones
+    delta = args.actions == "delta"
+    return f"run-robot{robot}{'-umi' if with_umi else ''}{'-pooled' if pooled else ''}{'-delta' if delta else ''}"
 
 
 def main() -> None:
