@@ -161,6 +161,27 @@ def tokenize(text: str, vocab: int, length: int = TOKENS) -> tuple[np.ndarray, n
     return tokens, tokens > 0
 
 
+def encode_observation(images: dict[str, np.ndarray], state: np.ndarray, state_mask: np.ndarray, text: str,
+                       norm: Normaliser, group: str, vocab: int, size: int):
+    """One sample's model inputs, shared by training batches and the policy: camera slots
+    (C, 3, size, size) in [0, 1] and which are present, instruction tokens and mask, and the
+    normalised state with 0 where it is masked."""
+    out = np.zeros((len(CAMERA_SLOTS), 3, size, size), np.float32)
+    present = np.zeros(len(CAMERA_SLOTS), bool)
+    for c, slot in enumerate(CAMERA_SLOTS):
+        img = images.get(slot)
+        if img is None:
+            continue
+        if img.shape[:2] != (size, size):
+            import cv2
+
+            img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
+        out[c], present[c] = img.transpose(2, 0, 1) / 255.0, True
+    tokens, token_mask = tokenize(text, vocab)
+    normed = np.where(state_mask, norm.normalise(group, "state", np.nan_to_num(state)), 0.0)
+    return out, present, tokens, token_mask, normed.astype(np.float32)
+
+
 def make_batch(samples: list[tuple[EpisodeData, int]], norm: Normaliser, chunk: int, vocab: int,
                actions_as: str = "absolute"):
     """Model inputs for (episode, frame) pairs: a chunk of the next `chunk` actions from the frame,
@@ -181,18 +202,15 @@ def make_batch(samples: list[tuple[EpisodeData, int]], norm: Normaliser, chunk: 
     state, state_mask, action_mask = np.zeros((b, s_dim), np.float32), np.zeros((b, s_dim), bool), np.zeros((b, a_dim), bool)
     for i, (ep, k) in enumerate(samples):
         group = _group(ep)
-        for c, slot in enumerate(CAMERA_SLOTS):
-            if slot in ep.images:
-                images[i, c] = ep.images[slot][k].transpose(2, 0, 1) / 255.0
-                camera_mask[i, c] = True
-        tokens[i], token_mask[i] = tokenize(f"{ep.task}: {ep.subtasks[k]}", vocab)
+        images[i], camera_mask[i], tokens[i], token_mask[i], state[i] = encode_observation(
+            {slot: frames[k] for slot, frames in ep.images.items()}, ep.states[k], ep.state_mask[k],
+            f"{ep.task}: {ep.subtasks[k]}", norm, group, vocab, size)
         end = min(len(ep), k + chunk)
         target = action_transform(actions_as, ep.embodiment).encode(ep.actions[k:end], ep.states[k])
         actions[i, :end - k] = norm.normalise(group, "action", target)
         actions[i, end - k:] = actions[i, end - k - 1]  # past the end: hold the last action, no loss (frame_mask)
         frame_mask[i, :end - k] = True
         state_mask[i], action_mask[i] = ep.state_mask[k], ep.action_mask[k]
-        state[i] = np.where(state_mask[i], norm.normalise(group, "state", ep.states[k]), 0.0)
     obs = Observation(torch.from_numpy(images), torch.from_numpy(camera_mask), torch.from_numpy(tokens),
                       torch.from_numpy(token_mask), torch.from_numpy(state), torch.from_numpy(state_mask))
     return obs, torch.from_numpy(actions), torch.from_numpy(action_mask), torch.from_numpy(frame_mask)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cotrain.data import CAMERA_SLOTS, tokenize
+from cotrain.data import CAMERA_SLOTS, encode_observation
 
 
 class CheckpointError(ValueError):
@@ -95,7 +95,6 @@ class Policy:
     def __call__(self, observation: dict, prefix: np.ndarray | None = None) -> np.ndarray:
         """observation: images {slot: (H, W, 3) uint8} (missing slots are masked), state (S,) with
         NaN where unknown, task text. prefix: (d, A) committed actions. Returns (K, A)."""
-        import cv2
         import torch
 
         from cotrain.model import Observation
@@ -104,25 +103,15 @@ class Policy:
         state = np.asarray(observation["state"], np.float32)
         if state.shape != (s.state_dim,):
             raise ValueError(f"state has shape {state.shape}; the policy expects ({s.state_dim},)")
-        size = s.image_size
-        images = np.zeros((1, len(CAMERA_SLOTS), 3, size, size), np.float32)
-        camera_mask = np.zeros((1, len(CAMERA_SLOTS)), bool)
-        for c, slot in enumerate(CAMERA_SLOTS):
-            img = observation.get("images", {}).get(slot)
-            if img is None:
-                continue
+        images = observation.get("images", {})
+        for slot, img in images.items():
             if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
                 raise ValueError(f"camera {slot}: expected (H, W, 3) uint8, got {img.shape} {img.dtype}")
-            if img.shape[:2] != (size, size):
-                img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
-            images[0, c] = img.transpose(2, 0, 1) / 255.0
-            camera_mask[0, c] = True
         state_mask = np.isfinite(state)
-        normed = np.where(state_mask, self.normaliser.normalise(self.group, "state", np.nan_to_num(state)), 0.0)
-        tokens, token_mask = tokenize(observation.get("task", ""), self.model.config.backbone.vocab_size)
-        obs = Observation(torch.from_numpy(images), torch.from_numpy(camera_mask), torch.from_numpy(tokens[None]),
-                          torch.from_numpy(token_mask[None]), torch.from_numpy(normed[None].astype(np.float32)),
-                          torch.from_numpy(state_mask[None]))
+        arrays = encode_observation(images, state, state_mask, observation.get("task", ""), self.normaliser, self.group,
+                                    self.model.config.backbone.vocab_size, s.image_size)
+        pixels, camera_mask, tokens, token_mask, normed = (torch.from_numpy(a[None]) for a in arrays)
+        obs = Observation(pixels, camera_mask, tokens, token_mask, normed, torch.from_numpy(state_mask[None]))
         action_mask = torch.ones(1, s.action_dim, dtype=torch.bool)
         prefix_t = None
         if prefix is not None and len(prefix):
