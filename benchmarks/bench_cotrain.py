@@ -52,11 +52,13 @@ def hold_still_error(test: Path, chunk: int = 50, max_frames: int = 64) -> float
 
     from cotrain.data import load_episodes
     from cotrain.train_config import DatasetEntry
+    from cotrain.transforms import action_transform
 
     errors = []
     for ep in load_episodes(DatasetEntry(path=str(test), source="robot"), 16)[0]:
+        hold_at = action_transform("delta", ep.embodiment).decode  # a zero delta = the joints where they are, wheels still
         for k in np.linspace(0, len(ep) - 1, min(len(ep), max_frames)).astype(int):
-            hold = np.concatenate([ep.states[k, :22], np.zeros(ep.actions.shape[1] - 22)])
+            hold = hold_at(np.zeros(ep.actions.shape[1]), ep.states[k])
             errors.append(np.abs(ep.actions[k:k + chunk] - hold).mean())
     return float(np.mean(errors))
 

@@ -25,7 +25,7 @@ from common import header
 
 from cotrain.closed_loop import ClosedLoopConfig, KinematicX2W, evaluate_closed_loop, references
 from cotrain.policy import Policy
-from cotrain.runtime import RealTimeRunner, RuntimeConfig
+from cotrain.runtime import RealTimeRunner, RuntimeConfig, interval_errors
 
 SIZE = 64
 
@@ -55,11 +55,6 @@ def an_observation(seed: int = 99000) -> tuple[dict, np.ndarray]:
     return {"images": sim.images(0), "state": sim.state(), "task": f"{ref.task}: reach"}, sim.hold_action()
 
 
-def interval_errors(send_times: list[float], period: float) -> dict:
-    gaps = np.abs(np.diff(send_times) - period)
-    return {"p99_ms": float(np.quantile(gaps, 0.99) * 1e3), "max_ms": float(gaps.max() * 1e3)}
-
-
 def wall_clock(policy: Policy, observation: dict, hold: np.ndarray, latency_s: float, seconds: float) -> dict:
     """The async runtime and the naive loop with `latency_s` added to every inference."""
     def slow(obs, prefix):
@@ -82,7 +77,7 @@ def wall_clock(policy: Policy, observation: dict, hold: np.ndarray, latency_s: f
             sent.append(time.monotonic())
     return {"rounds": len(rounds), "inference_ms": statistics.median(r.seconds for r in rounds) * 1e3,
             "true": float(true.mean()), "estimated": float(est.mean()), "mae": float(np.abs(est - true).mean()),
-            "clamped": bool((true > policy.spec.max_delay).any()), "async": interval_errors(runner.send_times, period),
+            "clamped": bool((true > policy.spec.max_delay).any()), "async": runner.jitter(),
             "naive": interval_errors(sent, period)}
 
 

@@ -108,7 +108,8 @@ class Policy:
             if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
                 raise ValueError(f"camera {slot}: expected (H, W, 3) uint8, got {img.shape} {img.dtype}")
         state_mask = np.isfinite(state)
-        arrays = encode_observation(images, state, state_mask, observation.get("task", ""), self.normaliser, self.group,
+        known = np.nan_to_num(state).astype(np.float64)
+        arrays = encode_observation(images, known, state_mask, observation.get("task", ""), self.normaliser, self.group,
                                     self.model.config.backbone.vocab_size, s.image_size)
         pixels, camera_mask, tokens, token_mask, normed = (torch.from_numpy(a[None]) for a in arrays)
         obs = Observation(pixels, camera_mask, tokens, token_mask, normed, torch.from_numpy(state_mask[None]))
@@ -120,12 +121,11 @@ class Policy:
                 raise ValueError(f"prefix has shape {prefix.shape}; expected (d, {s.action_dim})")
             if len(prefix) > s.max_delay:
                 raise ValueError(f"a prefix of {len(prefix)} steps exceeds the model's maximum delay {s.max_delay}")
-            encoded = self.transform.encode(prefix, np.nan_to_num(state))
+            encoded = self.transform.encode(prefix, known)
             prefix_t = torch.from_numpy(self.normaliser.normalise(self.group, "action", encoded)[None].astype(np.float32))
         noise = torch.randn(1, s.chunk, s.action_dim, generator=self.generator)
         out = self.model.sample(obs, action_mask, prefix=prefix_t, noise=noise)[0].numpy()
-        chunk = self.transform.decode(self.normaliser.unnormalise(self.group, "action", out).astype(np.float64),
-                                      np.nan_to_num(state).astype(np.float64))
+        chunk = self.transform.decode(self.normaliser.unnormalise(self.group, "action", out).astype(np.float64), known)
         if prefix_t is not None:
             chunk[:len(prefix)] = prefix  # exactly what was committed, not its round trip through normalisation
         return chunk

@@ -227,7 +227,11 @@ class RealTimeRunner:
             raise RuntimeError(f"the policy failed during the run: {self.errors[0]}") from self.errors[0]
 
     def jitter(self) -> dict:
-        """Command-interval error against the period (ms): mean absolute, 99th percentile, max."""
-        gaps = np.diff(self.send_times) - 1.0 / self.config.control_hz
-        return {"mean_abs_ms": float(np.abs(gaps).mean() * 1e3), "p99_ms": float(np.quantile(np.abs(gaps), 0.99) * 1e3),
-                "max_ms": float(np.abs(gaps).max() * 1e3)}
+        return interval_errors(self.send_times, 1.0 / self.config.control_hz)
+
+
+def interval_errors(send_times: list[float], period: float) -> dict:
+    """Command-interval error against the period (ms): mean absolute, 99th percentile, max."""
+    gaps = np.abs(np.diff(send_times) - period)
+    return {"mean_abs_ms": float(gaps.mean() * 1e3), "p99_ms": float(np.quantile(gaps, 0.99) * 1e3),
+            "max_ms": float(gaps.max() * 1e3)}

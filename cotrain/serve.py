@@ -137,8 +137,8 @@ class PolicyServer:
                 slot = name.split(".", 1)[1]
                 if slot not in spec.cameras:
                     raise wire.MessageError(f"unknown camera {slot!r}; the policy has {list(spec.cameras)}")
-                if value.dtype != np.uint8 or value.ndim != 3 or value.shape[2] != 3 or max(value.shape) > 4096:
-                    raise wire.MessageError(f"camera {slot}: expected (H, W, 3) uint8, got {value.shape} {value.dtype}")
+                if max(value.shape, default=0) > 4096:  # the format itself is the policy's to check
+                    raise wire.MessageError(f"camera {slot}: {value.shape} is larger than 4096 px")
                 images[slot] = value
         observation = {"images": images, "state": arrays["state"], "task": str(header.get("task", ""))[:1000]}
         prefix = arrays.get("prefix")

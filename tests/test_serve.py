@@ -115,6 +115,7 @@ def test_a_burst_of_bad_messages_gets_errors_and_the_server_keeps_serving(server
         wire.MAGIC + struct.pack(">I", 7) + struct.pack(">I", 3) + b"{{{",  # header not JSON
         wire.encode("infer", {"prefix": np.zeros((2, 25))}),  # no state
         wire.encode("infer", {"state": np.zeros(89, np.float32), "images.tail": np.zeros((8, 8, 3), np.uint8)}),
+        wire.encode("infer", {"state": np.zeros(89, np.float32), "images.head": np.zeros((8, 8), np.uint8)}),  # not RGB
         wire.encode("infer", {"state": np.zeros(12, np.float32)}),  # wrong state size
         wire.encode("infer", {"state": np.zeros(89, np.float32), "prefix": np.zeros((9, 25))}),  # prefix too long
         wire.encode("dance"),

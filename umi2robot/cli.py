@@ -380,11 +380,15 @@ def evaluate(
     from cotrain.policy import CheckpointError, Policy
     from cotrain.runtime import RuntimeConfig
 
+    if latency_ms < 0:
+        _fail(f"--latency-ms {latency_ms:g}: a latency cannot be negative")
     try:
         policy = Policy.load(checkpoint)
     except CheckpointError as e:
         _fail(str(e))
     config = ClosedLoopConfig(seeds=tuple(seeds), resolution=resolution)
+    if policy.spec.embodiment != config.robot:
+        _fail(f"{checkpoint}: the policy drives {policy.spec.embodiment!r}; the closed-loop simulation is {config.robot!r}")
     runtime = RuntimeConfig(max_delay=policy.spec.max_delay, prefix=prefix)
     from tqdm import tqdm
 
