@@ -32,13 +32,14 @@ class InertialAlignment:
 
 def _preintegrate(t: np.ndarray, R_ref_imu: Rotation, f: np.ndarray):
     """alpha, beta of specific force f (in the IMU frame) over samples t, expressed in the frame of
-    the first sample (trapezoid)."""
-    R0 = R_ref_imu[0].inv()
-    a = (R0 * R_ref_imu).apply(f)
-    dt = np.diff(t)
-    v = np.concatenate([[np.zeros(3)], np.cumsum(0.5 * (a[1:] + a[:-1]) * dt[:, None], axis=0)])
-    p = np.concatenate([[np.zeros(3)], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt[:, None], axis=0)])
-    return p[-1], v[-1]
+    the first sample (trapezoid), and their (3, 3) Jacobians for a constant bias added to f."""
+    M = (R_ref_imu[0].inv() * R_ref_imu).as_matrix()  # (n, 3, 3): sample frame → first frame
+    dt = np.diff(t)[:, None, None]
+    # integrate [M f | M] together: column 0 is the force, columns 1..3 the unit biases
+    a = np.concatenate([np.einsum("nij,nj->ni", M, f)[:, :, None], M], axis=2)
+    v = np.concatenate([np.zeros((1, 3, 4)), np.cumsum(0.5 * (a[1:] + a[:-1]) * dt, axis=0)])
+    p = np.cumsum(0.5 * (v[1:] + v[:-1]) * dt, axis=0)[-1] if len(t) > 1 else np.zeros((3, 4))
+    return p[:, 0], v[-1, :, 0], p[:, 1:], v[-1, :, 1:]
 
 
 def align_imu(t_cam: np.ndarray, T_map_cam: np.ndarray, imu: np.ndarray, T_cam_imu: np.ndarray,
@@ -62,14 +63,12 @@ def align_imu(t_cam: np.ndarray, T_map_cam: np.ndarray, imu: np.ndarray, T_cam_i
         d1, d2 = t2 - t1, t3 - t2
         terms = []
         for a, b in ((t1, t2), (t2, t3)):
-            sel = (t_imu > a) & (t_imu < b)
+            sel = slice(np.searchsorted(t_imu, a, "right"), np.searchsorted(t_imu, b, "left"))  # a < t < b
             ts = np.concatenate([[a], t_imu[sel], [b]])
-            ends = np.array([[np.interp(te, t_imu, f[:, j]) for j in range(3)] for te in (a, b)])
+            ends = np.stack([np.interp([a, b], t_imu, f[:, j]) for j in range(3)], axis=1)
             R_imu = R_map_cam(ts) * R_cam_imu
-            alpha, beta = _preintegrate(ts, R_imu, np.vstack([ends[:1], f[sel], ends[1:]]))
-            unit = [_preintegrate(ts, R_imu, np.tile(e, (len(ts), 1))) for e in np.eye(3)]
-            R_start = R_imu[0].as_matrix()
-            terms.append((R_start, alpha, beta, np.array([u[0] for u in unit]).T, np.array([u[1] for u in unit]).T))
+            alpha, beta, J_alpha, J_beta = _preintegrate(ts, R_imu, np.vstack([ends[:1], f[sel], ends[1:]]))
+            terms.append((R_imu[0].as_matrix(), alpha, beta, J_alpha, J_beta))
         (R1, a12, b12, Ja12, Jb12), (R2, a23, _, Ja23, _) = terms
         p1, p2, p3 = T_map_cam[[k1, k2, k3], :3, 3]
         Rc = T_map_cam[[k1, k2, k3], :3, :3]

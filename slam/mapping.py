@@ -1,8 +1,10 @@
 """Keyframe map with COLMAP (pycolmap) from KLT tracks, then every frame localised by PnP.
 
-Tracks become COLMAP keypoints and matches between nearby keyframes; COLMAP verifies them
-geometrically (OPENCV_FISHEYE with the calibrated intrinsics, held fixed) and maps incrementally.
-Every frame is then posed against the map from its tracks whose 3D point is known.
+Both cameras' keyframes go into one database: tracks become COLMAP keypoints and matches
+between nearby keyframes, ORB links join distant keyframes of one camera and keyframes of the two
+cameras; COLMAP verifies them geometrically (OPENCV_FISHEYE, calibrated intrinsics held fixed) and
+GLOMAP maps them globally. Every frame is then posed against the map from its tracks whose 3D
+point is known.
 """
 
 from __future__ import annotations
@@ -20,15 +22,20 @@ from umi2robot.session import CameraCalibration
 @dataclass(frozen=True)
 class MappingConfig:
     mapper: str = "global"  # GLOMAP (rotation averaging + global positioning), or "incremental"
-    match_window: int = 6  # keyframes ahead that each keyframe is matched with
+    match_window: int = 4  # keyframes ahead that each keyframe is matched with
     loop_candidates: int = 2  # per keyframe: most similar distant keyframes tried for ORB links
     loop_min_similarity: float = 0.5  # thumbnail correlation
     loop_min_matches: int = 40
     loop_max_matches: int = 300  # the best ones by descriptor distance: enough for verification
+    cross_pairs: int = 60  # keyframe pairs tried between the two cameras (0: a map per camera)
     min_matches: int = 20
     min_pnp_points: int = 12
     pnp_max_error: float = 2.0  # px
     threads: int = 2
+    # GLOMAP's global positioning keeps this many tracks per keyframe (0: all): all of them cost
+    # 5x the time for no accuracy; retriangulation then brings every observation back
+    tracks_per_view: int = 150
+    retriangulate: bool = True  # GLOMAP's final retriangulation + refinement
 
 
 @dataclass
@@ -48,37 +55,47 @@ def colmap_camera(calib: CameraCalibration):
     return camera
 
 
-def build_map(tracks: Tracks, calib: CameraCalibration, config: MappingConfig = MappingConfig()):
-    """COLMAP map over the keyframes; returns (reconstruction, keyframe → image id), or (None, {})."""
+def build_map(cameras: dict[str, tuple[Tracks, CameraCalibration]], config: MappingConfig = MappingConfig()):
+    """One COLMAP map over the keyframes of all `cameras` (name → (tracks, calibration)), linked
+    within each camera by its tracks and ORB loop links and across cameras by ORB links.
+    Returns (reconstruction, name → {keyframe → image id}), or (None, {})."""
     import pycolmap
 
     with tempfile.TemporaryDirectory() as work:
         db_path = str(Path(work) / "database.db")
         db = pycolmap.Database.open(db_path)
-        camera_id = db.write_camera(colmap_camera(calib))
-        sensor = pycolmap.sensor_t(pycolmap.SensorType.CAMERA, camera_id)
-        rig = pycolmap.Rig()
-        rig.add_ref_sensor(sensor)
-        rig_id = db.write_rig(rig)
         image_ids = {}
-        for kf in tracks.keyframes:
-            image_id = db.write_image(pycolmap.Image(name=f"{kf:06d}", camera_id=camera_id))
-            frame = pycolmap.Frame()
-            frame.rig_id = rig_id
-            frame.add_data_id(pycolmap.data_t(sensor, image_id))
-            db.write_frame(frame)
-            orb = tracks.orb_points[len(image_ids)] if tracks.orb_points else np.zeros((0, 2), np.float32)
-            db.write_keypoints(image_id, np.vstack([tracks.points[kf], orb]).astype(np.float32))
-            image_ids[kf] = image_id
-        kfs = tracks.keyframes
-        for a in range(len(kfs)):
-            index_a = {int(t): i for i, t in enumerate(tracks.ids[kfs[a]])}
-            for b in range(a + 1, min(len(kfs), a + 1 + config.match_window)):
-                pairs = [(index_a[int(t)], j) for j, t in enumerate(tracks.ids[kfs[b]]) if int(t) in index_a]
-                if len(pairs) >= config.min_matches:
-                    db.write_matches(image_ids[kfs[a]], image_ids[kfs[b]], np.array(pairs, np.uint32))
-        for a, b, pairs in loop_links(tracks, config):
-            db.write_matches(image_ids[kfs[a]], image_ids[kfs[b]], pairs)
+        for name, (tracks, calib) in cameras.items():
+            camera_id = db.write_camera(colmap_camera(calib))
+            sensor = pycolmap.sensor_t(pycolmap.SensorType.CAMERA, camera_id)
+            rig = pycolmap.Rig()
+            rig.add_ref_sensor(sensor)
+            rig_id = db.write_rig(rig)
+            ids = image_ids[name] = {}
+            for i, kf in enumerate(tracks.keyframes):
+                image_id = db.write_image(pycolmap.Image(name=f"{name}/{kf:06d}", camera_id=camera_id))
+                frame = pycolmap.Frame()
+                frame.rig_id = rig_id
+                frame.add_data_id(pycolmap.data_t(sensor, image_id))
+                db.write_frame(frame)
+                orb = tracks.orb_points[i] if tracks.orb_points else np.zeros((0, 2), np.float32)
+                db.write_keypoints(image_id, np.vstack([tracks.points[kf], orb]).astype(np.float32))
+                ids[kf] = image_id
+            kfs = tracks.keyframes
+            for a in range(len(kfs)):
+                index_a = {int(t): i for i, t in enumerate(tracks.ids[kfs[a]])}
+                for b in range(a + 1, min(len(kfs), a + 1 + config.match_window)):
+                    pairs = [(index_a[int(t)], j) for j, t in enumerate(tracks.ids[kfs[b]]) if int(t) in index_a]
+                    if len(pairs) >= config.min_matches:
+                        db.write_matches(ids[kfs[a]], ids[kfs[b]], np.array(pairs, np.uint32))
+            for a, b, pairs in loop_links(tracks, config):
+                db.write_matches(ids[kfs[a]], ids[kfs[b]], pairs)
+        names = list(cameras)
+        for i, name_a in enumerate(names):
+            for name_b in names[i + 1:]:
+                ta, tb = cameras[name_a][0], cameras[name_b][0]
+                for a, b, pairs in cross_links(ta, tb, config):
+                    db.write_matches(image_ids[name_a][ta.keyframes[a]], image_ids[name_b][tb.keyframes[b]], pairs)
         db.close()
         pycolmap.geometric_verification(db_path)
         (Path(work) / "sparse").mkdir()
@@ -87,6 +104,9 @@ def build_map(tracks: Tracks, calib: CameraCalibration, config: MappingConfig = 
             ba = options.mapper.bundle_adjustment
             ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
             options.num_threads = config.threads
+            options.mapper.skip_retriangulation = not config.retriangulate
+            if config.tracks_per_view:
+                options.mapper.track_required_tracks_per_view = config.tracks_per_view
             models = pycolmap.global_mapping(db_path, work, str(Path(work) / "sparse"), options)
         else:
             options = pycolmap.IncrementalPipelineOptions()
@@ -103,10 +123,32 @@ def build_map(tracks: Tracks, calib: CameraCalibration, config: MappingConfig = 
     return best, image_ids
 
 
+def registered_fraction(reconstruction, image_ids: dict[int, int]) -> float:
+    """Share of one camera's keyframes that the map posed."""
+    if reconstruction is None or not image_ids:
+        return 0.0
+    posed = sum(1 for i in image_ids.values() if i in reconstruction.images and reconstruction.images[i].has_pose)
+    return posed / len(image_ids)
+
+
+def _orb_links(tracks_a: Tracks, a: int, tracks_b: Tracks, b: int, matcher, config: MappingConfig) -> np.ndarray | None:
+    """Ratio-test ORB matches between keyframe a of tracks_a and keyframe b of tracks_b, as keypoint
+    index pairs (ORB indices after each keyframe's KLT points); None when too few."""
+    da, db_ = tracks_a.orb_descriptors[a], tracks_b.orb_descriptors[b]
+    if len(da) < 2 or len(db_) < 2:
+        return None
+    good = [m for m, m2 in (p for p in matcher.knnMatch(da, db_, k=2) if len(p) == 2) if m.distance < 0.8 * m2.distance]
+    if len(good) < config.loop_min_matches:
+        return None
+    good = sorted(good, key=lambda m: m.distance)[: config.loop_max_matches]
+    offset_a, offset_b = len(tracks_a.points[tracks_a.keyframes[a]]), len(tracks_b.points[tracks_b.keyframes[b]])
+    return np.array([(m.queryIdx + offset_a, m.trainIdx + offset_b) for m in good], np.uint32)
+
+
 def loop_links(tracks: Tracks, config: MappingConfig) -> list[tuple[int, int, np.ndarray]]:
     """ORB matches between keyframes far apart in time that look alike (the demonstration comes
     back to the same views): the long-range edges that stop the map from drifting.
-    Returns (keyframe a, keyframe b, keypoint index pairs) with ORB indices after the KLT points."""
+    Returns (keyframe a, keyframe b, keypoint index pairs) with a < b."""
     import cv2
 
     if not tracks.thumbnails:
@@ -115,25 +157,37 @@ def loop_links(tracks: Tracks, config: MappingConfig) -> list[tuple[int, int, np
     similarity = thumbs @ thumbs.T / thumbs.shape[1]  # correlation of the normalised thumbnails
     matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
     links, seen = [], set()
-    n = len(thumbs)
-    for a in range(n):
+    for a in range(len(thumbs)):
         far = [b for b in np.argsort(-similarity[a]) if abs(int(b) - a) > config.match_window]
         for b in far[: config.loop_candidates]:
             b = int(b)
             if similarity[a, b] < config.loop_min_similarity or (min(a, b), max(a, b)) in seen:
                 continue
             seen.add((min(a, b), max(a, b)))
-            da, db_ = tracks.orb_descriptors[a], tracks.orb_descriptors[b]
-            if len(da) < 2 or len(db_) < 2:
-                continue
-            good = [m for m, m2 in (p for p in matcher.knnMatch(da, db_, k=2) if len(p) == 2)
-                    if m.distance < 0.8 * m2.distance]
-            if len(good) < config.loop_min_matches:
-                continue
-            good = sorted(good, key=lambda m: m.distance)[: config.loop_max_matches]
-            offset_a, offset_b = len(tracks.points[tracks.keyframes[a]]), len(tracks.points[tracks.keyframes[b]])
-            pairs = np.array([(m.queryIdx + offset_a, m.trainIdx + offset_b) for m in good], np.uint32)
-            links.append((a, b, pairs) if a < b else (b, a, pairs[:, ::-1].copy()))
+            pairs = _orb_links(tracks, a, tracks, b, matcher, config)
+            if pairs is not None:
+                links.append((a, b, pairs) if a < b else (b, a, pairs[:, ::-1].copy()))
+    return links
+
+
+def cross_links(tracks_a: Tracks, tracks_b: Tracks, config: MappingConfig) -> list[tuple[int, int, np.ndarray]]:
+    """ORB matches between two cameras' keyframes: what puts both grippers into one map.
+    The two wide views share most of the scene most of the time, but their clocks are not yet
+    aligned and their thumbnails do not compare, so an even grid of keyframe pairs is tried
+    (about config.cross_pairs of them); COLMAP's verification keeps the true ones."""
+    import cv2
+
+    na, nb = len(tracks_a.orb_descriptors), len(tracks_b.orb_descriptors)
+    if not na or not nb or not config.cross_pairs:
+        return []
+    stride = max(1, int(np.ceil(np.sqrt(na * nb / config.cross_pairs))))
+    matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
+    links = []
+    for a in range(0, na, stride):
+        for b in range(stride // 2 if nb > stride // 2 else 0, nb, stride):
+            pairs = _orb_links(tracks_a, a, tracks_b, b, matcher, config)
+            if pairs is not None:
+                links.append((a, b, pairs))
     return links
 
 

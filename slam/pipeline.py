@@ -1,30 +1,35 @@
 """Both wrist videos → metric TCP trajectories and apertures on one 30 Hz grid, plus a report.
 
-Per camera (one process each): KLT tracks and keyframes, a COLMAP keyframe map, every frame
-posed by PnP, the world tag's corners triangulated in the map for scale and the world frame, the
-finger tags for the aperture. Then the two cameras' clocks are aligned and both trajectories are
-resampled (SE(3)) onto the session clock's grid, with tracking states.
+1. Per camera (one process each), one pass over the video: KLT tracks and keyframes, finger tags
+   (aperture), world-tag sightings (`slam.observe`).
+2. One COLMAP map over both cameras' keyframes (`slam.mapping.build_map`); every frame of each
+   camera is posed in it by PnP. A camera the joint map leaves out gets a map of its own.
+3. World frame and metric scale for each map: the world tag's corners triangulated from every
+   camera that saw it, and the IMU (visual-inertial alignment), reported against each other;
+   without the tag, the IMU's gravity and scale at the first pose.
+4. The cameras' clocks are aligned and both trajectories resampled (SE(3)) onto the session
+   clock's grid, with tracking states.
 """
 
 from __future__ import annotations
 
 import json
 import multiprocessing as mp
-from queue import Empty
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from queue import Empty
 
 import numpy as np
 
 from slam.aperture import ApertureTrack, aperture_track
-from slam.frontend import FrontendConfig, KLTFrontend
+from slam.frontend import FrontendConfig
 from slam.inertial import align_imu
-from slam.mapping import MappingConfig, build_map, localise
+from slam.mapping import MappingConfig, build_map, localise, registered_fraction
+from slam.observe import CameraObservations, camera_model, observe_camera
 from slam.sync import clock_offset
-from slam.tags import detect_tags, make_detector, refine_tag_pose
-from slam.world import align_to_tag
-from umi2robot.fisheye import Fisheye
+from slam.world import align_to_tag, gravity_frame
 from umi2robot.geometry import apply_similarity, matrix_to_pose7, pose7_to_matrix
 from umi2robot.session import Session, load_session
 from umi2robot.trajectory import INTERPOLATED, LOST, SIDES, TRACKED, BimanualTrajectory, HandTrack, common_grid, resample_poses
@@ -34,9 +39,10 @@ from umi2robot.trajectory import INTERPOLATED, LOST, SIDES, TRACKED, BimanualTra
 class SlamConfig:
     frontend: FrontendConfig = field(default_factory=FrontendConfig)
     mapping: MappingConfig = field(default_factory=MappingConfig)
-    tag_refinements: int = 80  # world-tag detections refined on their edges (spread over the video)
+    tag_refinements: int = 80  # world-tag sightings per camera refined on their edges (spread over the video)
     max_gap: int = 10  # frames: longer gaps in tracking are lost, shorter ones interpolated
     max_speed: float = 4.0  # m/s: a pose implying more than this is rejected as a bad localisation
+    min_joint_fraction: float = 0.5  # of a camera's keyframes the joint map must pose to count it in
     fps: float = 30.0
 
 
@@ -51,119 +57,180 @@ class CameraResult:
     map_points: np.ndarray | None = None  # (M, 3) sparse map points in the world frame, for viewing
 
 
-def _camera(stream) -> Fisheye:
-    c = stream.calibration
-    return Fisheye(c.width, c.height, tuple(c.params))
+def _failed(session: Session, side: str, why: str, aperture: ApertureTrack | None = None, stats=None) -> CameraResult:
+    n = len(session.cameras[side].timestamps)
+    if aperture is None:
+        aperture = ApertureTrack(np.full(n, np.nan), np.zeros(n, bool), np.zeros(n))
+    return CameraResult(side, session.cameras[side].timestamps, np.full((n, 4, 4), np.nan), aperture, why, stats or {})
 
 
-def process_camera(session: Session, side: str, config: SlamConfig = SlamConfig()) -> CameraResult:
-    """Everything one camera can tell alone: its metric trajectory in the tag frame and its aperture."""
-    import cv2
+def _observe_to_queue(root, side, config: SlamConfig, queue):
+    session = load_session(root, check_video=False)
+    try:
+        queue.put((side, observe_camera(session, side, config.frontend, config.tag_refinements)))
+    except Exception as e:  # a camera that crashes is reported, the other still finishes
+        queue.put((side, f"processing failed: {type(e).__name__}: {e}"))
 
-    from umi2robot.video import read_frames
 
-    cv2.setNumThreads(1)
-    stream = session.cameras[side]
-    calib, camera = stream.calibration, _camera(stream)
+def observe_all(session: Session, sides: list[str], config: SlamConfig, workers: int) -> dict:
+    """side → CameraObservations, or the reason (one sentence) it has none."""
+    if workers <= 1:
+        return {s: observe_camera(session, s, config.frontend, config.tag_refinements) for s in sides}
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    jobs = [ctx.Process(target=_observe_to_queue, args=(str(session.root), s, config, queue)) for s in sides]
+    for j in jobs:
+        j.start()
+    results = {}
+    while len(results) < len(jobs):
+        try:
+            side, r = queue.get(timeout=1.0)
+            results[side] = r
+        except Empty:
+            if not any(j.is_alive() for j in jobs) and queue.empty():
+                break  # a worker died without reporting
+    for j in jobs:
+        j.join()
+    return {s: results.get(s, "the worker process for this camera died") for s in sides}
+
+
+def _frame_groups(session, observations: dict[str, CameraObservations], config: SlamConfig):
+    """Maps to build: one joint map for every camera it poses well, one each for the others.
+    Returns [(reconstruction, side → {keyframe → image id})]."""
+    cams = {s: (o.tracks, session.cameras[s].calibration) for s, o in observations.items()}
+    reconstruction, ids = build_map(cams, config.mapping)
+
+    def mapped(rec, image_ids, side, share):
+        return (rec is not None and len(image_ids.get(side, {})) >= 3
+                and registered_fraction(rec, image_ids[side]) * len(image_ids[side]) >= 3
+                and registered_fraction(rec, image_ids[side]) >= share)
+
+    share = config.min_joint_fraction if len(cams) > 1 else 0.0
+    joined = [s for s in cams if mapped(reconstruction, ids, s, share)]
+    groups = [(reconstruction, {s: ids[s] for s in joined})] if joined else []
+    for s in cams:
+        if s not in joined and len(cams) > 1:
+            alone, alone_ids = build_map({s: cams[s]}, config.mapping)
+            if mapped(alone, alone_ids, s, 0.0):
+                groups.append((alone, alone_ids))
+    return groups
+
+
+def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig()) -> dict[str, CameraResult]:
+    """Steps 2 and 3 of the module docstring, for the cameras whose observation pass succeeded."""
+    results, usable = {}, {}
     world = session.calibration.world_tag
-    tags_wanted = {i: calib.finger_tags.size for i in calib.finger_tags.ids}
-    if world is not None:
-        tags_wanted[world.id] = world.size
-    frontend = KLTFrontend(stream.mask(), config.frontend)
-    detector = make_detector(calib.finger_tags.dictionary)
-    fingers, world_obs = [], {}
-    timings = {}
+    for s, o in observations.items():
+        if isinstance(o, str):
+            results[s] = _failed(session, s, o)
+            continue
+        calib = session.cameras[s].calibration
+        aperture = aperture_track(o.fingers, calib.finger_tags, calib.finger_tag_spacing_closed)
+        stats = {"frames": o.frames, "keyframes": len(o.tracks.keyframes), "world_tag_frames": o.world_sightings,
+                 "aperture_detection_rate": float(aperture.measured.mean()) if o.frames else 0.0,
+                 "timings": dict(o.timings)}
+        if o.frames != len(session.cameras[s].timestamps):
+            results[s] = _failed(session, s, f"the video decodes to {o.frames} frames but its timestamps list "
+                                 f"{len(session.cameras[s].timestamps)}", aperture, stats)
+        else:
+            usable[s] = (o, aperture, stats)
+    if not usable:
+        return results
     start = time.perf_counter()
-    for k, gray in enumerate(read_frames(stream.video, gray=True)):
-        frontend.process(gray)
-        seen = {o.id: o for o in detect_tags(gray, camera, tags_wanted, detector)}
-        fingers.append(seen)
-        if world is not None and world.id in seen:
-            world_obs[k] = seen[world.id]
-    n = len(fingers)
-    timings["frontend_s"] = time.perf_counter() - start
-    aperture = aperture_track(fingers, calib.finger_tags, calib.finger_tag_spacing_closed)
-    stats = {"frames": n, "keyframes": len(frontend.tracks.keyframes), "world_tag_frames": len(world_obs),
-             "aperture_detection_rate": float(aperture.measured.mean()) if n else 0.0, "timings": timings}
-    nan_poses = np.full((n, 4, 4), np.nan)
-    if n != len(stream.timestamps):
-        return CameraResult(side, stream.timestamps, nan_poses, aperture,
-                            f"the video decodes to {n} frames but its timestamps list {len(stream.timestamps)}", stats)
-    start = time.perf_counter()
-    reconstruction, image_ids = build_map(frontend.tracks, calib, config.mapping)
-    timings["mapping_s"] = time.perf_counter() - start
-    if reconstruction is None or reconstruction.num_reg_images() < 3:
-        return CameraResult(side, stream.timestamps, nan_poses, aperture,
-                            "the keyframe map could not be built (too little texture or parallax to track)", stats)
-    start = time.perf_counter()
-    located = localise(frontend.tracks, calib, reconstruction, image_ids, config.mapping)
-    timings["localise_s"] = time.perf_counter() - start
-    stats.update({"map_keyframes": located.map_images, "map_points": int(len(located.points3d)),
-                  "reprojection_error_px": located.reprojection_error})
-    # Refine an even spread of the world-tag detections on their edges, then align the map to them.
-    start = time.perf_counter()
-    detections = {}
-    chosen = sorted(world_obs)[:: max(1, len(world_obs) // max(1, config.tag_refinements))]
-    grays = {}
-    if chosen:
-        wanted = set(chosen)
-        for k, gray in enumerate(read_frames(stream.video, gray=True)):
-            if k in wanted:
-                grays[k] = gray
-            if k > chosen[-1]:
-                break
-    for k in chosen:
-        detections[k] = refine_tag_pose(grays[k], world_obs[k], camera, world.size).corners
-    alignment = align_to_tag(located.T_map_cam, detections, camera, world.size) if world is not None else None
-    inertial = None
-    if stream.imu is not None:
-        inertial = align_imu(stream.timestamps, located.T_map_cam, stream.imu, pose7_to_matrix(np.array(calib.T_cam_imu)))
-    if inertial is not None:
-        stats.update({"imu_scale_uncertainty": inertial.scale_uncertainty, "imu_accel_bias": inertial.accel_bias.tolist()})
-        if alignment is not None:
-            stats["scale_agreement_imu_vs_tag"] = inertial.scale / alignment.scale - 1
-            g_world = alignment.R @ inertial.gravity_map
-            stats["gravity_vs_tag_normal_deg"] = float(np.degrees(np.arccos(np.clip(-g_world[2] / 9.81, -1, 1))))
-    timings["world_s"] = time.perf_counter() - start
-    if alignment is None:
-        why = ("the session has no world tag" if world is None else
-               f"the world tag was seen in only {len(world_obs)} frames")
-        imu = (f"the IMU gives metric scale (±{100 * inertial.scale_uncertainty:.2f} %) and gravity, but without the "
-               "tag or a joint two-camera map (not implemented yet) the grippers share no world frame"
-               if inertial is not None else "and without an IMU track the trajectory has no metric scale")
-        return CameraResult(side, stream.timestamps, nan_poses, aperture, f"{why}: {imu}", stats)
-    T_world_cam = apply_similarity(alignment.scale, alignment.R, alignment.t, located.T_map_cam)
+    groups = _frame_groups(session, {s: u[0] for s, u in usable.items()}, config)
+    mapping_s = time.perf_counter() - start
+    grouped = {s for _, ids in groups for s in ids}
+    for s in usable:
+        if s not in grouped:
+            results[s] = _failed(session, s, "the keyframe map could not be built (too little texture or parallax "
+                                 "to track)", usable[s][1], usable[s][2])
+    joint = len(groups) == 1 and len(grouped) == len(usable) > 1
+    for reconstruction, ids in groups:
+        sides = list(ids)
+        start = time.perf_counter()
+        with ThreadPoolExecutor(len(sides)) as pool:  # pycolmap releases the GIL
+            located = dict(zip(sides, pool.map(lambda s: localise(usable[s][0].tracks, session.cameras[s].calibration,
+                                                                  reconstruction, ids[s], config.mapping), sides)))
+        localise_s = time.perf_counter() - start
+        start = time.perf_counter()
+        tag = None
+        if world is not None:
+            tag = align_to_tag([(located[s].T_map_cam, usable[s][0].world_corners, camera_model(session, s)) for s in sides],
+                               world.size)
+        inertial = {}
+        for s in sides:
+            stream = session.cameras[s]
+            if stream.imu is not None:
+                fit = align_imu(stream.timestamps, located[s].T_map_cam, stream.imu,
+                                pose7_to_matrix(np.array(stream.calibration.T_cam_imu)))
+                if fit is not None:
+                    inertial[s] = fit
+        frame_source, why = None, None
+        if tag is not None:
+            scale, R, t = tag.scale, tag.R, tag.t
+            frame_source = "world tag"
+        elif inertial:
+            # one map, one scale: the cameras' estimates combined by their uncertainties
+            w = {s: 1 / (f.scale * f.scale_uncertainty) ** 2 for s, f in inertial.items()}
+            scale = sum(w[s] * f.scale for s, f in inertial.items()) / sum(w.values())
+            gravity = sum(w[s] * f.gravity_map for s, f in inertial.items()) / sum(w.values())
+            first = session.meta.annotation_clock if session.meta.annotation_clock in sides else sides[0]
+            T0 = located[first].T_map_cam[np.flatnonzero(np.isfinite(located[first].T_map_cam).all(axis=(1, 2)))[0]]
+            scale, R, t = gravity_frame(scale, gravity, T0)
+            frame_source = "IMU (gravity-aligned at the first pose; no world tag)"
+        if frame_source is None:
+            why = ("the session has no world tag" if world is None else
+                   f"the world tag was seen in too few posed frames ({sum(usable[s][2]['world_tag_frames'] for s in sides)})")
+            why += (" and no IMU track gives metric scale and gravity, so the trajectory cannot be metric"
+                    if not inertial else "")
+        elif tag is None and len(groups) > 1:
+            why = ("the two cameras did not map into one joint map and without the world tag they share no frame "
+                   "(each has its own gravity-aligned frame)")
+        world_s = time.perf_counter() - start
+        for s in sides:
+            o, aperture, stats = usable[s]
+            loc = located[s]
+            stats["timings"].update({"mapping_s": mapping_s, "localise_s": localise_s, "world_s": world_s})
+            stats.update({"map": "joint" if joint else "own", "map_keyframes": loc.map_images,
+                          "map_points": int(len(loc.points3d)), "reprojection_error_px": loc.reprojection_error,
+                          "keyframes_in_map": registered_fraction(reconstruction, ids[s])})
+            if s in inertial:
+                stats.update({"imu_scale_uncertainty": inertial[s].scale_uncertainty,
+                              "imu_accel_bias": inertial[s].accel_bias.tolist()})
+                if tag is not None:
+                    stats["scale_agreement_imu_vs_tag"] = inertial[s].scale / tag.scale - 1
+                    g_world = tag.R @ inertial[s].gravity_map
+                    stats["gravity_vs_tag_normal_deg"] = float(np.degrees(np.arccos(np.clip(-g_world[2] / 9.81, -1, 1))))
+            if why is not None:
+                results[s] = _failed(session, s, why, aperture, stats)
+                continue
+            T_world_cam = apply_similarity(scale, R, t, loc.T_map_cam)
+            posed = _plausible(T_world_cam, session.cameras[s].timestamps, config.max_speed)
+            T_world_cam[~posed] = np.nan
+            stats.update({"frames_posed": int(posed.sum()), "scale_source": frame_source})
+            if tag is not None:
+                stats.update({"scale_uncertainty": tag.scale_uncertainty, "world_tag_views": tag.views,
+                              "world_tag_corner_residual_mm": tag.corner_residual * 1000})
+                if inertial:
+                    stats["scale_source"] += " (IMU agreement in scale_agreement_imu_vs_tag)"
+            else:
+                stats["scale_uncertainty"] = min(f.scale_uncertainty for f in inertial.values())
+            points = (scale * np.asarray(loc.points3d, float).reshape(-1, 3) @ R.T + t).astype(np.float32)
+            results[s] = CameraResult(s, session.cameras[s].timestamps, T_world_cam, aperture, None, stats, points)
+    return results
+
+
+def _plausible(T_world_cam: np.ndarray, t: np.ndarray, max_speed: float) -> np.ndarray:
+    """Posed frames, less localisations that jump: a pose implying an impossible speed is wrong, not fast."""
     posed = np.isfinite(T_world_cam).all(axis=(1, 2))
-    # Reject localisations that jump: a pose implying an impossible speed is wrong, not fast.
     centres = T_world_cam[:, :3, 3]
-    t = stream.timestamps
-    for k in range(1, n - 1):
+    for k in range(1, len(t) - 1):
         if posed[k] and posed[k - 1] and posed[k + 1]:
             v_in = np.linalg.norm(centres[k] - centres[k - 1]) / (t[k] - t[k - 1])
             v_out = np.linalg.norm(centres[k + 1] - centres[k]) / (t[k + 1] - t[k])
-            if min(v_in, v_out) > config.max_speed:
+            if min(v_in, v_out) > max_speed:
                 posed[k] = False
-    T_world_cam[~posed] = np.nan
-    stats.update({"frames_posed": int(posed.sum()),
-                  "scale_source": "world tag" + (" (IMU agreement in scale_agreement_imu_vs_tag)" if inertial else ""),
-                  "scale_uncertainty": alignment.scale_uncertainty, "world_tag_views": alignment.views,
-                  "world_tag_corner_residual_mm": alignment.corner_residual * 1000})
-    points = alignment.scale * np.asarray(located.points3d, float).reshape(-1, 3) @ alignment.R.T + alignment.t
-    return CameraResult(side, stream.timestamps, T_world_cam, aperture, None, stats, points.astype(np.float32))
-
-
-def _failed(session: Session, side: str, why: str) -> CameraResult:
-    n = len(session.cameras[side].timestamps)
-    return CameraResult(side, session.cameras[side].timestamps, np.full((n, 4, 4), np.nan),
-                        ApertureTrack(np.full(n, np.nan), np.zeros(n, bool), np.zeros(n)), why)
-
-
-def _process_to_queue(root, side, config, queue):
-    session = load_session(root, check_video=False)
-    try:
-        queue.put(process_camera(session, side, config))
-    except Exception as e:  # a camera that crashes is reported, the other still finishes
-        queue.put(_failed(session, side, f"processing failed: {type(e).__name__}: {e}"))
+    return posed
 
 
 def _states(t_valid: np.ndarray, grid: np.ndarray, fps: float, max_gap: int) -> np.ndarray:
@@ -189,27 +256,7 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     sides = [s for s in SIDES if s in session.cameras]
-    if workers > 1:
-        ctx = mp.get_context("spawn")
-        queue = ctx.Queue()
-        jobs = [ctx.Process(target=_process_to_queue, args=(str(session.root), s, config, queue)) for s in sides]
-        for j in jobs:
-            j.start()
-        results = {}
-        while len(results) < len(jobs):
-            try:
-                r = queue.get(timeout=1.0)
-                results[r.side] = r
-            except Empty:
-                if not any(j.is_alive() for j in jobs) and queue.empty():
-                    break  # a worker died without reporting
-        for j in jobs:
-            j.join()
-        for s in sides:
-            if s not in results:
-                results[s] = _failed(session, s, "the worker process for this camera died")
-    else:
-        results = {s: process_camera(session, s, config) for s in sides}
+    results = locate(session, observe_all(session, sides, config, workers), config)
     clock = session.meta.annotation_clock
     other = [s for s in sides if s != clock][0]
     # Clock alignment: the other camera's clock onto the session (annotation) clock.

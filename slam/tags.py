@@ -30,19 +30,57 @@ def tag_object_points(size: float) -> np.ndarray:
     return np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
 
 
-def detect_tags(gray: np.ndarray, camera: Fisheye, sizes: dict[int, float],
-                detector: cv2.aruco.ArucoDetector) -> list[TagObservation]:
-    """Tags whose id is in `sizes` (id → edge length in m), with their pose from the fisheye model."""
-    corners, ids, _ = detector.detectMarkers(gray)
+def tag_crop(gray: np.ndarray, corners: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """The image around a tag's corners (4, 2) with `margin` px on each side, and its origin (x, y)."""
+    h, w = gray.shape[:2]
+    x0, y0 = np.maximum(np.floor(corners.min(axis=0) - margin), 0).astype(int)
+    x1, y1 = np.minimum(np.ceil(corners.max(axis=0) + margin) + 1, [w, h]).astype(int)
+    return gray[y0:y1, x0:x1], np.array([x0, y0], np.float64)
+
+
+def find_tag_corners(gray: np.ndarray, detector: cv2.aruco.ArucoDetector,
+                     coarse_size: int = 640) -> list[tuple[int, np.ndarray]]:
+    """(id, (4, 2) corner pixels) of every tag. Large images are searched at `coarse_size` first
+    (the search is most of the cost and scales with the pixels), then each tag is detected again
+    in a full-resolution crop around it, so the corners are those of a full-image detection.
+    At 960 px: ~6.5 ms instead of 12."""
+    h, w = gray.shape[:2]
+
+    def full_image():
+        corners, ids, _ = detector.detectMarkers(gray)
+        return [] if ids is None else [(int(i), c.reshape(4, 2).astype(np.float64)) for c, i in zip(corners, ids.ravel())]
+
+    if max(h, w) <= coarse_size:
+        return full_image()
+    scale = coarse_size / max(h, w)
+    small = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)  # AREA: +1 ms, no better
+    corners, ids, _ = detector.detectMarkers(small)
     if ids is None:
         return []
     out = []
-    K, D = camera.K, camera.D
     for c, tag_id in zip(corners, ids.ravel()):
-        size = sizes.get(int(tag_id))
+        rough = (c.reshape(4, 2).astype(np.float64) + 0.5) / scale - 0.5
+        edge = np.linalg.norm(rough - np.roll(rough, 1, axis=0), axis=1).max()
+        crop, origin = tag_crop(gray, rough, 0.5 * edge + 8)
+        fine, fine_ids, _ = detector.detectMarkers(crop)
+        found = [] if fine_ids is None else [f.reshape(4, 2).astype(np.float64) + origin
+                                             for f, i in zip(fine, fine_ids.ravel()) if i == tag_id]
+        if not found:  # the crop can fail where the whole image does not (~1 % of tags): redo the frame
+            return full_image()
+        out.append((int(tag_id), min(found, key=lambda f: np.abs(f - rough).max())))
+    return out
+
+
+def detect_tags(gray: np.ndarray, camera: Fisheye, sizes: dict[int, float],
+                detector: cv2.aruco.ArucoDetector) -> list[TagObservation]:
+    """Tags whose id is in `sizes` (id → edge length in m), with their pose from the fisheye model."""
+    out = []
+    K, D = camera.K, camera.D
+    for tag_id, c in find_tag_corners(gray, detector):
+        size = sizes.get(tag_id)
         if size is None:
             continue
-        pix = c.reshape(4, 1, 2).astype(np.float64)
+        pix = c.reshape(4, 1, 2)
         normalized = cv2.fisheye.undistortPoints(pix, K, D).reshape(4, 2)
         ok, rvec, tvec = cv2.solvePnP(tag_object_points(size), normalized, np.eye(3), None,
                                       flags=cv2.SOLVEPNP_IPPE_SQUARE)
@@ -52,16 +90,19 @@ def detect_tags(gray: np.ndarray, camera: Fisheye, sizes: dict[int, float],
         T[:3, :3] = cv2.Rodrigues(rvec)[0]
         T[:3, 3] = tvec.ravel()
         projected = camera.project((tag_object_points(size) @ T[:3, :3].T) + T[:3, 3])
-        err = float(np.sqrt(np.mean(np.sum((projected - pix.reshape(4, 2)) ** 2, axis=1))))
-        out.append(TagObservation(int(tag_id), pix.reshape(4, 2), T, err))
+        err = float(np.sqrt(np.mean(np.sum((projected - c) ** 2, axis=1))))
+        out.append(TagObservation(tag_id, c, T, err))
     return out
 
 
+REFINE_MARGIN = 12  # px around the corners that refine_tag_pose reads
+
 
 def refine_tag_pose(gray: np.ndarray, obs: TagObservation, camera: Fisheye, size: float,
-                    samples_per_edge: int = 12, search: int = 4) -> TagObservation:
+                    samples_per_edge: int = 12, search: int = 4, origin=(0.0, 0.0)) -> TagObservation:
     """Refine a tag's pose on its outer edges: sub-pixel edge points along the black square's
     border, then the pose whose projected edges pass through them (fisheye model throughout).
+    `gray` may be a crop (`tag_crop` with REFINE_MARGIN) whose top-left pixel is at `origin`.
 
     Thresholded contours and corner refiners put the corners of a blurred convex square a
     fraction of a pixel inside it; edges have no such bias, and four of them fix the pose."""
@@ -86,7 +127,7 @@ def refine_tag_pose(gray: np.ndarray, obs: TagObservation, camera: Fisheye, size
             p1 = camera.project((T0[:3, :3] @ (X + 0.002 * inward) + T0[:3, 3])[None])[0]
             n = (p1 - p0) / max(np.linalg.norm(p1 - p0), 1e-9)
             offsets = np.arange(-search, search + 1, 0.5)
-            pts = p0[None] + offsets[:, None] * n[None]
+            pts = p0[None] + offsets[:, None] * n[None] - np.asarray(origin)
             if (pts < 1).any() or (pts[:, 0] > gray.shape[1] - 2).any() or (pts[:, 1] > gray.shape[0] - 2).any():
                 continue
             profile = cv2.remap(smooth, pts[:, 0].astype(np.float32)[None], pts[:, 1].astype(np.float32)[None],
@@ -97,7 +138,7 @@ def refine_tag_pose(gray: np.ndarray, obs: TagObservation, camera: Fisheye, size
                 continue
             denom = grad[k - 1] - 2 * grad[k] + grad[k + 1]
             sub = 0.5 * (grad[k - 1] - grad[k + 1]) / denom if denom != 0 else 0.0
-            measured.append(p0 + (offsets[k] + sub * 0.5) * n)
+            measured.append(p0 + (offsets[k] + sub * 0.5) * n)  # full-image pixels
             model.append(X)
             normals.append(n)
     if len(model) < 12:

@@ -1,8 +1,9 @@
 """Metric scale and the world frame from the table tag: its corners triangulated in the map.
 
-Every frame that sees the world tag contributes one ray per corner; the four corners are
-triangulated in the map frame (robustly, over all those views) and the similarity that takes them
-onto the tag's known 160 mm square gives scale, rotation and origin at once.
+Every frame of either camera that sees the world tag contributes one ray per corner; the four
+corners are triangulated in the map frame (robustly, over all those views) and the similarity that
+takes them onto the tag's known 160 mm square gives scale, rotation and origin at once. Without a
+tag, the IMU's scale and gravity give a gravity-aligned frame at the first pose.
 """
 
 from __future__ import annotations
@@ -51,19 +52,20 @@ def _robust_corner(origins, directions, iterations: int = 3, max_angle: float = 
     return point, int(keep.sum())
 
 
-def align_to_tag(T_map_cam: np.ndarray, detections: dict[int, np.ndarray], camera: Fisheye, tag_size: float,
+def align_to_tag(views: list[tuple[np.ndarray, dict[int, np.ndarray], Fisheye]], tag_size: float,
                  min_views: int = 5) -> WorldAlignment | None:
-    """detections: frame → (4, 2) corner pixels of the world tag. None when too few posed views."""
-    frames = [f for f in detections if np.isfinite(T_map_cam[f]).all()]
-    if len(frames) < min_views:
+    """views: per camera in one map, (T_map_cam (N, 4, 4), frame → (4, 2) world-tag corner pixels,
+    its camera model). All cameras' rays meet in the same four corners. None when too few posed views."""
+    rays = []  # per view: (origin, R, camera, corners)
+    for T_map_cam, detections, camera in views:
+        rays += [(T_map_cam[f], camera, detections[f]) for f in detections if np.isfinite(T_map_cam[f]).all()]
+    if len(rays) < min_views:
         return None
     corners_map = []
-    used = len(frames)
+    used = len(rays)
     for c in range(4):
-        rays_cam = camera.unproject(np.array([detections[f][c] for f in frames]))
-        R = T_map_cam[frames, :3, :3]
-        origins = T_map_cam[frames, :3, 3]
-        directions = np.einsum("nij,nj->ni", R, rays_cam)
+        origins = np.array([T[:3, 3] for T, _, _ in rays])
+        directions = np.array([T[:3, :3] @ camera.unproject(corners[c][None])[0] for T, camera, corners in rays])
         point, inliers = _robust_corner(origins, directions)
         corners_map.append(point)
         used = min(used, inliers)
@@ -72,3 +74,15 @@ def align_to_tag(T_map_cam: np.ndarray, detections: dict[int, np.ndarray], camer
     s, R, t = umeyama(corners_map, target, with_scale=True)
     residual = float(np.sqrt(np.mean(np.sum((s * corners_map @ R.T + t - target) ** 2, axis=1))))
     return WorldAlignment(s, R, t, used, residual, residual / (tag_size / np.sqrt(2)))
+
+
+def gravity_frame(scale: float, gravity_map: np.ndarray, T_map_cam0: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """The world frame without a tag: z up (against gravity), origin at the first camera pose, x
+    along that camera's optical axis projected on the horizontal. Returns (s, R, t): world ← map."""
+    up = -gravity_map / np.linalg.norm(gravity_map)
+    forward = T_map_cam0[:3, 2] - np.dot(T_map_cam0[:3, 2], up) * up
+    if np.linalg.norm(forward) < 1e-6:  # looking straight down: use the image x axis
+        forward = T_map_cam0[:3, 0] - np.dot(T_map_cam0[:3, 0], up) * up
+    x = forward / np.linalg.norm(forward)
+    R = np.stack([x, np.cross(up, x), up])  # rows: world axes in map coordinates
+    return scale, R, -scale * R @ T_map_cam0[:3, 3]

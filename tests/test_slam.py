@@ -18,7 +18,7 @@ from slam.world import align_to_tag, triangulate_rays
 from umi2robot.geometry import pose7_to_matrix
 from umi2robot.session import FingerTags, SessionError
 from umi2robot.synth.generate import SynthConfig, fisheye_for, synthesize
-from umi2robot.trajectory import INTERPOLATED, LOST, TRACKED, resample_poses
+from umi2robot.trajectory import INTERPOLATED, LOST, TRACKED, load_trajectory, resample_poses
 
 
 @pytest.fixture(scope="module")
@@ -37,6 +37,7 @@ def test_pipeline_recovers_both_grippers(slam_session):
         assert report["grippers"][side]["failure"] is None
         assert report["grippers"][side]["posed_fraction"] > 0.95
         assert report["grippers"][side]["scale_source"].startswith("world tag")
+        assert report["grippers"][side]["map"] == "joint"  # both cameras localise into one map
         assert abs(report["grippers"][side]["scale_agreement_imu_vs_tag"]) < 0.03  # two independent scales
         assert report["grippers"][side]["gravity_vs_tag_normal_deg"] < 2.0
     result = evaluate(session, out)
@@ -46,6 +47,7 @@ def test_pipeline_recovers_both_grippers(slam_session):
         assert g["rotation_rmse_deg"] < 2.0
         assert g["aperture_rmse_mm"] < 2.0
         assert g["tracked_fraction"] > 0.95
+    assert result["inter_gripper_rmse_mm"] < 15.0
     assert result["time_offset_error_ms"] < 30.0
     for name in ("left.tum", "right.tum", "grippers.csv", "left_frames.csv", "report.json"):
         assert (out / name).exists()
@@ -122,12 +124,64 @@ def test_tag_alignment_recovers_the_similarity():
         T_map_cam = T_world_cam.copy()
         T_map_cam[:3, 3] = (T_world_cam[:3, 3] - t_true) / s_true
         poses.append(T_map_cam)
-    alignment = align_to_tag(np.array(poses), detections, camera, 0.16)
+    poses = np.array(poses)
+    alignment = align_to_tag([(poses, detections, camera)], 0.16)
     assert abs(alignment.scale - s_true) < 1e-6
     np.testing.assert_allclose(alignment.t, t_true, atol=1e-6)
     assert alignment.corner_residual < 1e-6
+    # two cameras in one map: each sees the tag in half the frames, their rays meet in the same corners
+    halves = [(poses, {k: c for k, c in detections.items() if k % 2 == i}, camera) for i in (0, 1)]
+    joint = align_to_tag(halves, 0.16)
+    assert abs(joint.scale - s_true) < 1e-6 and joint.views == 12
+    assert align_to_tag(halves[:1], 0.16, min_views=7) is None  # 6 views are too few for 7
     d = np.array([[1.0, 0, 0], [0, 1.0, 0]])
     np.testing.assert_allclose(triangulate_rays(np.array([[0, 0, 0], [1, -1, 0]]), d), [1, 0, 0], atol=1e-12)
+
+
+def test_coarse_to_fine_tags_equal_full_image_detection(tmp_path):
+    """The 960 px search runs on a downscaled image; the corners must still be the full image's,
+    and the edge refinement on a stored crop must equal the refinement on the whole frame."""
+    from slam.observe import camera_model
+    from slam.tags import REFINE_MARGIN, detect_tags, find_tag_corners, make_detector, refine_tag_pose, tag_crop
+    from umi2robot.session import load_session
+    from umi2robot.video import read_frames
+
+    session = load_session(synthesize(tmp_path / "s", SynthConfig(seed=0, seconds=0.4, resolution=960)))
+    detector, camera = make_detector(), camera_model(session, "left")
+    compared = refined = 0
+    for gray in read_frames(session.cameras["left"].video, gray=True):
+        corners, ids, _ = detector.detectMarkers(gray)
+        full = {int(i): c.reshape(4, 2) for c, i in zip(corners, ids.ravel())}
+        found = dict(find_tag_corners(gray, detector))
+        assert found.keys() == full.keys() and {1, 2} <= full.keys()  # the two finger tags, maybe the world tag
+        for i in full:
+            np.testing.assert_allclose(found[i], full[i], atol=1e-3)
+            compared += 1
+        world = {o.id: o for o in detect_tags(gray, camera, {0: 0.16}, detector)}
+        if 0 in world:
+            crop, origin = tag_crop(gray, world[0].corners, REFINE_MARGIN)
+            np.testing.assert_allclose(refine_tag_pose(crop, world[0], camera, 0.16, origin=origin).corners,
+                                       refine_tag_pose(gray, world[0], camera, 0.16).corners, atol=1e-3)
+            refined += 1
+    assert compared >= 24 and refined >= 4
+
+
+def test_gravity_frame_puts_z_up_and_the_first_camera_at_the_origin():
+    from scipy.spatial.transform import Rotation
+
+    from slam.world import gravity_frame
+
+    R_map = Rotation.from_euler("xyz", [30, -20, 50], degrees=True).as_matrix()  # map ← world, unknown to slam
+    g_map = R_map @ np.array([0, 0, -9.81])
+    T0 = np.eye(4)
+    T0[:3, :3] = R_map @ Rotation.from_euler("x", 120, degrees=True).as_matrix()  # camera tilted down
+    T0[:3, 3] = [0.4, -0.2, 1.1]
+    s, R, t = gravity_frame(2.0, g_map, T0)
+    np.testing.assert_allclose(R @ g_map, [0, 0, -9.81], atol=1e-9)
+    np.testing.assert_allclose(s * R @ T0[:3, 3] + t, 0, atol=1e-12)
+    axis = R @ T0[:3, 2]  # the optical axis points along +x in the horizontal plane
+    assert axis[0] > 0 and abs(axis[1]) < 1e-9
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
 
 
 def test_bad_sessions_get_one_clear_message(slam_session, tmp_path):
@@ -143,12 +197,34 @@ def test_bad_sessions_get_one_clear_message(slam_session, tmp_path):
     assert done.returncode == 1 and "right/video.mp4" in done.stderr and "Traceback" not in done.stderr
 
 
-def test_no_world_tag_is_reported_not_guessed(tmp_path):
-    session = synthesize(tmp_path / "notag", SynthConfig(seed=4, seconds=2.0, resolution=320, world_tag=False))
+def test_without_world_tag_the_imu_makes_one_metric_gravity_aligned_frame(tmp_path):
+    from slam.evaluate import evaluate
+    from umi2robot.geometry import read_tum, umeyama
+
+    session = synthesize(tmp_path / "notag", SynthConfig(seed=4, seconds=3.0, resolution=480, world_tag=False))
+    report = run_slam(session, tmp_path / "o")
+    for g in report["grippers"].values():
+        assert g["failure"] is None and g["map"] == "joint"
+        assert g["scale_source"].startswith("IMU")
+    result = evaluate(session, tmp_path / "o")
+    for side, g in result["grippers"].items():
+        assert g["ate_se3_rmse_mm"] < 15.0 and g["scale_error_pct"] < 5.0, (side, g)
+    assert result["inter_gripper_rmse_mm"] < 20.0  # one frame for both grippers, without the tag
+    # the world frame's z is up: the rotation onto the truth's (tag) frame is about z only
+    estimate = load_trajectory(tmp_path / "o")
+    t, pose7 = read_tum(session / "ground_truth/left_tcp.tum")
+    truth, inside = resample_poses(t, pose7_to_matrix(pose7), estimate.t)
+    ok = inside & (estimate.hands["left"].state == TRACKED)
+    _, R, _ = umeyama(estimate.hands["left"].T_world_tcp[ok, :3, 3], truth[ok, :3, 3], with_scale=False)
+    assert np.degrees(np.arccos(np.clip(R[2, 2], -1, 1))) < 2.0
+
+
+def test_neither_world_tag_nor_imu_is_reported_not_guessed(tmp_path):
+    session = synthesize(tmp_path / "bare", SynthConfig(seed=4, seconds=3.0, resolution=480, world_tag=False, imu=False))
     done = subprocess.run([sys.executable, "-m", "umi2robot.cli", "slam", str(session), "--out", str(tmp_path / "o")],
                           capture_output=True, text=True)
     assert done.returncode == 2
-    assert "no world tag" in done.stderr and "IMU gives metric scale" in done.stderr
+    assert "no world tag" in done.stderr and "cannot be metric" in done.stderr
     report = json.loads((tmp_path / "o/report.json").read_text())
     assert all(g["failure"] for g in report["grippers"].values())
     assert (tmp_path / "o/left.tum").exists()  # partial result written, every frame marked lost

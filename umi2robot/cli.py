@@ -116,7 +116,8 @@ def slam(
         if g["failure"]:
             typer.secho(f"{side}: FAILED: {g['failure']}", fg=typer.colors.RED, err=True)
         else:
-            typer.echo(f"{side}: {g['frames_posed']}/{g['video_frames']} frames posed, scale from {g['scale_source']} "
+            typer.echo(f"{side}: {g['frames_posed']}/{g['video_frames']} frames posed in the {g['map']} map, "
+                       f"scale from {g['scale_source']} "
                        f"(±{100 * g['scale_uncertainty']:.2f} %), reprojection {g['reprojection_error_px']:.2f} px, "
                        f"aperture seen in {100 * g['aperture_detection_rate']:.0f} % of frames")
     typer.echo(f"clock offsets {json.dumps(report['time_offset_s'])}; {report['seconds']:.1f} s; wrote {out}/left.tum, "
