@@ -2,6 +2,7 @@
 
     python benchmarks/bench_convert.py                    # slam path, 1 session, then 2 with --workers 2
     python benchmarks/bench_convert.py --seconds 20 --ground-truth-only
+    python benchmarks/bench_convert.py --slam-only --work /tmp/sessions     # reuse rendered sessions
 
 Prints the time per stage of one session (target: ≤ 180 s end to end), and the time of two
 sessions with --workers 2 against twice one session measured in the same run (target: clearly < 2x).
@@ -39,15 +40,22 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--resolution", type=int, default=960)
     parser.add_argument("--ground-truth-only", action="store_true", help="skip the slam path")
+    parser.add_argument("--slam-only", action="store_true", help="skip the ground-truth path")
+    parser.add_argument("--work", type=Path, help="keep the synthetic sessions here and reuse them on the next run")
     args = parser.parse_args()
     header("convert: UMI sessions → LeRobot v3.0 (AV1 videos at the sessions' resolution)")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         t0 = time.perf_counter()
-        sessions = [synthesize(tmp / f"seed{s}", SynthConfig(seed=s, seconds=args.seconds, resolution=args.resolution))
-                    for s in (0, 1)]
+        sessions = []
+        for seed in (0, 1):
+            path = (args.work or tmp) / f"seed{seed}_{args.seconds:g}s_{args.resolution}"
+            if not path.with_suffix(".done").exists():  # written once the videos are complete
+                synthesize(path, SynthConfig(seed=seed, seconds=args.seconds, resolution=args.resolution))
+                path.with_suffix(".done").touch()
+            sessions.append(path)
         print(f"synthesized 2 sessions of {args.seconds:g} s at {args.resolution} px in {time.perf_counter() - t0:.0f} s")
-        modes = [("ground truth", True)] + ([] if args.ground_truth_only else [("slam", False)])
+        modes = ([] if args.slam_only else [("ground truth", True)]) + ([] if args.ground_truth_only else [("slam", False)])
         print("| trajectory | one session (s) | stages of one session (s) | two, --workers 2 (s) | ratio to 2x one | target |")
         print("|---|---|---|---|---|---|")
         for label, gt in modes:

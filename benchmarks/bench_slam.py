@@ -86,13 +86,25 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--presets", nargs="+", default=["default"])
     parser.add_argument("--baseline-seconds", type=float, default=15.0, help="0 skips the baseline")
+    parser.add_argument("--work", type=Path, help="keep the synthetic sessions here and reuse them on the next run "
+                                                  "(the fast preset's motion blur makes it slow to render)")
     args = parser.parse_args()
     header("slam on synthetic sessions (960x960)")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
+        keep = args.work or Path(tmp)
+
+        def session_for(name: str, config: SynthConfig) -> Path:
+            path = keep / f"{name}_{config.seconds:g}s"
+            done = path.with_suffix(".done")  # written once the videos are complete
+            if not done.exists():
+                synthesize(path, config)
+                done.touch()
+            return path
+
         for preset in args.presets:
             for seed in range(args.seeds):
-                session = synthesize(Path(tmp) / f"{preset}{seed}", SynthConfig(seed=seed, seconds=args.seconds, preset=preset))
+                session = session_for(f"{preset}{seed}", SynthConfig(seed=seed, seconds=args.seconds, preset=preset))
                 out = Path(tmp) / f"{preset}{seed}_slam"
                 start = time.perf_counter()
                 report = run_slam(session, out, workers=2)
@@ -112,7 +124,10 @@ def main() -> None:
                 for s, gr in report["grippers"].items():
                     if gr.get("failure"):
                         print(f"   {s}: {gr['failure']}")
-                    print(f"   {s} timings: {gr.get('timings')}")
+                    print(f"   {s} ({gr.get('map')} map) timings: "
+                          + ", ".join(f"{k} {v:.1f}" for k, v in (gr.get("timings") or {}).items()))
+                    for event in gr.get("events", []):
+                        print(f"      {event}")
         for preset in args.presets:
             sub = [r for r in rows if r["preset"] == preset]
             med = {k: statistics.median(r[k] for r in sub) for k in sub[0] if k not in ("preset", "seed")}
@@ -122,11 +137,13 @@ def main() -> None:
                           "rotation <= 0.3 deg": med["rot_deg"] <= 0.3, "scale <= 0.3 %": med["scale_pct"] <= 0.3,
                           "inter-gripper <= 3 mm": med["inter_mm"] <= 3, "aperture <= 0.5 mm": med["aperture_mm"] <= 0.5,
                           ">= 99 % posed": med["posed"] >= 0.99,
-                          "60 s video <= 60 s (two in parallel on 2 cores)": med["wall_s"] <= 60 * args.seconds / 60}
+                          # both videos share the 2 cores: real time per video is the session in 2x its length
+                          "real time: session (two videos) <= 2 x its length": med["wall_s"] <= 2 * args.seconds,
+                          "strict: session (two videos) <= its length": med["wall_s"] <= args.seconds}
                 for name, ok in checks.items():
                     print(f"  {'PASS' if ok else 'MISS'}  {name}")
         if args.baseline_seconds > 0:
-            session = synthesize(Path(tmp) / "base", SynthConfig(seed=0, seconds=args.baseline_seconds))
+            session = session_for("base", SynthConfig(seed=0, seconds=args.baseline_seconds))
             b = baseline(session, Path(tmp) / "base_colmap")
             out = Path(tmp) / "base_ours"
             start = time.perf_counter()
@@ -136,9 +153,13 @@ def main() -> None:
             print(f"\nbaseline on a {args.baseline_seconds:g} s clip, left camera: pycolmap SIFT+sequential+incremental on "
                   f"every 3rd frame {b['seconds']:.1f} s, {b['posed']:.0%} of those frames posed, ATE after Sim(3) "
                   f"{b['ate_sim3_mm']:.2f} mm")
-            print(f"ours on the same clip (both cameras, one process): {ours_s:.1f} s, every frame, ATE after SE(3) "
-                  f"{ev['ate_se3_rmse_mm']:.2f} mm, absolute {ev['ate_abs_rmse_mm']:.2f} mm")
-            print(f"speed ratio baseline/ours: {b['seconds'] / (ours_s / 2):.1f}x per camera (target >= 5x)")
+            print(f"ours on the same clip (both cameras, one process): {ours_s:.1f} s, every frame, ATE after Sim(3) "
+                  f"{ev['ate_sim3_rmse_mm']:.2f} mm, SE(3) {ev['ate_se3_rmse_mm']:.2f} mm, absolute {ev['ate_abs_rmse_mm']:.2f} mm")
+            ratio = b["seconds"] / (ours_s / 2)
+            print(f"  {'PASS' if ratio >= 5 else 'MISS'}  speed ratio baseline/ours {ratio:.1f}x per camera (target >= 5x)")
+            equal = ev["ate_sim3_rmse_mm"] <= b["ate_sim3_mm"]
+            print(f"  {'PASS' if equal else 'MISS'}  accuracy equal or better after Sim(3): {ev['ate_sim3_rmse_mm']:.2f} "
+                  f"vs {b['ate_sim3_mm']:.2f} mm")
 
 
 if __name__ == "__main__":

@@ -34,13 +34,15 @@ def evaluate(session_dir: str | Path, slam_dir: str | Path, states: tuple[str, .
         err = np.linalg.norm(est[:, :3, 3] - ref[:, :3, 3], axis=1)
         _, R, tr = umeyama(est[:, :3, 3], ref[:, :3, 3], with_scale=False)
         aligned = np.linalg.norm(est[:, :3, 3] @ R.T + tr - ref[:, :3, 3], axis=1)
-        s_sim, _, _ = umeyama(est[:, :3, 3], ref[:, :3, 3], with_scale=True)
+        s_sim, R_sim, t_sim = umeyama(est[:, :3, 3], ref[:, :3, 3], with_scale=True)
+        sim3 = np.linalg.norm(s_sim * est[:, :3, 3] @ R_sim.T + t_sim - ref[:, :3, 3], axis=1)
         rot = np.degrees(rotation_angle(np.swapaxes(est[:, :3, :3], 1, 2) @ ref[:, :3, :3]))
         ta, ap = np.loadtxt(session_dir / f"ground_truth/{side}_aperture.csv", delimiter=",", skiprows=1).T
         ap_err = hand.aperture[ok] - np.interp(estimate.t[ok], ta, ap)
         out["grippers"][side] = {
             "frames_evaluated": int(ok.sum()), "tracked_fraction": float(np.mean(hand.state[inside] == TRACKED)),
             "ate_abs_rmse_mm": 1000 * _rmse(err), "ate_se3_rmse_mm": 1000 * _rmse(aligned),
+            "ate_sim3_rmse_mm": 1000 * _rmse(sim3),
             "rotation_rmse_deg": _rmse(rot), "scale_error_pct": 100 * abs(1 / s_sim - 1) if len(err) > 2 else None,
             "aperture_rmse_mm": 1000 * _rmse(ap_err[np.isfinite(ap_err)]),
         }

@@ -22,7 +22,7 @@ class CameraObservations:
     side: str
     tracks: Tracks
     fingers: list[dict[int, TagObservation]]  # per frame: finger tag id → observation
-    world_sightings: int  # frames that saw the world tag
+    world_seen: np.ndarray  # (N,) bool: frames that saw the world tag
     world_corners: dict[int, np.ndarray]  # an even spread of them: frame → (4, 2) edge-refined corner pixels
     timings: dict = field(default_factory=dict)
 
@@ -70,4 +70,6 @@ def observe_camera(session: Session, side: str, config: FrontendConfig = Fronten
     refined = {k: refine_tag_pose(crops[k][0], world_obs[k], camera, world.size, origin=crops[k][1]).corners
                for k in chosen}
     timings["tag_refinement_s"] = time.perf_counter() - start
-    return CameraObservations(side, frontend.tracks, fingers, len(world_obs), refined, timings)
+    seen = np.zeros(len(fingers), bool)
+    seen[list(world_obs)] = True
+    return CameraObservations(side, frontend.tracks, fingers, seen, refined, timings)

@@ -24,6 +24,7 @@ from queue import Empty
 import numpy as np
 
 from slam.aperture import ApertureTrack, aperture_track
+from slam.events import gripper_events
 from slam.frontend import FrontendConfig
 from slam.inertial import align_imu
 from slam.mapping import MappingConfig, build_map, localise, registered_fraction
@@ -55,6 +56,8 @@ class CameraResult:
     failure: str | None = None
     stats: dict = field(default_factory=dict)
     map_points: np.ndarray | None = None  # (M, 3) sparse map points in the world frame, for viewing
+    inliers: np.ndarray | None = None  # (N,) PnP inliers per frame
+    world_seen: np.ndarray | None = None  # (N,) frames that saw the world tag
 
 
 def _failed(session: Session, side: str, why: str, aperture: ApertureTrack | None = None, stats=None) -> CameraResult:
@@ -94,26 +97,25 @@ def observe_all(session: Session, sides: list[str], config: SlamConfig, workers:
     return {s: results.get(s, "the worker process for this camera died") for s in sides}
 
 
-def _frame_groups(session, observations: dict[str, CameraObservations], config: SlamConfig):
-    """Maps to build: one joint map for every camera it poses well, one each for the others.
-    Returns [(reconstruction, side → {keyframe → image id})]."""
+def _maps(session, observations: dict[str, CameraObservations], config: SlamConfig):
+    """One joint map for every camera it poses well, one each for the others (those then share
+    the world frame only through the tag). Returns [(reconstruction, side → {keyframe → image id})]."""
     cams = {s: (o.tracks, session.cameras[s].calibration) for s, o in observations.items()}
+
+    def mapped(rec, image_ids: dict, share: float) -> bool:
+        fraction = registered_fraction(rec, image_ids)
+        return fraction * len(image_ids) >= 3 and fraction >= share
+
     reconstruction, ids = build_map(cams, config.mapping)
-
-    def mapped(rec, image_ids, side, share):
-        return (rec is not None and len(image_ids.get(side, {})) >= 3
-                and registered_fraction(rec, image_ids[side]) * len(image_ids[side]) >= 3
-                and registered_fraction(rec, image_ids[side]) >= share)
-
     share = config.min_joint_fraction if len(cams) > 1 else 0.0
-    joined = [s for s in cams if mapped(reconstruction, ids, s, share)]
-    groups = [(reconstruction, {s: ids[s] for s in joined})] if joined else []
+    joined = [s for s in cams if mapped(reconstruction, ids.get(s, {}), share)]
+    maps = [(reconstruction, {s: ids[s] for s in joined})] if joined else []
     for s in cams:
         if s not in joined and len(cams) > 1:
             alone, alone_ids = build_map({s: cams[s]}, config.mapping)
-            if mapped(alone, alone_ids, s, 0.0):
-                groups.append((alone, alone_ids))
-    return groups
+            if mapped(alone, alone_ids.get(s, {}), 0.0):
+                maps.append((alone, alone_ids))
+    return maps
 
 
 def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig()) -> dict[str, CameraResult]:
@@ -126,7 +128,7 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
             continue
         calib = session.cameras[s].calibration
         aperture = aperture_track(o.fingers, calib.finger_tags, calib.finger_tag_spacing_closed)
-        stats = {"frames": o.frames, "keyframes": len(o.tracks.keyframes), "world_tag_frames": o.world_sightings,
+        stats = {"frames": o.frames, "keyframes": len(o.tracks.keyframes), "world_tag_frames": int(o.world_seen.sum()),
                  "aperture_detection_rate": float(aperture.measured.mean()) if o.frames else 0.0,
                  "timings": dict(o.timings)}
         if o.frames != len(session.cameras[s].timestamps):
@@ -137,15 +139,15 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
     if not usable:
         return results
     start = time.perf_counter()
-    groups = _frame_groups(session, {s: u[0] for s, u in usable.items()}, config)
+    maps = _maps(session, {s: u[0] for s, u in usable.items()}, config)
     mapping_s = time.perf_counter() - start
-    grouped = {s for _, ids in groups for s in ids}
+    mapped = {s for _, ids in maps for s in ids}
     for s in usable:
-        if s not in grouped:
+        if s not in mapped:
             results[s] = _failed(session, s, "the keyframe map could not be built (too little texture or parallax "
                                  "to track)", usable[s][1], usable[s][2])
-    joint = len(groups) == 1 and len(grouped) == len(usable) > 1
-    for reconstruction, ids in groups:
+    joint = len(maps) == 1 and len(mapped) == len(usable) > 1
+    for reconstruction, ids in maps:
         sides = list(ids)
         start = time.perf_counter()
         with ThreadPoolExecutor(len(sides)) as pool:  # pycolmap releases the GIL
@@ -183,7 +185,7 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
                    f"the world tag was seen in too few posed frames ({sum(usable[s][2]['world_tag_frames'] for s in sides)})")
             why += (" and no IMU track gives metric scale and gravity, so the trajectory cannot be metric"
                     if not inertial else "")
-        elif tag is None and len(groups) > 1:
+        elif tag is None and len(maps) > 1:
             why = ("the two cameras did not map into one joint map and without the world tag they share no frame "
                    "(each has its own gravity-aligned frame)")
         world_s = time.perf_counter() - start
@@ -216,7 +218,8 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
             else:
                 stats["scale_uncertainty"] = min(f.scale_uncertainty for f in inertial.values())
             points = (scale * np.asarray(loc.points3d, float).reshape(-1, 3) @ R.T + t).astype(np.float32)
-            results[s] = CameraResult(s, session.cameras[s].timestamps, T_world_cam, aperture, None, stats, points)
+            results[s] = CameraResult(s, session.cameras[s].timestamps, T_world_cam, aperture, None, stats, points,
+                                      loc.inliers, o.world_seen)
     return results
 
 
@@ -317,6 +320,8 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
         counts = {state: int((hands[s].state == state).sum()) for state in (TRACKED, INTERPOLATED, LOST)}
         report["grippers"][s] = {"failure": r.failure, "frames_posed": int(np.isfinite(r.T_world_cam).all(axis=(1, 2)).sum()),
                                  "video_frames": int(len(r.timestamps)), "grid_states": counts,
-                                 "posed_fraction": float(np.isfinite(r.T_world_cam).all(axis=(1, 2)).mean()), **r.stats}
+                                 "posed_fraction": float(np.isfinite(r.T_world_cam).all(axis=(1, 2)).mean()), **r.stats,
+                                 "events": gripper_events(grid, hands[s].state, session_times[s], r.inliers,
+                                                          r.world_seen, r.aperture.measured)}
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
     return report

@@ -53,6 +53,34 @@ def test_pipeline_recovers_both_grippers(slam_session):
         assert (out / name).exists()
 
 
+def test_a_covered_camera_is_marked_lost_not_guessed(slam_session, tmp_path):
+    """Half a second of black frames (the lens covered): those frames must not come out as tracked,
+    the report must say so, and what is still marked tracked must be as accurate as before."""
+    from slam.evaluate import evaluate
+    from umi2robot.video import VideoWriter, read_frames
+
+    session, _, _ = slam_session
+    covered = tmp_path / "covered"
+    shutil.copytree(session, covered)
+    frames = list(read_frames(session / "cameras/left/video.mp4"))
+    with VideoWriter(covered / "cameras/left/video.mp4", 30) as writer:
+        for k, frame in enumerate(frames):
+            writer.write(np.zeros_like(frame) if 50 <= k < 65 else frame)
+    report = run_slam(covered, tmp_path / "out")
+    left = report["grippers"]["left"]
+    assert left["failure"] is None and report["grippers"]["right"]["failure"] is None
+    trajectory = load_trajectory(tmp_path / "out")
+    own = np.loadtxt(covered / "cameras/left/frames.csv", delimiter=",", skiprows=1)[:, 1]
+    dark = (trajectory.t >= own[50]) & (trajectory.t <= own[64])  # the left camera's clock is the session clock
+    assert dark.sum() >= 14 and not (trajectory.hands["left"].state[dark] == TRACKED).any()
+    assert any(e.startswith(("lost", "interpolated")) for e in left["events"])
+    assert any(e.startswith("finger tags not seen") for e in left["events"])
+    result = evaluate(covered, tmp_path / "out")
+    assert result["grippers"]["left"]["frames_evaluated"] > 30
+    assert result["grippers"]["left"]["ate_abs_rmse_mm"] < 15.0  # the same bound as the uncovered session
+    assert result["inter_gripper_rmse_mm"] < 15.0
+
+
 def test_output_feeds_retargeting(slam_session):
     from retarget.pipeline import Retargeter
     from umi2robot.embodiment import load_embodiment
@@ -97,6 +125,32 @@ def test_se3_resampling_and_tracking_states():
     states = _states(t, grid, fps=30, max_gap=10)
     assert states.tolist() == [LOST, TRACKED, INTERPOLATED, LOST]
     assert _states(t, grid, fps=30, max_gap=5).tolist()[2] == LOST
+
+
+def test_events_say_what_happened_to_a_gripper():
+    from slam.events import gripper_events
+
+    t = np.arange(300) / 30.0
+    states = np.array([TRACKED] * 300, dtype=object)
+    states[100:106] = INTERPOLATED
+    states[250:] = LOST
+    inliers = np.full(300, 200)
+    inliers[30:60] = 25  # a second of weak localisation
+    inliers[200:205] = 30  # too short to mention
+    world = np.ones(300, bool)
+    world[120:240] = False  # four seconds without the world tag
+    aperture = np.ones(300, bool)
+    aperture[10:40] = False
+    events = gripper_events(t, states, t, inliers, world, aperture)
+    assert events == [
+        "lost (no pose): 8.33-9.97 s (50 frames)",
+        "interpolated across a tracking gap: 3.33-3.50 s (6 frames)",
+        "weakly localised (as few as 25 PnP inliers, textureless or fast view): 1.00-1.97 s (30 frames)",
+        "world tag not seen: 4.00-7.97 s (120 frames)",
+        "finger tags not seen, aperture interpolated: 0.33-1.30 s (30 frames)",
+    ]
+    assert gripper_events(t, np.array([TRACKED] * 300, dtype=object), t, np.full(300, 200), world | True,
+                          aperture | True) == []
 
 
 def test_clock_offset_from_speed_profiles():

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from umi2robot.session import Segment
+from umi2robot.trajectory import runs
 
 
 @dataclass(frozen=True)
@@ -33,12 +34,6 @@ class DroppedPiece:
     reason: str
 
 
-def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
-    """[start, end) ranges where flags is True."""
-    edges = np.diff(np.concatenate([[0], flags.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
-
-
 def cut_episodes(t: np.ndarray, usable: np.ndarray, items: list[Segment], default_task: str,
                  min_frames: int = 24) -> tuple[list[EpisodeCut], list[DroppedPiece]]:
     """Episodes in time order; `usable` marks frames both tracked and feasible."""
@@ -49,13 +44,13 @@ def cut_episodes(t: np.ndarray, usable: np.ndarray, items: list[Segment], defaul
         inside = (t >= item.start) & (t < item.end)
         if not inside.any():
             continue
-        for a, b in _runs(inside & usable):
+        for a, b in runs(inside & usable):
             if b - a >= min_frames:
                 cuts.append(EpisodeCut(a, b, item.text))
             else:
                 dropped.append(DroppedPiece(a, b, item.text, f"{b - a} frames, shorter than {min_frames}"))
         lost = inside & ~usable
-        for a, b in _runs(lost):
+        for a, b in runs(lost):
             dropped.append(DroppedPiece(a, b, item.text, "not usable (lost tracking or infeasible)"))
     return cuts, dropped
 

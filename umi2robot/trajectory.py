@@ -80,6 +80,12 @@ def resample_poses(t_src: np.ndarray, T_src: np.ndarray, t_dst: np.ndarray) -> t
     return out, inside
 
 
+def runs(flags: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) index ranges where flags is True."""
+    edges = np.diff(np.concatenate([[0], np.asarray(flags).astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
+
+
 def common_grid(starts: list[float], ends: list[float], fps: float = FPS) -> np.ndarray:
     """A fixed-step grid over the union of the streams' coverage."""
     t0, t1 = min(starts), max(ends)

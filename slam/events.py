@@ -1,0 +1,38 @@
+"""What happened to one gripper, in sentences for report.json: stretches lost or interpolated,
+weakly localised, without the world tag, or without an aperture measurement."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from umi2robot.trajectory import INTERPOLATED, LOST, runs
+
+
+def _span(t: np.ndarray, a: int, b: int) -> str:
+    return f"{t[a]:.2f}-{t[b - 1]:.2f} s ({b - a} frames)"
+
+
+def gripper_events(grid: np.ndarray, states: np.ndarray, times: np.ndarray, inliers: np.ndarray | None,
+                   world_seen: np.ndarray | None, aperture_measured: np.ndarray, weak_inliers: int = 40,
+                   min_seconds: float = 0.5) -> list[str]:
+    """grid/states: the output grid and its tracking states; times: the camera's own frames on the
+    session clock, with per-frame PnP inliers, world-tag sightings and aperture measurements."""
+    out = []
+    for state, what in ((LOST, "lost (no pose)"), (INTERPOLATED, "interpolated across a tracking gap")):
+        for a, b in runs(states == state):
+            out.append(f"{what}: {_span(grid, a, b)}")
+    fps = 1 / np.median(np.diff(times)) if len(times) > 1 else 30.0
+    shortest = max(1, int(round(min_seconds * fps)))
+    if inliers is not None:
+        for a, b in runs((inliers > 0) & (inliers < weak_inliers)):
+            if b - a >= shortest:
+                out.append(f"weakly localised (as few as {int(inliers[a:b].min())} PnP inliers, textureless or fast "
+                           f"view): {_span(times, a, b)}")
+    if world_seen is not None and world_seen.any():
+        for a, b in runs(~world_seen):
+            if b - a >= 4 * shortest:
+                out.append(f"world tag not seen: {_span(times, a, b)}")
+    for a, b in runs(~aperture_measured):
+        if b - a >= shortest:
+            out.append(f"finger tags not seen, aperture interpolated: {_span(times, a, b)}")
+    return out
