@@ -80,6 +80,22 @@ def baseline(session: Path, work: Path, side: str = "left", stride: int = 3) -> 
             "frames": len(frames)}
 
 
+def camera_ate_sim3(session: Path, out: Path, side: str = "left") -> float:
+    """Our camera centres (not TCPs: the baseline has only cameras) on tracked grid frames vs the
+    truth, after a Sim(3) alignment like the baseline's, in mm."""
+    from umi2robot.trajectory import resample_poses
+
+    rows = np.genfromtxt(out / f"{side}_frames.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    tracked = rows["state"] == "tracked"
+    t, cam7 = read_tum(session / f"ground_truth/{side}_camera.tum")
+    truth, inside = resample_poses(t, pose7_to_matrix(cam7), rows["timestamp"])
+    ok = tracked & inside
+    est = np.column_stack([rows["cam_tx"], rows["cam_ty"], rows["cam_tz"]])[ok]
+    ref = truth[ok, :3, 3]
+    s, R, t_ = umeyama(est, ref, with_scale=True)
+    return 1000 * float(np.sqrt(np.mean(np.sum((s * est @ R.T + t_ - ref) ** 2, axis=1))))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=3)
@@ -130,6 +146,8 @@ def main() -> None:
                         print(f"      {event}")
         for preset in args.presets:
             sub = [r for r in rows if r["preset"] == preset]
+            if not sub:  # --seeds 0: the baseline comparison only
+                continue
             med = {k: statistics.median(r[k] for r in sub) for k in sub[0] if k not in ("preset", "seed")}
             print(f"\nmedian over seeds, {preset}: " + ", ".join(f"{k} {v:.3f}" for k, v in med.items()))
             if preset == "default":
@@ -147,18 +165,20 @@ def main() -> None:
             b = baseline(session, Path(tmp) / "base_colmap")
             out = Path(tmp) / "base_ours"
             start = time.perf_counter()
-            run_slam(session, out, workers=1)
+            run_slam(session, out, workers=2)  # both cores, as the baseline's extraction and mapping use
             ours_s = time.perf_counter() - start
             ev = evaluate(session, out)["grippers"]["left"]
+            ours_cam = camera_ate_sim3(session, out)
             print(f"\nbaseline on a {args.baseline_seconds:g} s clip, left camera: pycolmap SIFT+sequential+incremental on "
                   f"every 3rd frame {b['seconds']:.1f} s, {b['posed']:.0%} of those frames posed, ATE after Sim(3) "
                   f"{b['ate_sim3_mm']:.2f} mm")
-            print(f"ours on the same clip (both cameras, one process): {ours_s:.1f} s, every frame, ATE after Sim(3) "
-                  f"{ev['ate_sim3_rmse_mm']:.2f} mm, SE(3) {ev['ate_se3_rmse_mm']:.2f} mm, absolute {ev['ate_abs_rmse_mm']:.2f} mm")
+            print(f"ours on the same clip (both cameras, 2 cores): {ours_s:.1f} s, every frame, camera ATE after Sim(3) "
+                  f"{ours_cam:.2f} mm; TCP ATE after Sim(3) {ev['ate_sim3_rmse_mm']:.2f} mm, SE(3) "
+                  f"{ev['ate_se3_rmse_mm']:.2f} mm, absolute {ev['ate_abs_rmse_mm']:.2f} mm")
             ratio = b["seconds"] / (ours_s / 2)
             print(f"  {'PASS' if ratio >= 5 else 'MISS'}  speed ratio baseline/ours {ratio:.1f}x per camera (target >= 5x)")
-            equal = ev["ate_sim3_rmse_mm"] <= b["ate_sim3_mm"]
-            print(f"  {'PASS' if equal else 'MISS'}  accuracy equal or better after Sim(3): {ev['ate_sim3_rmse_mm']:.2f} "
+            equal = ours_cam <= b["ate_sim3_mm"]
+            print(f"  {'PASS' if equal else 'MISS'}  camera accuracy equal or better after Sim(3): {ours_cam:.2f} "
                   f"vs {b['ate_sim3_mm']:.2f} mm")
 
 

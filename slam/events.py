@@ -14,9 +14,11 @@ def _span(t: np.ndarray, a: int, b: int) -> str:
 
 def gripper_events(grid: np.ndarray, states: np.ndarray, times: np.ndarray, inliers: np.ndarray | None,
                    world_seen: np.ndarray | None, aperture_measured: np.ndarray, weak_inliers: int = 40,
-                   min_seconds: float = 0.5) -> list[str]:
+                   min_seconds: float = 0.5, world_tag_seconds: float = 5.0) -> list[str]:
     """grid/states: the output grid and its tracking states; times: the camera's own frames on the
-    session clock, with per-frame PnP inliers, world-tag sightings and aperture measurements."""
+    session clock, with per-frame PnP inliers, world-tag sightings and aperture measurements.
+    Stretches shorter than min_seconds are not worth a sentence; the world tag leaves the view in
+    every demonstration, so only absences longer than world_tag_seconds are."""
     out = []
     for state, what in ((LOST, "lost (no pose)"), (INTERPOLATED, "interpolated across a tracking gap")):
         for a, b in runs(states == state):
@@ -30,7 +32,7 @@ def gripper_events(grid: np.ndarray, states: np.ndarray, times: np.ndarray, inli
                            f"view): {_span(times, a, b)}")
     if world_seen is not None and world_seen.any():
         for a, b in runs(~world_seen):
-            if b - a >= 4 * shortest:
+            if b - a >= world_tag_seconds * fps:
                 out.append(f"world tag not seen: {_span(times, a, b)}")
     for a, b in runs(~aperture_measured):
         if b - a >= shortest:

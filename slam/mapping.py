@@ -32,9 +32,9 @@ class MappingConfig:
     min_pnp_points: int = 12
     pnp_max_error: float = 2.0  # px
     threads: int = 2
-    # GLOMAP's global positioning keeps this many tracks per keyframe (0: all): all of them cost
-    # 5x the time for no accuracy; retriangulation then brings every observation back
-    tracks_per_view: int = 150
+    # GLOMAP's global positioning keeps this many tracks per keyframe (0: all). On a 15 s clip:
+    # 150 maps in 24 s at 0.6 mm camera ATE, 800 in 30 s at 0.4 mm (pycolmap's SIFT pipeline: 0.39)
+    tracks_per_view: int = 800
     retriangulate: bool = True  # GLOMAP's final retriangulation + refinement
 
 

@@ -138,7 +138,8 @@ def test_events_say_what_happened_to_a_gripper():
     inliers[30:60] = 25  # a second of weak localisation
     inliers[200:205] = 30  # too short to mention
     world = np.ones(300, bool)
-    world[120:240] = False  # four seconds without the world tag
+    world[50:250] = False  # over six seconds without the world tag
+    world[280:290] = False  # a third of a second: the tag leaves the view all the time
     aperture = np.ones(300, bool)
     aperture[10:40] = False
     events = gripper_events(t, states, t, inliers, world, aperture)
@@ -146,7 +147,7 @@ def test_events_say_what_happened_to_a_gripper():
         "lost (no pose): 8.33-9.97 s (50 frames)",
         "interpolated across a tracking gap: 3.33-3.50 s (6 frames)",
         "weakly localised (as few as 25 PnP inliers, textureless or fast view): 1.00-1.97 s (30 frames)",
-        "world tag not seen: 4.00-7.97 s (120 frames)",
+        "world tag not seen: 1.67-8.30 s (200 frames)",
         "finger tags not seen, aperture interpolated: 0.33-1.30 s (30 frames)",
     ]
     assert gripper_events(t, np.array([TRACKED] * 300, dtype=object), t, np.full(300, 200), world | True,
