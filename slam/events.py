@@ -20,8 +20,11 @@ def gripper_events(grid: np.ndarray, states: np.ndarray, times: np.ndarray, inli
     Stretches shorter than min_seconds are not worth a sentence; the world tag leaves the view in
     every demonstration, so only absences longer than world_tag_seconds are."""
     out = []
+    recording = (grid >= times[0]) & (grid <= times[-1]) if len(times) else np.zeros(len(grid), bool)
+    for a, b in runs((states == LOST) & ~recording):
+        out.append(f"outside this camera's recording (no video there): {_span(grid, a, b)}")
     for state, what in ((LOST, "lost (no pose)"), (INTERPOLATED, "interpolated across a tracking gap")):
-        for a, b in runs(states == state):
+        for a, b in runs((states == state) & recording):
             out.append(f"{what}: {_span(grid, a, b)}")
     fps = 1 / np.median(np.diff(times)) if len(times) > 1 else 30.0
     shortest = max(1, int(round(min_seconds * fps)))

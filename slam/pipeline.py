@@ -242,10 +242,8 @@ def _states(t_valid: np.ndarray, grid: np.ndarray, fps: float, max_gap: int) -> 
     states = np.full(len(grid), LOST, dtype=object)
     if len(t_valid) < 2:
         return states
-    nxt = np.searchsorted(t_valid, grid)
-    ok = (nxt > 0) & (nxt < len(t_valid))
-    gap = np.full(len(grid), np.inf)
-    gap[ok] = t_valid[nxt[ok]] - t_valid[nxt[ok] - 1]
+    nxt = np.clip(np.searchsorted(t_valid, grid), 1, len(t_valid) - 1)  # a grid time on the first sample counts
+    gap = t_valid[nxt] - t_valid[nxt - 1]
     states[gap <= 1.6 / fps] = TRACKED
     states[(gap > 1.6 / fps) & (gap <= max_gap / fps)] = INTERPOLATED
     states[(grid < t_valid[0]) | (grid > t_valid[-1])] = LOST

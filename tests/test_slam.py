@@ -125,6 +125,8 @@ def test_se3_resampling_and_tracking_states():
     states = _states(t, grid, fps=30, max_gap=10)
     assert states.tolist() == [LOST, TRACKED, INTERPOLATED, LOST]
     assert _states(t, grid, fps=30, max_gap=5).tolist()[2] == LOST
+    # the grid's first time is often the clock camera's first frame itself: tracked, not lost
+    assert _states(t, np.array([0.0, 1 / 30, 10 / 30]), fps=30, max_gap=10).tolist() == [TRACKED, TRACKED, INTERPOLATED]
 
 
 def test_events_say_what_happened_to_a_gripper():
@@ -139,12 +141,13 @@ def test_events_say_what_happened_to_a_gripper():
     inliers[200:205] = 30  # too short to mention
     world = np.ones(300, bool)
     world[50:250] = False  # over six seconds without the world tag
-    world[280:290] = False  # a third of a second: the tag leaves the view all the time
+    world[260:270] = False  # a third of a second: the tag leaves the view all the time
     aperture = np.ones(300, bool)
     aperture[10:40] = False
-    events = gripper_events(t, states, t, inliers, world, aperture)
+    events = gripper_events(t, states, t[:280], inliers[:280], world[:280], aperture[:280])
     assert events == [
-        "lost (no pose): 8.33-9.97 s (50 frames)",
+        "outside this camera's recording (no video there): 9.33-9.97 s (20 frames)",
+        "lost (no pose): 8.33-9.30 s (30 frames)",
         "interpolated across a tracking gap: 3.33-3.50 s (6 frames)",
         "weakly localised (as few as 25 PnP inliers, textureless or fast view): 1.00-1.97 s (30 frames)",
         "world tag not seen: 1.67-8.30 s (200 frames)",
