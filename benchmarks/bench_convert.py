@@ -42,26 +42,29 @@ def main() -> None:
     parser.add_argument("--ground-truth-only", action="store_true", help="skip the slam path")
     parser.add_argument("--slam-only", action="store_true", help="skip the ground-truth path")
     parser.add_argument("--work", type=Path, help="keep the synthetic sessions here and reuse them on the next run")
+    parser.add_argument("--dataset-resolution", type=int, default=0, help="the dataset's videos (0: keep the session's)")
+    parser.add_argument("--single", action="store_true", help="one session only (skip the --workers 2 pair)")
     args = parser.parse_args()
-    header("convert: UMI sessions → LeRobot v3.0 (AV1 videos at the sessions' resolution)")
+    header(f"convert: UMI sessions → LeRobot v3.0 (AV1 videos at "
+           f"{args.dataset_resolution or args.resolution} px)")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         t0 = time.perf_counter()
         sessions = []
-        for seed in (0, 1):
+        for seed in ((0,) if args.single else (0, 1)):
             path = (args.work or tmp) / f"seed{seed}_{args.seconds:g}s_{args.resolution}"
             if not path.with_suffix(".done").exists():  # written once the videos are complete
                 synthesize(path, SynthConfig(seed=seed, seconds=args.seconds, resolution=args.resolution))
                 path.with_suffix(".done").touch()
             sessions.append(path)
-        print(f"synthesized 2 sessions of {args.seconds:g} s at {args.resolution} px in {time.perf_counter() - t0:.0f} s")
+        print(f"synthesized {len(sessions)} sessions of {args.seconds:g} s at {args.resolution} px in {time.perf_counter() - t0:.0f} s")
         modes = ([] if args.slam_only else [("ground truth", True)]) + ([] if args.ground_truth_only else [("slam", False)])
         print("| trajectory | one session (s) | stages of one session (s) | two, --workers 2 (s) | ratio to 2x one | target |")
         print("|---|---|---|---|---|---|")
         for label, gt in modes:
-            options = ConvertOptions(from_ground_truth=gt)
+            options = ConvertOptions(from_ground_truth=gt, resolution=args.dataset_resolution)
             one, converted = timed(sessions[:1], tmp / "one", options, workers=1)
-            two, _ = timed(sessions, tmp / "two", options, workers=2)
+            two = float("nan") if args.single else timed(sessions, tmp / "two", options, workers=2)[0]
             stages = ", ".join(f"{k} {v:.1f}" for k, v in converted[0]["timing_s"].items())
             target = "≤ 180 s: " + ("PASS" if one <= 180 else "MISS") if not gt else "-"
             print(f"| {label} | {one:.1f} | {stages} | {two:.1f} | {two / (2 * one):.2f} | {target} |", flush=True)
