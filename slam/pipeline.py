@@ -118,10 +118,55 @@ def _maps(session, observations: dict[str, CameraObservations], config: SlamConf
     return maps
 
 
+@dataclass
+class WorldFrame:
+    similarity: tuple  # (s, R, t): world ← map
+    source: str | None  # what gave scale and the frame; None when nothing could
+    tag: object = None  # slam.world.WorldAlignment
+    inertial: dict = field(default_factory=dict)  # side → slam.inertial.InertialAlignment
+    failure: str | None = None
+
+
+def _world_frame(session: Session, cameras: dict, separate_maps: bool) -> WorldFrame:
+    """Scale and the world frame of one map from its cameras {side: (LocalisedTrack, CameraObservations)}:
+    the world tag seen from all of them, else the IMU's gravity and scale at the first pose."""
+    world = session.calibration.world_tag
+    sides = list(cameras)
+    tag = None
+    if world is not None:
+        tag = align_to_tag([(loc.T_map_cam, obs.world_corners, camera_model(session, s)) for s, (loc, obs) in cameras.items()],
+                           world.size)
+    inertial = {}
+    for s, (loc, _) in cameras.items():
+        stream = session.cameras[s]
+        if stream.imu is not None:
+            fit = align_imu(stream.timestamps, loc.T_map_cam, stream.imu, pose7_to_matrix(np.array(stream.calibration.T_cam_imu)))
+            if fit is not None:
+                inertial[s] = fit
+    if tag is not None:
+        return WorldFrame((tag.scale, tag.R, tag.t), "world tag", tag, inertial)
+    if inertial:
+        # one map, one scale: the cameras' estimates combined by their uncertainties
+        w = {s: 1 / (f.scale * f.scale_uncertainty) ** 2 for s, f in inertial.items()}
+        scale = sum(w[s] * f.scale for s, f in inertial.items()) / sum(w.values())
+        gravity = sum(w[s] * f.gravity_map for s, f in inertial.items()) / sum(w.values())
+        first = session.meta.annotation_clock if session.meta.annotation_clock in sides else sides[0]
+        T = cameras[first][0].T_map_cam
+        frame = WorldFrame(gravity_frame(scale, gravity, T[np.flatnonzero(np.isfinite(T).all(axis=(1, 2)))[0]]),
+                           "IMU (gravity-aligned at the first pose; no world tag)", None, inertial)
+        if separate_maps:
+            frame.failure = ("the two cameras did not map into one joint map and without the world tag they share no "
+                             "frame (each has its own gravity-aligned frame)")
+        return frame
+    seen = sum(int(obs.world_seen.sum()) for _, obs in cameras.values())
+    why = "the session has no world tag" if world is None else f"the world tag was seen in too few posed frames ({seen})"
+    return WorldFrame((1.0, np.eye(3), np.zeros(3)), None, None, {},
+                      why + " and no IMU track gives metric scale and gravity, so the trajectory cannot be metric")
+
+
 def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig()) -> dict[str, CameraResult]:
     """Steps 2 and 3 of the module docstring, for the cameras whose observation pass succeeded."""
     results, usable = {}, {}
-    world = session.calibration.world_tag
     for s, o in observations.items():
         if isinstance(o, str):
             results[s] = _failed(session, s, o)
@@ -155,39 +200,9 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
                                                                   reconstruction, ids[s], config.mapping), sides)))
         localise_s = time.perf_counter() - start
         start = time.perf_counter()
-        tag = None
-        if world is not None:
-            tag = align_to_tag([(located[s].T_map_cam, usable[s][0].world_corners, camera_model(session, s)) for s in sides],
-                               world.size)
-        inertial = {}
-        for s in sides:
-            stream = session.cameras[s]
-            if stream.imu is not None:
-                fit = align_imu(stream.timestamps, located[s].T_map_cam, stream.imu,
-                                pose7_to_matrix(np.array(stream.calibration.T_cam_imu)))
-                if fit is not None:
-                    inertial[s] = fit
-        frame_source, why = None, None
-        if tag is not None:
-            scale, R, t = tag.scale, tag.R, tag.t
-            frame_source = "world tag"
-        elif inertial:
-            # one map, one scale: the cameras' estimates combined by their uncertainties
-            w = {s: 1 / (f.scale * f.scale_uncertainty) ** 2 for s, f in inertial.items()}
-            scale = sum(w[s] * f.scale for s, f in inertial.items()) / sum(w.values())
-            gravity = sum(w[s] * f.gravity_map for s, f in inertial.items()) / sum(w.values())
-            first = session.meta.annotation_clock if session.meta.annotation_clock in sides else sides[0]
-            T0 = located[first].T_map_cam[np.flatnonzero(np.isfinite(located[first].T_map_cam).all(axis=(1, 2)))[0]]
-            scale, R, t = gravity_frame(scale, gravity, T0)
-            frame_source = "IMU (gravity-aligned at the first pose; no world tag)"
-        if frame_source is None:
-            why = ("the session has no world tag" if world is None else
-                   f"the world tag was seen in too few posed frames ({sum(usable[s][2]['world_tag_frames'] for s in sides)})")
-            why += (" and no IMU track gives metric scale and gravity, so the trajectory cannot be metric"
-                    if not inertial else "")
-        elif tag is None and len(maps) > 1:
-            why = ("the two cameras did not map into one joint map and without the world tag they share no frame "
-                   "(each has its own gravity-aligned frame)")
+        frame = _world_frame(session, {s: (located[s], usable[s][0]) for s in sides}, separate_maps=len(maps) > 1)
+        tag, inertial, why = frame.tag, frame.inertial, frame.failure
+        scale, R, t = frame.similarity
         world_s = time.perf_counter() - start
         for s in sides:
             o, aperture, stats = usable[s]
@@ -209,7 +224,7 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
             T_world_cam = apply_similarity(scale, R, t, loc.T_map_cam)
             posed = _plausible(T_world_cam, session.cameras[s].timestamps, config.max_speed)
             T_world_cam[~posed] = np.nan
-            stats.update({"frames_posed": int(posed.sum()), "scale_source": frame_source})
+            stats.update({"frames_posed": int(posed.sum()), "scale_source": frame.source})
             if tag is not None:
                 stats.update({"scale_uncertainty": tag.scale_uncertainty, "world_tag_views": tag.views,
                               "world_tag_corner_residual_mm": tag.corner_residual * 1000})

@@ -108,7 +108,6 @@ def refine_tag_pose(gray: np.ndarray, obs: TagObservation, camera: Fisheye, size
     fraction of a pixel inside it; edges have no such bias, and four of them fix the pose."""
     from scipy.optimize import least_squares
 
-    h = size / 2
     corners = tag_object_points(size)
     s_vals = np.linspace(0.1, 0.9, samples_per_edge)
     model, normals, measured = [], [], []
