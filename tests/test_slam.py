@@ -266,8 +266,8 @@ def test_without_world_tag_the_imu_makes_one_metric_gravity_aligned_frame(tmp_pa
         assert g["scale_source"].startswith("IMU")
     result = evaluate(session, tmp_path / "o")
     for side, g in result["grippers"].items():
-        assert g["ate_se3_rmse_mm"] < 15.0 and g["scale_error_pct"] < 5.0, (side, g)
-    assert result["inter_gripper_rmse_mm"] < 20.0  # one frame for both grippers, without the tag
+        assert g["ate_se3_rmse_mm"] < 5.0 and g["scale_error_pct"] < 2.0, (side, g)  # measured 0.6-1.2 mm, 0.3-0.5 %
+    assert result["inter_gripper_rmse_mm"] < 10.0  # one frame for both grippers without the tag (measured 3 mm)
     # the world frame's z is up: the rotation onto the truth's (tag) frame is about z only
     estimate = load_trajectory(tmp_path / "o")
     t, pose7 = read_tum(session / "ground_truth/left_tcp.tum")
