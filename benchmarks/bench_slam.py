@@ -8,6 +8,8 @@ scale, inter-gripper, aperture and time-offset errors on tracked frames, frames 
 time per gripper video. The baseline, in the same run, is pycolmap's own pipeline: SIFT
 (first_octave 0) + sequential matching + incremental mapping on every 3rd frame of one camera;
 it is compared after SE(3)+scale alignment on the frames it poses (it has no metric scale).
+ATE uses our own Umeyama alignment; when evo is installed (`pip install evo`) its APE is printed
+beside ours as a cross-check.
 """
 
 from __future__ import annotations
@@ -96,6 +98,33 @@ def camera_ate_sim3(session: Path, out: Path, side: str = "left") -> float:
     return 1000 * float(np.sqrt(np.mean(np.sum((s * est @ R.T + t_ - ref) ** 2, axis=1))))
 
 
+def evo_ate_se3(session: Path, out: Path, side: str = "left") -> float | None:
+    """The same SE(3)-aligned TCP ATE by evo (when installed), on every frame with a pose in
+    <side>.tum; the truth is resampled onto those times first, as ours is. None without evo."""
+    try:
+        from evo.core import metrics, sync
+        from evo.tools import file_interface
+    except ImportError:
+        return None
+    import tempfile as tf
+
+    from umi2robot.geometry import write_tum
+    from umi2robot.trajectory import resample_poses
+
+    t_est, _ = read_tum(out / f"{side}.tum")
+    t, pose7 = read_tum(session / f"ground_truth/{side}_tcp.tum")
+    truth, inside = resample_poses(t, pose7_to_matrix(pose7), t_est)
+    with tf.TemporaryDirectory() as tmp:
+        write_tum(Path(tmp) / "truth.tum", t_est[inside], truth[inside])
+        ref = file_interface.read_tum_trajectory_file(str(Path(tmp) / "truth.tum"))
+    est = file_interface.read_tum_trajectory_file(str(out / f"{side}.tum"))
+    ref, est = sync.associate_trajectories(ref, est, max_diff=1e-3)
+    est.align(ref, correct_scale=False)
+    ape = metrics.APE(metrics.PoseRelation.translation_part)
+    ape.process_data((ref, est))
+    return 1000 * ape.get_statistic(metrics.StatisticsType.rmse)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=3)
@@ -137,6 +166,10 @@ def main() -> None:
                 rows.append(row)
                 print(f"{preset:12s} seed {seed}: " + ", ".join(f"{k} {v:.3f}" for k, v in row.items()
                                                                 if k not in ("preset", "seed")), flush=True)
+                cross = {s: evo_ate_se3(session, out, s) for s in g}
+                if all(v is not None for v in cross.values()):
+                    print("   evo cross-check, TCP ATE after SE(3) on every posed frame: " + ", ".join(
+                        f"{s} evo {cross[s]:.3f} mm / ours (tracked) {g[s]['ate_se3_rmse_mm']:.3f} mm" for s in g))
                 for s, gr in report["grippers"].items():
                     if gr.get("failure"):
                         print(f"   {s}: {gr['failure']}")

@@ -73,6 +73,11 @@ def test_a_covered_camera_is_marked_lost_not_guessed(slam_session, tmp_path):
     own = np.loadtxt(covered / "cameras/left/frames.csv", delimiter=",", skiprows=1)[:, 1]
     dark = (trajectory.t >= own[50]) & (trajectory.t <= own[64])  # the left camera's clock is the session clock
     assert dark.sum() >= 14 and not (trajectory.hands["left"].state[dark] == TRACKED).any()
+    # left.tum has a line only where there is a pose: a TUM reader never sees a made-up one
+    from umi2robot.geometry import read_tum
+
+    t_tum, _ = read_tum(tmp_path / "out/left.tum")
+    assert len(t_tum) == trajectory.hands["left"].valid.sum() < len(trajectory)
     assert any(e.startswith(("lost", "interpolated")) for e in left["events"])
     assert any(e.startswith("finger tags not seen") for e in left["events"])
     result = evaluate(covered, tmp_path / "out")
@@ -286,3 +291,5 @@ def test_neither_world_tag_nor_imu_is_reported_not_guessed(tmp_path):
     report = json.loads((tmp_path / "o/report.json").read_text())
     assert all(g["failure"] for g in report["grippers"].values())
     assert (tmp_path / "o/left.tum").exists()  # partial result written, every frame marked lost
+    trajectory = load_trajectory(tmp_path / "o")
+    assert len(trajectory) > 80 and not any(h.valid.any() for h in trajectory.hands.values())

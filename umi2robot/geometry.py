@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -57,9 +58,13 @@ def write_tum(path: str | Path, t: np.ndarray, poses: np.ndarray) -> None:
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """→ (t (N,), poses (N, 7)). Raises ValueError naming the file when it is not a TUM file."""
     try:
-        rows = np.loadtxt(path, comments="#", ndmin=2)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # numpy warns on a file with no rows
+            rows = np.loadtxt(path, comments="#", ndmin=2)
     except (OSError, ValueError) as e:
         raise ValueError(f"{path}: not a readable TUM trajectory ({e})") from None
+    if rows.size == 0:  # a valid trajectory with no poses (e.g. a gripper lost throughout)
+        return np.zeros(0), np.zeros((0, 7))
     if rows.shape[1] != 8:
         raise ValueError(f"{path}: a TUM trajectory has 8 columns (t tx ty tz qx qy qz qw), found {rows.shape[1]}")
     return rows[:, 0], rows[:, 1:]

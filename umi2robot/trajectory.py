@@ -2,9 +2,11 @@
 
 A trajectory folder holds, on one common time grid (the session clock):
 
-    left.tum, right.tum     TCP poses in the world frame (TUM: t tx ty tz qx qy qz qw)
-    grippers.csv            timestamp, then per side: state (tracked / interpolated / lost),
-                            aperture (m), aperture confidence (0..1)
+    left.tum, right.tum     TCP poses in the world frame (TUM: t tx ty tz qx qy qz qw), only
+                            the grid frames that have one (a lost frame has no line, so an
+                            evaluator that reads the TUM file alone never sees a made-up pose)
+    grippers.csv            every grid timestamp, then per side: state (tracked / interpolated /
+                            lost), aperture (m), aperture confidence (0..1)
 
 A synthetic session's `ground_truth/` folder (left_tcp.tum, left_aperture.csv, ...) is read too,
 after resampling both hands onto one 30 Hz grid.
@@ -52,9 +54,7 @@ class BimanualTrajectory:
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         for side, hand in self.hands.items():
-            poses = hand.T_world_tcp.copy()
-            poses[~np.isfinite(poses).all(axis=(1, 2))] = np.eye(4)  # lost frames: state says so
-            write_tum(folder / f"{side}.tum", self.t, poses)
+            write_tum(folder / f"{side}.tum", self.t[hand.valid], hand.T_world_tcp[hand.valid])
         with open(folder / "grippers.csv", "w", newline="") as f:
             writer = csv.writer(f)
             writer.writerow(["timestamp"] + [f"{s}_{c}" for s in SIDES for c in ("state", "aperture", "aperture_confidence")])
@@ -120,20 +120,18 @@ def load_trajectory(folder: str | Path) -> BimanualTrajectory:
         raise FileNotFoundError(f"{folder}: not a trajectory folder (missing {', '.join(missing)}); "
                                 "give slam output or a synthetic session's ground_truth folder")
     hands = {}
-    t_ref = None
     with open(folder / "grippers.csv", newline="") as f:
         rows = list(csv.DictReader(f))
+    grid = np.array([float(r["timestamp"]) for r in rows])
     for side in SIDES:
         t, pose7 = read_tum(folder / f"{side}.tum")
-        if t_ref is None:
-            t_ref = t
-        elif len(t) != len(t_ref) or np.abs(t - t_ref).max() > 1e-4:
-            raise ValueError(f"{folder}: left.tum and right.tum are not on the same time grid")
-        if len(rows) != len(t):
-            raise ValueError(f"{folder / 'grippers.csv'}: {len(rows)} rows but {side}.tum has {len(t)} poses")
+        k = np.clip(np.searchsorted(grid, t - 1e-4), 0, max(len(grid) - 1, 0))
+        if len(t) and (not len(grid) or np.abs(grid[k] - t).max() > 1e-4):
+            raise ValueError(f"{folder / f'{side}.tum'}: poses at times that are not on the grid of grippers.csv")
         state = np.array([r[f"{side}_state"] for r in rows], dtype=object)
-        poses = pose7_to_matrix(pose7)
+        poses = np.full((len(grid), 4, 4), np.nan)
+        poses[k] = pose7_to_matrix(pose7)
         poses[state == LOST] = np.nan
         hands[side] = HandTrack(poses, np.array([float(r[f"{side}_aperture"]) for r in rows]), state,
                                 np.array([float(r[f"{side}_aperture_confidence"]) for r in rows]))
-    return BimanualTrajectory(t_ref, hands)
+    return BimanualTrajectory(grid, hands)

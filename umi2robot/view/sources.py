@@ -135,13 +135,13 @@ def _from_retarget(path: Path) -> ViewData:
 
 
 def _from_slam(path: Path) -> ViewData:
-    t, _ = read_tum(path / "left.tum")
-    view = ViewData(f"slam output {path.name}", t - t[0])
+    from umi2robot.trajectory import load_trajectory
+
+    trajectory = load_trajectory(path)
+    view = ViewData(f"slam output {path.name}", trajectory.t - trajectory.t[0])
     for side in SIDES:
-        view.targets[side] = _tum(path / f"{side}.tum")  # the UMI TCPs are what a robot would be asked to reach
+        view.targets[side] = trajectory.hands[side].T_world_tcp  # what a robot would be asked to reach; NaN: lost
     _slam_part(view, path)
-    for side in SIDES:
-        view.targets[side][view.tracking[side] == "lost"] = np.nan
     return view
 
 
