@@ -56,17 +56,22 @@ def align_to_tag(views: list[tuple[np.ndarray, dict[int, np.ndarray], Fisheye]],
                  min_views: int = 5) -> WorldAlignment | None:
     """views: per camera in one map, (T_map_cam (N, 4, 4), frame → (4, 2) world-tag corner pixels,
     its camera model). All cameras' rays meet in the same four corners. None when too few posed views."""
-    rays = []  # per view: (origin, R, camera, corners)
+    origins, directions = [], [[] for _ in range(4)]  # per camera: ray origins, and per corner the directions
     for T_map_cam, detections, camera in views:
-        rays += [(T_map_cam[f], camera, detections[f]) for f in detections if np.isfinite(T_map_cam[f]).all()]
-    if len(rays) < min_views:
+        frames = [f for f in detections if np.isfinite(T_map_cam[f]).all()]
+        if not frames:
+            continue
+        origins.append(T_map_cam[frames, :3, 3])
+        for c in range(4):
+            rays_cam = camera.unproject(np.array([detections[f][c] for f in frames]))
+            directions[c].append(np.einsum("nij,nj->ni", T_map_cam[frames, :3, :3], rays_cam))
+    used = sum(len(o) for o in origins)
+    if used < min_views:
         return None
+    origins = np.concatenate(origins)
     corners_map = []
-    used = len(rays)
     for c in range(4):
-        origins = np.array([T[:3, 3] for T, _, _ in rays])
-        directions = np.array([T[:3, :3] @ camera.unproject(corners[c][None])[0] for T, camera, corners in rays])
-        point, inliers = _robust_corner(origins, directions)
+        point, inliers = _robust_corner(origins, np.concatenate(directions[c]))
         corners_map.append(point)
         used = min(used, inliers)
     corners_map = np.array(corners_map)
