@@ -60,7 +60,7 @@ def observe_camera(session: Session, side: str, config: FrontendConfig = Fronten
         seen = {o.id: o for o in detect_tags(gray, camera, sizes, detector)}
         if world is not None and world.id in seen:
             world_obs[k] = seen.pop(world.id)
-            if len(world_obs) % crop_every == 1 or crop_every == 1:
+            if (len(world_obs) - 1) % crop_every == 0:
                 crop, origin = tag_crop(gray, world_obs[k].corners, REFINE_MARGIN)
                 crops[k] = (crop.copy(), origin)
         fingers.append(seen)

@@ -150,10 +150,12 @@ def _world_frame(session: Session, cameras: dict, separate_maps: bool) -> WorldF
         w = {s: 1 / (f.scale * f.scale_uncertainty) ** 2 for s, f in inertial.items()}
         scale = sum(w[s] * f.scale for s, f in inertial.items()) / sum(w.values())
         gravity = sum(w[s] * f.gravity_map for s, f in inertial.items()) / sum(w.values())
-        first = session.meta.annotation_clock if session.meta.annotation_clock in sides else sides[0]
-        T = cameras[first][0].T_map_cam
-        frame = WorldFrame(gravity_frame(scale, gravity, T[np.flatnonzero(np.isfinite(T).all(axis=(1, 2)))[0]]),
-                           "IMU (gravity-aligned at the first pose; no world tag)", None, inertial)
+        # the first pose of the clock camera (else of the other): a camera may be in the map without one
+        order = sorted(sides, key=lambda s: s != session.meta.annotation_clock)
+        T0 = next(T[posed][0] for T in (cameras[s][0].T_map_cam for s in order)
+                  if (posed := np.isfinite(T).all(axis=(1, 2))).any())
+        frame = WorldFrame(gravity_frame(scale, gravity, T0), "IMU (gravity-aligned at the first pose; no world tag)",
+                           None, inertial)
         if separate_maps:
             frame.failure = ("the two cameras did not map into one joint map and without the world tag they share no "
                              "frame (each has its own gravity-aligned frame)")
