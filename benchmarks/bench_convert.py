@@ -17,11 +17,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import header
+from common import cached_session, header
 
 from umi2robot.convert.batch import convert_batch
 from umi2robot.convert.job import ConvertOptions
-from umi2robot.synth.generate import SynthConfig, synthesize
+from umi2robot.synth.generate import SynthConfig
 
 
 def timed(sessions, out: Path, options: ConvertOptions, workers: int) -> tuple[float, list[dict]]:
@@ -52,11 +52,8 @@ def main() -> None:
         t0 = time.perf_counter()
         sessions = []
         for seed in ((0,) if args.single else (0, 1)):
-            path = (args.work or tmp) / f"seed{seed}_{args.seconds:g}s_{args.resolution}"
-            if not path.with_suffix(".done").exists():  # written once the videos are complete
-                synthesize(path, SynthConfig(seed=seed, seconds=args.seconds, resolution=args.resolution))
-                path.with_suffix(".done").touch()
-            sessions.append(path)
+            sessions.append(cached_session(args.work or tmp, f"seed{seed}_{args.seconds:g}s_{args.resolution}",
+                                           SynthConfig(seed=seed, seconds=args.seconds, resolution=args.resolution)))
         print(f"synthesized {len(sessions)} sessions of {args.seconds:g} s at {args.resolution} px in {time.perf_counter() - t0:.0f} s")
         modes = ([] if args.slam_only else [("ground truth", True)]) + ([] if args.ground_truth_only else [("slam", False)])
         print("| trajectory | one session (s) | stages of one session (s) | two, --workers 2 (s) | ratio to 2x one | target |")

@@ -21,12 +21,18 @@ import time
 from pathlib import Path
 
 import numpy as np
-from common import header
+from common import cached_session, header
 
 from slam.evaluate import evaluate
 from slam.pipeline import run_slam
 from umi2robot.geometry import pose7_to_matrix, read_tum, umeyama
-from umi2robot.synth.generate import SynthConfig, synthesize
+from umi2robot.synth.generate import SynthConfig
+
+
+def sim3_rmse_mm(est: np.ndarray, ref: np.ndarray) -> float:
+    """Position RMSE (mm) of est (N, 3) after the similarity that best maps it onto ref."""
+    s, R, t = umeyama(est, ref, with_scale=True)
+    return 1000 * float(np.sqrt(np.mean(np.sum((s * est @ R.T + t - ref) ** 2, axis=1))))
 
 
 def baseline(session: Path, work: Path, side: str = "left", stride: int = 3) -> dict:
@@ -76,9 +82,7 @@ def baseline(session: Path, work: Path, side: str = "left", stride: int = 3) -> 
             est.append(image.projection_center())
             ref.append(truth[k, :3, 3])
     est, ref = np.array(est), np.array(ref)
-    s, R, t = umeyama(est, ref, with_scale=True)
-    err = np.linalg.norm(s * est @ R.T + t - ref, axis=1)
-    return {"seconds": seconds, "posed": len(est) / len(names), "ate_sim3_mm": 1000 * float(np.sqrt(np.mean(err**2))),
+    return {"seconds": seconds, "posed": len(est) / len(names), "ate_sim3_mm": sim3_rmse_mm(est, ref),
             "frames": len(frames)}
 
 
@@ -94,8 +98,7 @@ def camera_ate_sim3(session: Path, out: Path, side: str = "left") -> float:
     ok = tracked & inside
     est = np.column_stack([rows["cam_tx"], rows["cam_ty"], rows["cam_tz"]])[ok]
     ref = truth[ok, :3, 3]
-    s, R, t_ = umeyama(est, ref, with_scale=True)
-    return 1000 * float(np.sqrt(np.mean(np.sum((s * est @ R.T + t_ - ref) ** 2, axis=1))))
+    return sim3_rmse_mm(est, ref)
 
 
 def evo_ate_se3(session: Path, out: Path, side: str = "left") -> float | None:
@@ -140,12 +143,7 @@ def main() -> None:
         keep = args.work or Path(tmp)
 
         def session_for(name: str, config: SynthConfig) -> Path:
-            path = keep / f"{name}_{config.seconds:g}s"
-            done = path.with_suffix(".done")  # written once the videos are complete
-            if not done.exists():
-                synthesize(path, config)
-                done.touch()
-            return path
+            return cached_session(keep, f"{name}_{config.seconds:g}s", config)
 
         for preset in args.presets:
             for seed in range(args.seeds):

@@ -1,10 +1,11 @@
-"""What every benchmark prints first: the machine and the exact command."""
+"""What every benchmark prints first (the machine and the exact command), and rendered sessions kept for reuse."""
 
 from __future__ import annotations
 
 import os
 import platform
 import sys
+from pathlib import Path
 
 
 def header(title: str) -> None:
@@ -19,3 +20,16 @@ def header(title: str) -> None:
     print(f"# {title}")
     print(f"machine: {platform.node()} | {cpu} | {os.cpu_count()} cores | Python {platform.python_version()}")
     print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
+
+
+def cached_session(folder: Path, name: str, config) -> Path:
+    """A synthetic session rendered once into folder/name and reused while its `.done` marker
+    (written after the videos are complete) exists."""
+    from umi2robot.synth.generate import synthesize
+
+    path = Path(folder) / name
+    done = path.with_suffix(".done")
+    if not done.exists():
+        synthesize(path, config)
+        done.touch()
+    return path
