@@ -84,6 +84,13 @@ class VideoWriter:
         self._stream.options = options
         self._opened = False
 
+    @classmethod
+    def for_dataset(cls, path: str | Path, fps: int, codec: str = "av1", crf: int | None = None) -> "VideoWriter":
+        """LeRobot's settings: a key frame every 2 frames and no B-frames (readers seek to any
+        frame), crf 30 for AV1 and 23 for H.264 unless given."""
+        return cls(path, fps, codec=codec, crf=crf if crf is not None else (30 if codec == "av1" else 23), gop=2,
+                   b_frames=False)
+
     def write(self, rgb: np.ndarray) -> None:
         import av
 

@@ -58,7 +58,7 @@ class ShardWriter:
         shutil.rmtree(self.tmp, ignore_errors=True)
         self.tmp.mkdir(parents=True)
         self.features, self.codec, self.resolution = features, codec, resolution
-        self.crf = crf if crf is not None else (30 if codec == "av1" else 23)  # LeRobot's defaults
+        self.crf = crf
         self._writers: dict[str, VideoWriter] = {}
         self._video_frames = {key: 0 for key in features.cameras}
         self._video_shape: dict[str, tuple[int, int]] = {}
@@ -66,10 +66,7 @@ class ShardWriter:
 
     def _writer(self, key: str) -> VideoWriter:
         if key not in self._writers:
-            extension = "mp4"
-            self._writers[key] = VideoWriter(self.tmp / f"{key}.{extension}", self.features.fps, codec=self.codec,
-                                             crf=self.crf, gop=2,
-                                             b_frames=False)  # dataset readers seek per episode
+            self._writers[key] = VideoWriter.for_dataset(self.tmp / f"{key}.mp4", self.features.fps, self.codec, self.crf)
         return self._writers[key]
 
     def add_episode(self, task: str, columns: dict[str, np.ndarray], videos: dict[str, Iterable[np.ndarray]],

@@ -45,7 +45,7 @@ def export_v21(source: str | Path, out: str | Path, progress=None) -> dict:
             codec = ds.features[key]["info"]["video.codec"]
             video = staging / VIDEO_PATH.format(episode_chunk=chunk, video_key=key, episode_index=index)
             video.parent.mkdir(parents=True, exist_ok=True)
-            with VideoWriter(video, ds.fps, codec=codec, crf=30 if codec == "av1" else 23, gop=2, b_frames=False) as writer:
+            with VideoWriter.for_dataset(video, ds.fps, codec) as writer:
                 for frame in ds.video_frames(key, index):
                     writer.write(frame)
         episodes_rows.append({"episode_index": index, "tasks": list(ep["tasks"]), "length": int(ep["length"])})
