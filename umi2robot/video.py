@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import threading
+from contextlib import contextmanager
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -55,6 +58,44 @@ def read_frames(path: str | Path, gray: bool = False) -> Iterator[np.ndarray]:
         raise VideoError(f"{path}: video unreadable at frame {index} ({e})") from None
 
 
+def _thread_scheduling() -> dict[int, tuple[int, int]]:
+    """This process's threads: native id → (scheduling policy, priority)."""
+    out = {}
+    for name in os.listdir("/proc/self/task"):
+        try:
+            out[int(name)] = (os.sched_getscheduler(int(name)), os.sched_getparam(int(name)).sched_priority)
+        except OSError:  # the thread ended meanwhile
+            pass
+    return out
+
+
+@contextmanager
+def keep_scheduling():
+    """Undo what the block does to thread scheduling: every thread that existed keeps its policy,
+    and threads started in the block get that of the thread that started them.
+
+    Why: SVT-AV1, when run as root (containers, CI), switches the thread that opens an encoder to
+    SCHED_FIFO at priority 99, and the encoder's ~40 threads inherit it, as does every process
+    started from that thread later. Real-time threads of equal priority never share a core by
+    time slices, so a converter's worker pool then ran 2.6x slower than one session after another,
+    and real-time threads starve everything else on the machine."""
+    if not (hasattr(os, "sched_getscheduler") and os.path.isdir("/proc/self/task")):
+        yield
+        return
+    before = _thread_scheduling()
+    caller = before.get(threading.get_native_id(), (os.SCHED_OTHER, 0))
+    try:
+        yield
+    finally:
+        for tid, now in _thread_scheduling().items():
+            want = before.get(tid, caller)
+            if now != want:
+                try:
+                    os.sched_setscheduler(tid, want[0], os.sched_param(want[1]))
+                except OSError:
+                    pass
+
+
 class VideoWriter:
     """`with VideoWriter(path, fps, codec="h264") as w: w.write(rgb)`; codec h264 (libx264) or av1 (SVT-AV1)."""
 
@@ -96,6 +137,8 @@ class VideoWriter:
 
         if not self._opened:
             self._stream.height, self._stream.width = rgb.shape[:2]
+            with keep_scheduling():
+                self._stream.codec_context.open()
             self._opened = True
         import cv2
 
