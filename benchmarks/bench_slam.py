@@ -23,16 +23,15 @@ from pathlib import Path
 import numpy as np
 from common import cached_session, header
 
-from slam.evaluate import evaluate
+from slam.evaluate import evaluate, sim3_residuals
 from slam.pipeline import run_slam
-from umi2robot.geometry import pose7_to_matrix, read_tum, umeyama
+from umi2robot.geometry import pose7_to_matrix, read_tum
 from umi2robot.synth.generate import SynthConfig
 
 
 def sim3_rmse_mm(est: np.ndarray, ref: np.ndarray) -> float:
     """Position RMSE (mm) of est (N, 3) after the similarity that best maps it onto ref."""
-    s, R, t = umeyama(est, ref, with_scale=True)
-    return 1000 * float(np.sqrt(np.mean(np.sum((s * est @ R.T + t - ref) ** 2, axis=1))))
+    return 1000 * float(np.sqrt(np.mean(sim3_residuals(est, ref)[1] ** 2)))
 
 
 def baseline(session: Path, work: Path, side: str = "left", stride: int = 3) -> dict:

@@ -20,6 +20,12 @@ def _rmse(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.asarray(x) ** 2))) if len(x) else float("nan")
 
 
+def sim3_residuals(est: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]:
+    """(scale, per-point distances) of est (N, 3) after the similarity that best maps it onto ref."""
+    s, R, t = umeyama(est, ref, with_scale=True)
+    return s, np.linalg.norm(s * est @ R.T + t - ref, axis=1)
+
+
 def evaluate(session_dir: str | Path, slam_dir: str | Path, states: tuple[str, ...] = (TRACKED,)) -> dict:
     session_dir = Path(session_dir)
     estimate = load_trajectory(slam_dir)
@@ -34,8 +40,7 @@ def evaluate(session_dir: str | Path, slam_dir: str | Path, states: tuple[str, .
         err = np.linalg.norm(est[:, :3, 3] - ref[:, :3, 3], axis=1)
         _, R, tr = umeyama(est[:, :3, 3], ref[:, :3, 3], with_scale=False)
         aligned = np.linalg.norm(est[:, :3, 3] @ R.T + tr - ref[:, :3, 3], axis=1)
-        s_sim, R_sim, t_sim = umeyama(est[:, :3, 3], ref[:, :3, 3], with_scale=True)
-        sim3 = np.linalg.norm(s_sim * est[:, :3, 3] @ R_sim.T + t_sim - ref[:, :3, 3], axis=1)
+        s_sim, sim3 = sim3_residuals(est[:, :3, 3], ref[:, :3, 3])
         rot = np.degrees(rotation_angle(np.swapaxes(est[:, :3, :3], 1, 2) @ ref[:, :3, :3]))
         ta, ap = np.loadtxt(session_dir / f"ground_truth/{side}_aperture.csv", delimiter=",", skiprows=1).T
         ap_err = hand.aperture[ok] - np.interp(estimate.t[ok], ta, ap)
