@@ -89,8 +89,9 @@ class Qwen3VLBackbone(nn.Module):
 
         self.cfg = cfg
         if cfg.path is not None:
+            # safetensors only: transformers would otherwise torch.load a pytorch_model.bin (pickle)
             self.model = Qwen3VLForConditionalGeneration.from_pretrained(cfg.path, local_files_only=True,
-                                                                         dtype=torch.float32)
+                                                                         dtype=torch.float32, use_safetensors=True)
         else:
             self.model = Qwen3VLForConditionalGeneration(Qwen3VLConfig(**(cfg.qwen3vl_config or {})))
         config = self.model.config
@@ -147,5 +148,10 @@ class Qwen3VLBackbone(nn.Module):
         return BackboneOutput([hidden[i] for i in self.expose], attention.bool().to(images.device))
 
 
+BACKBONES = {"small": SmallBackbone, "qwen3vl": Qwen3VLBackbone}
+
+
 def make_backbone(cfg: BackboneConfig) -> nn.Module:
-    return {"small": SmallBackbone, "qwen3vl": Qwen3VLBackbone}[cfg.kind](cfg)
+    if cfg.kind not in BACKBONES:
+        raise ValueError(f"unknown backbone kind {cfg.kind!r}; use one of {', '.join(BACKBONES)}")
+    return BACKBONES[cfg.kind](cfg)

@@ -18,8 +18,35 @@ import numpy as np
 from cotrain.data import CAMERA_SLOTS, encode_observation
 
 
+MAX_ABS_INPUT = 1e6  # robot units (rad, m, N·m): anything larger is an error, not a state
+MAX_IMAGE_SIDE = 4096
+
+
 class CheckpointError(ValueError):
     pass
+
+
+def check_observation(observation: dict, prefix, spec: "PolicySpec") -> None:
+    """ValueError (one sentence) for an observation the policy cannot answer with finite actions."""
+    state = np.asarray(observation["state"], np.float64)
+    if state.shape != (spec.state_dim,):
+        raise ValueError(f"state has shape {state.shape}; the policy expects ({spec.state_dim},)")
+    wild = ~np.isnan(state) & ~(np.abs(state) <= MAX_ABS_INPUT)
+    if wild.any():
+        raise ValueError(f"state[{int(np.flatnonzero(wild)[0])}] is {state[wild][0]:g}: values must be finite and within "
+                         f"±{MAX_ABS_INPUT:g} (NaN marks an unknown value)")
+    images = observation.get("images", {})
+    for slot, img in images.items():
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise ValueError(f"camera {slot}: expected (H, W, 3) uint8, got {img.shape} {img.dtype}")
+        if not (1 <= img.shape[0] <= MAX_IMAGE_SIDE and 1 <= img.shape[1] <= MAX_IMAGE_SIDE):
+            raise ValueError(f"camera {slot}: an image of {img.shape[0]}x{img.shape[1]} px (1 to {MAX_IMAGE_SIDE} px a side)")
+    if not images and not str(observation.get("task", "")).strip():
+        raise ValueError("the observation has neither a camera image nor a task text: there is nothing to condition on")
+    if prefix is not None and len(prefix):
+        p = np.asarray(prefix, np.float64)
+        if not (np.abs(p) <= MAX_ABS_INPUT).all():
+            raise ValueError(f"the prefix must be finite and within ±{MAX_ABS_INPUT:g}")
 
 
 @dataclass(frozen=True)
@@ -38,17 +65,25 @@ class PolicySpec:
         return {**self.__dict__, "cameras": list(self.cameras)}
 
 
+PICKLE_SUFFIXES = (".pt", ".pth", ".bin", ".ckpt", ".pkl", ".pickle", ".joblib")
+
+
 def checkpoint_folder(path: str | Path) -> Path:
-    """A step folder, or a run folder (its `latest`); refuses anything but safetensors weights."""
+    """A step folder, or a run folder (its `latest`); refuses a folder holding any pickle-capable
+    weights, even beside safetensors ones (which of the two a tool would load is not ours to guess)."""
     path = Path(path)
     if path.is_file():
         raise CheckpointError(f"{path}: give the checkpoint folder (with model.safetensors), not a file")
-    if (path / "latest").exists():
-        path = path / (path / "latest").read_text().strip()
-    if not (path / "model.safetensors").exists():
-        other = sorted(p.name for p in path.glob("*") if p.suffix in (".pt", ".pth", ".bin", ".ckpt", ".pkl"))
-        hint = f" ({', '.join(other)} are pickle formats, which are never loaded)" if other else ""
-        raise CheckpointError(f"{path}: no model.safetensors{hint}")
+    if not path.is_dir():
+        raise CheckpointError(f"{path}: no such checkpoint folder")
+    if (path / "latest").is_file():
+        path = path / (path / "latest").read_text(errors="replace").strip()[:200]
+    pickled = sorted(p.name for p in path.glob("*") if p.suffix in PICKLE_SUFFIXES)
+    if pickled:
+        raise CheckpointError(f"{path}: holds {', '.join(pickled)}, pickle formats that can run code when loaded; "
+                              "a checkpoint folder must hold safetensors weights only")
+    if not (path / "model.safetensors").is_file():
+        raise CheckpointError(f"{path}: no model.safetensors")
     for name in ("config.json", "normaliser.safetensors"):
         if not (path / name).exists():
             raise CheckpointError(f"{path}: no {name}; is this a `umi2robot train` checkpoint?")
@@ -80,11 +115,16 @@ class Policy:
         from cotrain.model import XR2
 
         folder = checkpoint_folder(path)
-        model = XR2.load(folder)
-        if (folder / "ema.safetensors").exists():
-            model.load_state_dict(load_file(str(folder / "ema.safetensors")))
-        normaliser = Normaliser.from_tensors({k: np.asarray(v) for k, v in load_numpy(str(folder / "normaliser.safetensors")).items()})
-        saved = json.loads((folder / "config.json").read_text())
+        try:
+            model = XR2.load(folder)
+            if (folder / "ema.safetensors").exists():
+                model.load_state_dict(load_file(str(folder / "ema.safetensors")))
+            normaliser = Normaliser.from_tensors({k: np.asarray(v) for k, v in
+                                                  load_numpy(str(folder / "normaliser.safetensors")).items()})
+            saved = json.loads((folder / "config.json").read_text())
+        except Exception as e:  # a truncated, foreign or mismatched file: safetensors, torch and json each raise their own
+            first = (str(e).splitlines() or [""])[0][:300]
+            raise CheckpointError(f"{folder}: not a loadable umi2robot checkpoint ({type(e).__name__}: {first})") from None
         known = saved.get("embodiments", [])
         if embodiment is None:
             if len(known) != 1:
@@ -100,13 +140,9 @@ class Policy:
         from cotrain.model import Observation
 
         s = self.spec
+        check_observation(observation, prefix, s)
         state = np.asarray(observation["state"], np.float32)
-        if state.shape != (s.state_dim,):
-            raise ValueError(f"state has shape {state.shape}; the policy expects ({s.state_dim},)")
         images = observation.get("images", {})
-        for slot, img in images.items():
-            if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
-                raise ValueError(f"camera {slot}: expected (H, W, 3) uint8, got {img.shape} {img.dtype}")
         state_mask = np.isfinite(state)
         known = np.nan_to_num(state).astype(np.float64)
         arrays = encode_observation(images, known, state_mask, observation.get("task", ""), self.normaliser, self.group,
@@ -128,4 +164,6 @@ class Policy:
         chunk = self.transform.decode(self.normaliser.unnormalise(self.group, "action", out).astype(np.float64), known)
         if prefix_t is not None:
             chunk[:len(prefix)] = prefix  # exactly what was committed, not its round trip through normalisation
+        if not np.isfinite(chunk).all():
+            raise ValueError("the policy produced non-finite actions for this observation; none are sent")
         return chunk

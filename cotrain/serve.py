@@ -10,6 +10,10 @@ spec) or an error naming the mismatch; then `infer` → `actions`. A malformed m
 with an `error` and the connection keeps serving; a frame that breaks the stream (bad magic,
 over the size limit) is answered and that connection closed; the server keeps serving others.
 The server binds to loopback unless told otherwise and then requires an access token.
+Before a connection's hello succeeds, frames are limited to 64 KiB (so unauthenticated peers cost
+little memory or CPU); a wrong token is answered after a delay growing with each try, a connection
+is closed after 3 wrong tokens, and an address with 20 wrong tokens in a minute is refused until
+the minute has passed.
 """
 
 from __future__ import annotations
@@ -20,10 +24,21 @@ import socket
 import socketserver
 import threading
 import time
+from collections import defaultdict, deque
 
 import numpy as np
 
 from cotrain import wire
+
+PRE_AUTH_MAX_BYTES = 64 * 2**10  # a hello is a few hundred bytes
+HELLO_TRIES_PER_CONNECTION = 3
+HELLO_FAILURES_PER_ADDRESS = 20  # per HELLO_WINDOW_S
+HELLO_WINDOW_S = 60.0
+HELLO_DELAY_S = 0.25  # times the connection's failures so far
+
+
+class AuthError(wire.MessageError):
+    """A hello with a wrong token (or from an address that has tried too often)."""
 
 
 def is_loopback(host: str) -> bool:
@@ -41,10 +56,10 @@ class _Handler(socketserver.BaseRequestHandler):
     def handle(self) -> None:
         sock, owner = self.request, self.server.owner
         sock.settimeout(owner.idle_timeout_s)
-        greeted = False
+        greeted, failed_hellos = False, 0
         while True:
             try:
-                message = wire.receive(sock, owner.max_bytes)
+                message = wire.receive(sock, owner.max_bytes if greeted else PRE_AUTH_MAX_BYTES)
             except wire.MessageError as e:
                 owner.errors += 1
                 self._reply(wire.encode("error", message=str(e)))
@@ -58,7 +73,7 @@ class _Handler(socketserver.BaseRequestHandler):
             header, arrays = message
             try:
                 if header["type"] == "hello":
-                    reply = owner.hello(header)
+                    reply = owner.hello(header, self.client_address[0])
                     greeted = True
                 elif header["type"] == "ping":
                     reply = wire.encode("pong")
@@ -68,9 +83,19 @@ class _Handler(socketserver.BaseRequestHandler):
                     reply = owner.infer(header, arrays)
                 else:
                     raise wire.MessageError(f"unknown message type {header['type']!r}")
+            except AuthError as e:
+                owner.errors += 1
+                failed_hellos += 1
+                time.sleep(HELLO_DELAY_S * failed_hellos)  # guessing costs the guesser time
+                if not self._reply(wire.encode("error", message=str(e))) or failed_hellos >= HELLO_TRIES_PER_CONNECTION:
+                    return
+                continue
             except (wire.MessageError, ValueError, KeyError, TypeError) as e:
                 owner.errors += 1
                 reply = wire.encode("error", message=str(e))
+            except Exception as e:  # noqa: BLE001 - a request the checks missed must not take the connection down
+                owner.errors += 1
+                reply = wire.encode("error", message=f"the request could not be served ({type(e).__name__})")
             if not self._reply(reply):
                 return
 
@@ -96,6 +121,9 @@ class PolicyServer:
         self.lock = threading.Lock()  # one inference at a time on the model
         self.requests = 0
         self.errors = 0
+        self._token = token.encode("utf-8") if token else None
+        self._failures: dict[str, deque] = defaultdict(deque)  # address → times of wrong tokens
+        self._failures_lock = threading.Lock()
         self._server = _TCPServer((host, port), _Handler)
         self._server.owner = self
         self._thread: threading.Thread | None = None
@@ -116,9 +144,24 @@ class PolicyServer:
         self._server.shutdown()
         self._server.server_close()
 
-    def hello(self, header: dict) -> bytes:
-        if self.token and not hmac.compare_digest(str(header.get("token", "")), self.token):
-            raise wire.MessageError("wrong or missing access token")
+    def _check_token(self, header: dict, address: str) -> None:
+        if self._token is None:
+            return
+        with self._failures_lock:
+            recent = self._failures[address]
+            while recent and recent[0] < time.monotonic() - HELLO_WINDOW_S:
+                recent.popleft()
+            if len(recent) >= HELLO_FAILURES_PER_ADDRESS:
+                raise AuthError(f"too many wrong tokens from {address}; try again in a minute")
+        token = header.get("token", "")
+        given = token.encode("utf-8") if isinstance(token, str) else b""  # as bytes: any Unicode token compares
+        if not hmac.compare_digest(given, self._token):
+            with self._failures_lock:
+                self._failures[address].append(time.monotonic())
+            raise AuthError("wrong or missing access token")
+
+    def hello(self, header: dict, address: str = "local") -> bytes:
+        self._check_token(header, address)
         spec = self.policy.spec
         theirs = (header.get("embodiment"), header.get("action_dim"), header.get("state_dim"))
         ours = (spec.embodiment, spec.action_dim, spec.state_dim)
@@ -144,7 +187,7 @@ class PolicyServer:
         prefix = arrays.get("prefix")
         start = time.perf_counter()
         with self.lock:
-            chunk = self.policy(observation, prefix)
+            chunk = self.policy(observation, prefix)  # checks its inputs and never returns non-finite actions
         self.requests += 1
         return wire.encode("actions", {"actions": np.asarray(chunk, np.float64)},
                            inference_s=time.perf_counter() - start)

@@ -263,3 +263,19 @@ def test_qwen3vl_backbone_from_a_local_folder(tmp_path):
     loss.backward()
     assert torch.isfinite(loss)
     assert local.backbone.model.model.language_model.layers[0].self_attn.q_proj.weight.grad is not None
+
+
+def test_a_qwen3vl_folder_with_pickled_weights_is_never_torch_loaded(tmp_path, monkeypatch):
+    pytest.importorskip("transformers")
+    expert = ExpertConfig(blocks=2, width=64, heads=4, kv_heads=2, chunk=8, max_delay=3)
+    model = XR2(ModelConfig(BackboneConfig(kind="qwen3vl", exposed_layers=2, qwen3vl_config=TINY_QWEN), expert))
+    folder = tmp_path / "qwen-bin"
+    model.backbone.model.config.save_pretrained(folder)
+    torch.save(model.backbone.model.state_dict(), folder / "pytorch_model.bin")  # what older checkpoints ship
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("torch.load was called on a pickle")
+
+    monkeypatch.setattr(torch, "load", refuse)
+    with pytest.raises(OSError, match="safetensors"):
+        XR2(ModelConfig(BackboneConfig(kind="qwen3vl", exposed_layers=2, path=str(folder)), expert))

@@ -3,9 +3,12 @@ embodiment and token checks, safetensors only."""
 
 from __future__ import annotations
 
+import json
+import shutil
 import socket
 import struct
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -165,14 +168,15 @@ def test_token_and_binding_rules(checkpoint):
     policy = Policy.load(checkpoint)
     with pytest.raises(ValueError, match="needs an access token"):
         PolicyServer(policy, host="0.0.0.0", port=0)
-    s = PolicyServer(policy, host="127.0.0.1", port=0, token="s3cret").start()
-    try:
-        with pytest.raises(ValueError, match="token"):
-            PolicyClient(s.address, "x2w", 25, 89, token="guess")
-        with PolicyClient(s.address, "x2w", 25, 89, token="s3cret") as client:
-            assert client.spec["embodiment"] == "x2w"
-    finally:
-        s.close()
+    for token in ("s3cret", "clé-ß-東京"):  # any Unicode token: a wrong guess must not lock the right one out
+        s = PolicyServer(policy, host="127.0.0.1", port=0, token=token).start()
+        try:
+            with pytest.raises(ValueError, match="token"):
+                PolicyClient(s.address, "x2w", 25, 89, token=token[::-1])
+            with PolicyClient(s.address, "x2w", 25, 89, token=token) as client:
+                assert client.spec["embodiment"] == "x2w"
+        finally:
+            s.close()
     (checkpoint.parent / "pickled").mkdir()
     (checkpoint.parent / "pickled" / "model.pt").write_bytes(b"\x80\x04")
     with pytest.raises(CheckpointError, match="pickle"):
@@ -214,3 +218,97 @@ def test_the_runtime_drives_a_remote_policy(server):
     assert len(sent) == 30 and len(runner.scheduler.rounds) >= 3
     first = runner.scheduler.rounds[0].start_step
     assert np.isfinite(np.array(sent)).all() and first == 0
+
+
+def _frame(header_bytes: bytes, body: bytes = b"") -> bytes:
+    payload = struct.pack(">I", len(header_bytes)) + header_bytes + body
+    return wire.MAGIC + struct.pack(">I", len(payload)) + payload
+
+
+def test_hostile_headers_are_refused_before_any_work():
+    hostile = {
+        "deep": b'{"type": "x", "a": ' + b"[" * 100_000 + b"]" * 100_000 + b"}",
+        "deep within 64 KiB": b'{"type": "x", "a": ' + b"[" * 30_000 + b"]" * 30_000 + b"}",
+        "nine deep": b'{"type": "x", "a": [[[[[[[[[]]]]]]]]]}',
+        "long int": b'{"type": "x", "n": ' + b"9" * 5000 + b"}",
+        "nan": b'{"type": "x", "n": NaN}',
+        "wrapping shape": json.dumps({"type": "x", "arrays": [{"name": "a", "dtype": "uint8", "shape": [2**32, 2**32]}]}).encode(),
+        "huge shape": json.dumps({"type": "x", "arrays": [{"name": "a", "dtype": "uint8", "shape": [2**64]}]}).encode(),
+        "float shape": json.dumps({"type": "x", "arrays": [{"name": "a", "dtype": "uint8", "shape": [1.5]}]}).encode(),
+        "many arrays": json.dumps({"type": "x", "arrays": [{"name": f"a{i}", "dtype": "uint8", "shape": [0]}
+                                                           for i in range(600)]}).encode(),
+    }
+    for name, header in hostile.items():
+        with pytest.raises(wire.MessageError):  # (a shape whose int64 product wraps to 0 once decoded as empty)
+            wire.decode(_frame(header)[8:])
+
+
+def test_an_unauthenticated_peer_costs_little(checkpoint):
+    from cotrain.policy import Policy
+    from cotrain.serve import PRE_AUTH_MAX_BYTES, PolicyClient, PolicyServer
+
+    s = PolicyServer(Policy.load(checkpoint), host="127.0.0.1", port=0, token="s3cret", max_bytes=32 * 2**20).start()
+    try:
+        big = wire.encode("ping", {"blob": np.zeros(PRE_AUTH_MAX_BYTES, np.uint8)})
+        # refused from its length field alone: the reply comes though the frame was never sent in full
+        replies = _raw(s.address, big[:8], expect=2)
+        assert [r["type"] for r in replies] == ["error"] and "exceeds the limit" in replies[0]["message"]
+        wrong = wire.encode("hello", token="guess", embodiment="x2w", action_dim=25, state_dim=89)
+        replies = _raw(s.address, wrong * 5, expect=5)
+        assert [r["type"] for r in replies] == ["error"] * 3  # then the connection is closed
+        start = time.perf_counter()
+        _raw(s.address, wrong, expect=1)
+        assert time.perf_counter() - start >= 0.2  # each wrong token waits
+        with PolicyClient(s.address, "x2w", 25, 89, token="s3cret") as client:  # the right token still works
+            assert client.spec["embodiment"] == "x2w"
+    finally:
+        s.close()
+
+
+def test_inputs_that_would_give_non_finite_actions_are_refused(server):
+    from cotrain.serve import PolicyClient
+
+    rng = np.random.default_rng(3)
+    with PolicyClient(server.address, "x2w", 25, 89) as client:
+        good = observation(rng)
+        cases = {
+            "nothing to condition on": ({"images": {}, "state": good["state"], "task": ""}, None),
+            "state 3e38": ({**good, "state": np.full(89, 3e38, np.float32)}, None),
+            "state inf": ({**good, "state": np.where(np.arange(89) == 4, np.inf, good["state"]).astype(np.float32)}, None),
+            "empty image": ({**good, "images": {"head": np.zeros((0, 0, 3), np.uint8)}}, None),
+            "NaN prefix": (good, np.full((1, 25), np.nan)),
+            "1e300 prefix": (good, np.full((1, 25), 1e300)),
+        }
+        for name, (obs, prefix) in cases.items():
+            with pytest.raises(ValueError, match="policy server:"):
+                client(obs, prefix)
+        unknown = dict(good, state=np.where(np.arange(89) < 10, np.nan, good["state"]).astype(np.float32))
+        assert np.isfinite(client(unknown)).all()  # NaN still means "unknown", as documented
+
+
+def test_bad_checkpoint_files_are_one_sentence(checkpoint, tmp_path):
+    import torch
+
+    from cotrain.policy import CheckpointError, Policy
+
+    def copy(name):
+        dst = tmp_path / name
+        shutil.copytree(checkpoint, dst)
+        return dst
+
+    truncated = copy("truncated")
+    weights = truncated / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:100])
+    torch_saved = copy("torch_saved")
+    torch.save({"w": torch.zeros(2)}, torch_saved / "model.safetensors")
+    beside = copy("beside")
+    torch.save({"w": torch.zeros(2)}, beside / "model.pt")
+    unknown_kind = copy("unknown_kind")
+    config = json.loads((unknown_kind / "config.json").read_text())
+    config["model"]["backbone"]["kind"] = "gpt9"
+    (unknown_kind / "config.json").write_text(json.dumps(config))
+    for folder, fragment in [(truncated, "not a loadable umi2robot checkpoint"), (torch_saved, "not a loadable"),
+                             (beside, "model.pt, pickle formats"), (unknown_kind, "unknown backbone kind 'gpt9'")]:
+        with pytest.raises(CheckpointError, match=fragment) as caught:
+            Policy.load(folder)
+        assert "\n" not in str(caught.value)
