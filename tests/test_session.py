@@ -36,7 +36,8 @@ def test_every_problem_is_reported_once_with_its_file(session_copy):
     (session_copy / "calibration.yaml").write_text("cameras: [oops")
     frames = session_copy / "cameras/left/frames.csv"
     rows = frames.read_text().splitlines()
-    rows[5], rows[6] = rows[6], rows[5]  # timestamps go backwards
+    (i5, t5), (i6, t6) = rows[5].split(","), rows[6].split(",")
+    rows[5], rows[6] = f"{i5},{t6}", f"{i6},{t5}"  # timestamps go backwards
     frames.write_text("\n".join(rows) + "\n")
     (session_copy / "cameras/right/imu.csv").unlink()
     problems = validate_session(session_copy)
@@ -102,3 +103,71 @@ def test_cli_validate_and_fast_help(small_session, session_copy):
 def test_imu_noise_densities_are_in_the_calibration(small_session):
     calib = load_session(small_session).cameras["left"].calibration
     assert calib.imu_noise is not None and calib.imu_noise.rate == 200.0
+
+
+def _edit(path, change):
+    data = yaml.safe_load(path.read_text())
+    change(data)
+    path.write_text(yaml.safe_dump(data))
+
+
+def _one_problem(session, *fragments):
+    problems = validate_session(session, check_video=False)
+    assert len(problems) == 1, problems
+    assert all(f in problems[0] for f in fragments), problems[0]
+    assert "Traceback" not in problems[0] and "\n" not in problems[0]
+
+
+def test_files_that_are_not_files_are_one_sentence_each(session_copy, tmp_path):
+    rng = np.random.default_rng(0)
+    (session_copy / "session.yaml").write_bytes(rng.integers(0, 256, 4096, dtype=np.uint8).tobytes())
+    _one_problem(session_copy, "session.yaml")
+    (session_copy / "session.yaml").unlink()
+    (session_copy / "session.yaml").mkdir()
+    _one_problem(session_copy, "session.yaml: file is not a regular file")
+
+
+def test_session_paths_stay_inside_the_session_folder(small_session, tmp_path):
+    cases = {
+        "imu folder": lambda s: (s / "cameras/left/imu.csv").unlink() or (s / "cameras/left/imu.csv").mkdir(),
+        "device": lambda s: _edit(s / "session.yaml", lambda d: d["cameras"][0].update(imu="/dev/zero")),
+        "parent": lambda s: _edit(s / "session.yaml", lambda d: d["cameras"][0].update(timestamps="../elsewhere.csv")),
+        "link out": lambda s: (s / "cameras/left/imu.csv").unlink() or (s / "cameras/left/imu.csv").symlink_to("/etc/hostname"),
+        "mask device": lambda s: _edit(s / "calibration.yaml", lambda d: d["cameras"]["left"].update(mask="../../../dev/zero")),
+    }
+    expected = {"imu folder": "IMU file is not a regular file", "device": "must be relative to the session folder",
+                "parent": "leads outside the session folder", "link out": "leads outside the session folder",
+                "mask device": "leads outside the session folder"}
+    (tmp_path / "elsewhere.csv").write_text("frame_index,timestamp\n0,0.0\n")
+    for name, damage in cases.items():
+        copy = tmp_path / name.replace(" ", "_")
+        shutil.copytree(small_session, copy)
+        damage(copy)
+        start = time.perf_counter()
+        _one_problem(copy, expected[name])
+        assert time.perf_counter() - start < 5.0  # /dev/zero is never read
+
+
+@pytest.mark.parametrize("file, change, fragments", [
+    ("calibration.yaml", lambda d: d["cameras"]["left"]["params"].__setitem__(0, float("nan")), ["cameras.left.params.0", "finite"]),
+    ("calibration.yaml", lambda d: d["cameras"]["left"]["T_cam_tcp"].__setitem__(3, float("nan")), ["T_cam_tcp.3", "finite"]),
+    ("calibration.yaml", lambda d: d["world_tag"].update(size=float("inf")), ["world_tag.size", "finite"]),
+    ("calibration.yaml", lambda d: d["world_tag"].update(dictionary="DICT_9X9_1"), ["world_tag", "unknown tag dictionary"]),
+    ("calibration.yaml", lambda d: d["world_tag"].update(id=50), ["world_tag", "tag id 50 is not in DICT_4X4_50"]),
+    ("calibration.yaml", lambda d: d["cameras"]["right"]["finger_tags"].update(ids=[3, 3]), ["finger_tags", "two different ids"]),
+    ("calibration.yaml", lambda d: d["cameras"]["left"]["params"].__setitem__(2, 5000.0), ["principal point", "outside"]),
+    ("calibration.yaml", lambda d: d["cameras"]["left"]["params"].__setitem__(1, -1.0), ["focal lengths must be positive"]),
+    ("calibration.yaml", lambda d: d["cameras"]["left"]["T_cam_tcp"].__setitem__(0, 40.0), ["T_cam_tcp", "not on a hand-held gripper"]),
+    ("annotations.yaml", lambda d: d["items"][0].update(start=float("nan")), ["annotations.yaml", "items.0.start", "finite"]),
+])
+def test_numbers_must_be_finite_and_in_range(session_copy, file, change, fragments):
+    _edit(session_copy / file, change)
+    _one_problem(session_copy, file, *fragments)
+
+
+def test_frame_index_must_count_up(session_copy):
+    frames = session_copy / "cameras/right/frames.csv"
+    rows = frames.read_text().splitlines()
+    rows[3] = "7," + rows[3].split(",")[1]
+    frames.write_text("\n".join(rows) + "\n")
+    _one_problem(session_copy, "right/frames.csv", "frame_index must count 0, 1, 2", "row 4 has 7, expected 2")

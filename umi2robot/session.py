@@ -9,7 +9,9 @@
       ground_truth/       synthetic sessions only; no stage reads it
 
 `validate_session` returns every problem it finds, one sentence each naming the file;
-`load_session` raises `SessionError` with all of them.
+`load_session` raises `SessionError` with all of them. Every number must be finite and in its
+range, every path must name a regular file inside the session folder, and no file is read past
+its size limit, so a hostile or broken session is refused before any stage runs.
 """
 
 from __future__ import annotations
@@ -23,6 +25,14 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 SIDES = ("left", "right")
+# OpenCV's predefined ArUco / AprilTag dictionaries and how many tags each holds.
+ARUCO_DICTIONARIES = {
+    **{f"DICT_{b}X{b}_{n}": n for b in (4, 5, 6, 7) for n in (50, 100, 250, 1000)},
+    "DICT_ARUCO_ORIGINAL": 1024, "DICT_APRILTAG_16h5": 30, "DICT_APRILTAG_25h9": 35, "DICT_APRILTAG_36h10": 2320,
+    "DICT_APRILTAG_36h11": 587, "DICT_ARUCO_MIP_36h12": 250,
+}
+MAX_YAML_BYTES = 16 * 2**20
+MAX_CSV_BYTES = 2 * 2**30  # an IMU file of many hours at 200 Hz
 
 
 class SessionError(ValueError):
@@ -30,11 +40,19 @@ class SessionError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+def _tag_ids_exist(dictionary: str, ids) -> None:
+    if dictionary not in ARUCO_DICTIONARIES:
+        raise ValueError(f"unknown tag dictionary {dictionary!r}; use one of OpenCV's: {', '.join(ARUCO_DICTIONARIES)}")
+    for i in ids:
+        if i >= ARUCO_DICTIONARIES[dictionary]:
+            raise ValueError(f"tag id {i} is not in {dictionary} (ids 0–{ARUCO_DICTIONARIES[dictionary] - 1})")
 
 
 class CameraEntry(_Strict):
-    name: str  # e.g. the camera's serial number
+    name: str = Field(min_length=1, max_length=200)  # e.g. the camera's serial number
     side: Literal["left", "right"]
     video: str
     timestamps: str  # CSV: frame_index,timestamp (seconds, this camera's clock)
@@ -43,7 +61,7 @@ class CameraEntry(_Strict):
 
 class SessionMeta(_Strict):
     format_version: Literal[1] = 1
-    session_id: str
+    session_id: str = Field(min_length=1, max_length=200)
     cameras: list[CameraEntry] = Field(min_length=1, max_length=2)
     annotation_clock: Literal["left", "right"] = "left"  # annotation times are in this camera's clock
     synthetic: bool = False
@@ -52,15 +70,27 @@ class SessionMeta(_Strict):
 class TagSpec(_Strict):
     dictionary: str = "DICT_4X4_50"
     id: int = Field(ge=0)
-    size: float = Field(gt=0)  # metres, black border edge
+    size: float = Field(gt=0, le=2.0)  # metres, black border edge
+
+    @model_validator(mode="after")
+    def _known_tag(self):
+        _tag_ids_exist(self.dictionary, [self.id])
+        return self
 
 
 class FingerTags(_Strict):
     dictionary: str = "DICT_4X4_50"
     ids: tuple[int, int]  # (left finger, right finger) as seen in the image
-    size: float = Field(gt=0)
-    expected_depth: float = 0.072  # metres from the camera; detections off this depth are rejected
-    depth_tolerance: float = 0.008
+    size: float = Field(gt=0, le=0.2)
+    expected_depth: float = Field(0.072, gt=0, le=1.0)  # metres from the camera; detections off this depth are rejected
+    depth_tolerance: float = Field(0.008, gt=0, le=1.0)
+
+    @model_validator(mode="after")
+    def _known_tags(self):
+        if min(self.ids) < 0 or self.ids[0] == self.ids[1]:
+            raise ValueError(f"finger tag ids {list(self.ids)} must be two different ids ≥ 0")
+        _tag_ids_exist(self.dictionary, self.ids)
+        return self
 
 
 class ImuNoiseSpec(_Strict):
@@ -70,26 +100,34 @@ class ImuNoiseSpec(_Strict):
     gyro_noise_density: float = Field(gt=0)  # rad/s/sqrt(Hz)
     accel_random_walk: float = Field(gt=0)  # m/s^3/sqrt(Hz)
     gyro_random_walk: float = Field(gt=0)  # rad/s^2/sqrt(Hz)
-    rate: float = Field(gt=0)  # Hz
+    rate: float = Field(gt=0, le=100_000)  # Hz
 
 
 class CameraCalibration(_Strict):
     model: Literal["OPENCV_FISHEYE"]
-    width: int = Field(gt=0)
-    height: int = Field(gt=0)
+    width: int = Field(gt=0, le=16384)
+    height: int = Field(gt=0, le=16384)
     params: list[float] = Field(min_length=8, max_length=8)  # fx fy cx cy k1 k2 k3 k4 (COLMAP order)
     T_cam_tcp: list[float] = Field(min_length=7, max_length=7)
     T_cam_imu: list[float] = Field(min_length=7, max_length=7)
     finger_tags: FingerTags
     mask: str  # PNG, same size as the video: 255 where the scene is visible, 0 on the gripper / outside the lens
-    finger_tag_spacing_closed: float = Field(ge=0)  # tag-centre distance (m) when the gripper is closed
+    finger_tag_spacing_closed: float = Field(ge=0, le=0.5)  # tag-centre distance (m) when the gripper is closed
     imu_noise: ImuNoiseSpec | None = None
 
     @model_validator(mode="after")
-    def _unit_quaternions(self):
+    def _plausible(self):
+        fx, fy, cx, cy = self.params[:4]
+        if fx <= 0 or fy <= 0:
+            raise ValueError(f"params: focal lengths must be positive (fx {fx}, fy {fy})")
+        if not (0 <= cx <= self.width and 0 <= cy <= self.height):
+            raise ValueError(f"params: principal point ({cx}, {cy}) lies outside the {self.width}x{self.height} image")
         for field in ("T_cam_tcp", "T_cam_imu"):
-            if abs(np.linalg.norm(getattr(self, field)[3:]) - 1.0) > 1e-6:
+            pose = getattr(self, field)
+            if not abs(np.linalg.norm(pose[3:]) - 1.0) <= 1e-6:
                 raise ValueError(f"{field} must end in a unit quaternion (qx qy qz qw)")
+            if not np.linalg.norm(pose[:3]) <= 2.0:
+                raise ValueError(f"{field}: a translation of {np.linalg.norm(pose[:3]):.3g} m is not on a hand-held gripper")
         return self
 
 
@@ -144,12 +182,43 @@ class Session:
         return self.meta.session_id
 
 
-def _read_yaml(path: Path, schema: type[BaseModel], problems: list[str]):
-    if not path.exists():
-        problems.append(f"{path}: file is missing")
+def session_file(root: Path, relative: str, what: str, problems: list[str], max_bytes: int | None = None,
+                 key: str | None = None) -> Path | None:
+    """The regular file `relative` names inside the session folder, or None (and the problem said):
+    a path may not leave the folder (absolute, `..`, a link out), nor name a folder or a device."""
+    where = f" (from {key})" if key else ""
+    path = root / relative
+    if Path(relative).is_absolute():
+        problems.append(f"{path}: {what} path{where} must be relative to the session folder")
         return None
     try:
-        return schema.model_validate(yaml.safe_load(path.read_text()))
+        inside = path.resolve().is_relative_to(root.resolve())
+    except (OSError, RuntimeError):  # a link loop
+        inside = False
+    if not inside:
+        problems.append(f"{path}: {what} path{where} leads outside the session folder")
+        return None
+    if not path.exists():
+        problems.append(f"{path}: {what} is missing")
+        return None
+    if not path.is_file():
+        problems.append(f"{path}: {what} is not a regular file")
+        return None
+    if max_bytes is not None and path.stat().st_size > max_bytes:
+        problems.append(f"{path}: {what} is {path.stat().st_size / 2**20:.0f} MiB, more than a session's "
+                        f"{max_bytes / 2**20:.0f} MiB limit for it")
+        return None
+    return path
+
+
+def _read_yaml(path: Path, schema: type[BaseModel], problems: list[str]):
+    found = session_file(path.parent, path.name, "file", problems, MAX_YAML_BYTES)
+    if found is None:
+        return None
+    try:
+        return schema.model_validate(yaml.safe_load(path.read_text(encoding="utf-8")))
+    except UnicodeDecodeError:
+        problems.append(f"{path}: not a text file (not UTF-8)")
     except yaml.YAMLError as e:
         problems.append(f"{path}: not valid YAML ({str(e).splitlines()[0]})")
     except ValidationError as e:
@@ -159,20 +228,25 @@ def _read_yaml(path: Path, schema: type[BaseModel], problems: list[str]):
     return None
 
 
-def _read_csv(path: Path, columns: int, what: str, problems: list[str]) -> np.ndarray | None:
-    if not path.exists():
-        problems.append(f"{path}: {what} file is missing")
+def _read_csv(root: Path, relative: str, columns: int, what: str, problems: list[str], key: str) -> np.ndarray | None:
+    path = session_file(root, relative, f"{what} file", problems, MAX_CSV_BYTES, key)
+    if path is None:
         return None
     try:
-        rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except ValueError as e:
-        problems.append(f"{path}: {what} is not numeric CSV ({e})")
+        rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
+    except (ValueError, UnicodeDecodeError) as e:
+        problems.append(f"{path}: {what} is not numeric CSV ({str(e).splitlines()[0][:200]})")
         return None
     if rows.shape[1] != columns or len(rows) == 0:
         problems.append(f"{path}: {what} needs {columns} columns and at least one row, found shape {rows.shape}")
         return None
     if not np.all(np.isfinite(rows)):
         problems.append(f"{path}: {what} contains NaN or infinite values")
+        return None
+    if columns == 2 and not np.array_equal(rows[:, 0], np.arange(len(rows))):
+        first = int(np.flatnonzero(rows[:, 0] != np.arange(len(rows)))[0])
+        problems.append(f"{path}: frame_index must count 0, 1, 2, ... (row {first + 2} has {rows[first, 0]:g}, "
+                        f"expected {first})")
         return None
     t = rows[:, 0] if columns != 2 else rows[:, 1]
     bad = np.flatnonzero(np.diff(t) <= 0)
@@ -187,12 +261,10 @@ def _check_camera(root: Path, entry: CameraEntry, calib: CameraCalibration | Non
     from umi2robot.video import VideoError, probe_video
 
     problems_before = len(problems)
-    frames = _read_csv(root / entry.timestamps, 2, "frame timestamps", problems)
-    imu = _read_csv(root / entry.imu, 7, "IMU", problems) if entry.imu else None
-    video = root / entry.video
-    if not video.exists():
-        problems.append(f"{video}: {entry.side} video is missing")
-    elif check_video:
+    frames = _read_csv(root, entry.timestamps, 2, "frame timestamps", problems, f"{entry.side} camera's timestamps")
+    imu = _read_csv(root, entry.imu, 7, "IMU", problems, f"{entry.side} camera's imu") if entry.imu else None
+    video = session_file(root, entry.video, f"{entry.side} video", problems, key=f"{entry.side} camera's video")
+    if video is not None and check_video:
         try:
             info = probe_video(video)
             if calib is not None and (info.width, info.height) != (calib.width, calib.height):
@@ -203,13 +275,14 @@ def _check_camera(root: Path, entry: CameraEntry, calib: CameraCalibration | Non
                                 "(truncated video or wrong timestamps file)")
         except VideoError as e:
             problems.append(str(e))
-    mask_path = root / calib.mask if calib else None
-    if calib is not None:
+    mask_path = session_file(root, calib.mask, "gripper mask image", problems, MAX_YAML_BYTES * 4,
+                             f"calibration.yaml cameras.{entry.side}.mask") if calib else None
+    if mask_path is not None:
         import cv2
 
-        mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE) if mask_path.exists() else None
+        mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
         if mask is None:
-            problems.append(f"{mask_path}: gripper mask image is missing or unreadable")
+            problems.append(f"{mask_path}: gripper mask image is unreadable")
         elif mask.shape != (calib.height, calib.width):
             problems.append(f"{mask_path}: mask is {mask.shape[1]}x{mask.shape[0]}, the camera is {calib.width}x{calib.height}")
     if calib is None or len(problems) > problems_before:
@@ -223,7 +296,8 @@ def _inspect(root: Path, check_video: bool) -> tuple[list[str], Session | None]:
         return [f"{root}: session folder does not exist"], None
     meta = _read_yaml(root / "session.yaml", SessionMeta, problems)
     calibration = _read_yaml(root / "calibration.yaml", Calibration, problems)
-    annotations = _read_yaml(root / "annotations.yaml", Annotations, problems) if (root / "annotations.yaml").exists() else Annotations()
+    has_annotations = (root / "annotations.yaml").exists() or (root / "annotations.yaml").is_symlink()
+    annotations = _read_yaml(root / "annotations.yaml", Annotations, problems) if has_annotations else Annotations()
     cameras: dict[str, CameraStream] = {}
     if meta is not None:
         sides = [c.side for c in meta.cameras]
@@ -250,6 +324,13 @@ def _inspect(root: Path, check_video: bool) -> tuple[list[str], Session | None]:
     if problems:
         return problems, None
     return [], Session(root, meta, calibration, annotations, cameras)
+
+
+def read_session_id(root: str | Path) -> str | None:
+    """The session_id of the session at `root`, or None when session.yaml cannot be read as one."""
+    problems: list[str] = []
+    meta = _read_yaml(Path(root) / "session.yaml", SessionMeta, problems)
+    return meta.session_id if meta is not None else None
 
 
 def validate_session(root: str | Path, check_video: bool = True) -> list[str]:
