@@ -20,6 +20,7 @@ from retarget.solver import SolverConfig, WholeBodyIK
 from retarget.states import EpisodeArrays, build_episode
 from umi2robot.embodiment import Embodiment
 from umi2robot.geometry import pose7_to_matrix, write_tum
+from umi2robot.outputs import claim_output
 from umi2robot.robot_model import RobotModel, frame_poses, load_robot_model, min_distances
 from umi2robot.trajectory import SIDES, BimanualTrajectory
 
@@ -160,13 +161,14 @@ def _rate_limited(x: np.ndarray, max_step: float) -> np.ndarray:
     return out
 
 
-def write_result(result: RetargetResult, out: str | Path, trajectory_dir: str | Path | None = None) -> Path:
-    """episode.parquet (timestamp, action, observation.state, flags), base.tum, meta.json, report.json, summary.txt."""
+def write_result(result: RetargetResult, out: str | Path, trajectory_dir: str | Path | None = None,
+                 overwrite: bool = False) -> Path:
+    """episode.parquet (timestamp, action, observation.state, flags), base.tum, meta.json, report.json,
+    summary.txt, into `out`: new, empty or an earlier retarget output (umi2robot.outputs)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = claim_output(out, "retarget", overwrite=overwrite)
     emb, ep = result.embodiment, result.episode
     bad = np.zeros(len(result.t), bool)
     for s in result.report["infeasible_stretches"]:

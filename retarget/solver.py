@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -53,9 +54,11 @@ class WholeBodyIK:
         spec = embodiment.spec
         self.robot = placo.RobotWrapper(str(embodiment.urdf_path), placo.Flags.ignore_collisions)
         if config.self_collisions and spec.collision_pairs:
-            with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
-                json.dump([list(p) for p in spec.collision_pairs], f)
-            self.robot.load_collision_pairs(f.name)
+            # placo reads the pairs from a file only: a private folder, gone once they are loaded
+            with tempfile.TemporaryDirectory(prefix="umi2robot-") as folder:
+                pairs = Path(folder) / "collision_pairs.json"
+                pairs.write_text(json.dumps([list(p) for p in spec.collision_pairs]))
+                self.robot.load_collision_pairs(str(pairs))
         self.q_offsets = np.array([self.robot.get_joint_offset(j) for j in embodiment.joints])
         self.solver = placo.KinematicsSolver(self.robot)
         self.solver.mask_fbase(True)

@@ -31,11 +31,15 @@ class MappingConfig:
     min_matches: int = 20
     min_pnp_points: int = 12
     pnp_max_error: float = 2.0  # px
-    threads: int = 2
+    # COLMAP's multi-threaded global mapping differs run to run in the last digits (0.01 mm on a
+    # 4 s clip); one thread makes slam byte-for-byte repeatable and cost nothing measurable
+    # (a 15 s 960 px session: 16.6–17.3 s with 1 thread, 16.5–16.8 s with 2).
+    threads: int = 1
     # GLOMAP's global positioning keeps this many tracks per keyframe (0: all). On a 15 s clip:
     # 150 maps in 24 s at 0.6 mm camera ATE, 800 in 30 s at 0.4 mm (pycolmap's SIFT pipeline: 0.39)
     tracks_per_view: int = 800
     retriangulate: bool = True  # GLOMAP's final retriangulation + refinement
+    seed: int = 0  # COLMAP's RANSAC and GLOMAP's random initialisation: the same input gives the same map
 
 
 @dataclass
@@ -45,6 +49,13 @@ class LocalisedTrack:
     reprojection_error: float  # mean over the map's observations (px)
     points3d: np.ndarray  # (M, 3) map points
     map_images: int
+
+
+def colmap_logging(verbose: bool) -> None:
+    """COLMAP's glog lines (hundreds of INFO lines per map) only when asked for; errors always."""
+    import pycolmap
+
+    pycolmap.logging.minloglevel = 0 if verbose else 2
 
 
 def colmap_camera(calib: CameraCalibration):
@@ -97,13 +108,20 @@ def build_map(cameras: dict[str, tuple[Tracks, CameraCalibration]], config: Mapp
                 for a, b, pairs in cross_links(ta, tb, config):
                     db.write_matches(image_ids[name_a][ta.keyframes[a]], image_ids[name_b][tb.keyframes[b]], pairs)
         db.close()
-        pycolmap.geometric_verification(db_path)
+        pycolmap.set_random_seed(config.seed)
+        two_view = pycolmap.TwoViewGeometryOptions()
+        two_view.ransac.random_seed = config.seed
+        pycolmap.geometric_verification(db_path, two_view_geometry_options=two_view)
         (Path(work) / "sparse").mkdir()
         if config.mapper == "global":
             options = pycolmap.GlobalPipelineOptions()
             ba = options.mapper.bundle_adjustment
             ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
             options.num_threads = config.threads
+            options.random_seed = options.mapper.random_seed = config.seed
+            options.mapper.rotation_averaging.random_seed = config.seed
+            options.mapper.global_positioning.random_seed = config.seed
+            options.mapper.retriangulation.random_seed = config.seed
             options.mapper.skip_retriangulation = not config.retriangulate
             if config.tracks_per_view:
                 options.mapper.track_required_tracks_per_view = config.tracks_per_view
@@ -115,6 +133,7 @@ def build_map(cameras: dict[str, tuple[Tracks, CameraCalibration]], config: Mapp
             options.ba_refine_principal_point = False
             options.ba_refine_extra_params = False
             options.num_threads = config.threads
+            options.random_seed = config.seed
             options.multiple_models = False
             models = pycolmap.incremental_mapping(db_path, work, str(Path(work) / "sparse"), options)
     if not models:
@@ -212,6 +231,7 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
     inliers = np.zeros(n, int)
     estimation = pycolmap.AbsolutePoseEstimationOptions()
     estimation.ransac.max_error = config.pnp_max_error
+    estimation.ransac.random_seed = config.seed
     refinement = pycolmap.AbsolutePoseRefinementOptions()
     refinement.refine_focal_length = False
     refinement.refine_extra_params = False

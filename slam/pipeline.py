@@ -27,11 +27,13 @@ from slam.aperture import ApertureTrack, aperture_track
 from slam.events import gripper_events
 from slam.frontend import FrontendConfig
 from slam.inertial import align_imu
-from slam.mapping import MappingConfig, build_map, localise, registered_fraction
+from slam.mapping import MappingConfig, build_map, colmap_logging, localise, registered_fraction
 from slam.observe import CameraObservations, camera_model, observe_camera
 from slam.sync import clock_offset
 from slam.world import align_to_tag, gravity_frame
 from umi2robot.geometry import apply_similarity, matrix_to_pose7, pose7_to_matrix
+from umi2robot.outputs import claim_output
+from umi2robot.processes import exit_with_parent
 from umi2robot.session import Session, load_session
 from umi2robot.trajectory import INTERPOLATED, LOST, SIDES, TRACKED, BimanualTrajectory, HandTrack, common_grid, resample_poses
 
@@ -68,6 +70,7 @@ def _failed(session: Session, side: str, why: str, aperture: ApertureTrack | Non
 
 
 def _observe_to_queue(root, side, config: SlamConfig, queue):
+    exit_with_parent()
     session = load_session(root, check_video=False)
     try:
         queue.put((side, observe_camera(session, side, config.frontend, config.tag_refinements)))
@@ -267,12 +270,15 @@ def _states(t_valid: np.ndarray, grid: np.ndarray, fps: float, max_gap: int) -> 
     return states
 
 
-def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = SlamConfig(), workers: int = 2) -> dict:
-    """Process a session; writes left.tum, right.tum, grippers.csv, <side>_frames.csv and report.json."""
+def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = SlamConfig(), workers: int = 2,
+             verbose: bool = False, overwrite: bool = False) -> dict:
+    """Process a session; writes left.tum, right.tum, grippers.csv, <side>_frames.csv and report.json
+    into `out` (new, empty or an earlier slam output: umi2robot.outputs). The same session and
+    config give the same bytes."""
     start = time.perf_counter()
     session = load_session(session_dir)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = claim_output(out, "slam", overwrite=overwrite)
+    colmap_logging(verbose)
     sides = [s for s in SIDES if s in session.cameras]
     results = locate(session, observe_all(session, sides, config, workers), config)
     clock = session.meta.annotation_clock

@@ -28,6 +28,8 @@ def sessions(tmp_path_factory):
     made = [synthesize(root / f"seed{seed}", SynthConfig(seed=seed, seconds=5.0, resolution=160)) for seed in (0, 1)]
     corrupt = root / "corrupt"
     shutil.copytree(made[0], corrupt)
+    meta = corrupt / "session.yaml"
+    meta.write_text(meta.read_text().replace("session_id: synth-default-0", "session_id: corrupt-copy"))
     video = corrupt / "cameras" / "right" / "video.mp4"
     video.write_bytes(video.read_bytes()[: video.stat().st_size // 3])
     return [Path(m) for m in made], corrupt
@@ -139,3 +141,149 @@ def test_ray_executor_gives_the_local_dataset(local_run, sessions, tmp_path):
     result = convert_batch(good, on_ray, OPTIONS, executor="ray", workers=2)
     assert not result.failed
     assert _dataset_files(on_ray) == _dataset_files(local)
+
+
+def test_folders_the_toolkit_did_not_write_are_never_touched(sessions, tmp_path):
+    from umi2robot.outputs import OutputError, claim_output
+
+    good, _ = sessions
+    mine = tmp_path / "thesis"
+    mine.mkdir()
+    (mine / "chapter1.tex").write_text("years of work")
+    with pytest.raises(OutputError, match="umi2robot did not write it"):
+        convert_batch([good[0]], mine, OPTIONS)
+    (tmp_path / "ds.work").mkdir()
+    (tmp_path / "ds.work" / "notes.txt").write_text("mine")
+    with pytest.raises(OutputError, match="ds.work: the folder is not empty"):
+        convert_batch([good[0]], tmp_path / "ds", OPTIONS)
+    for args in (["synth", str(mine), "--seconds", "1", "--resolution", "64"],
+                 ["synth", ".", "--seconds", "1", "--resolution", "64"]):
+        run = subprocess.run([sys.executable, "-m", "umi2robot.cli", *args], cwd=mine, capture_output=True, text=True, timeout=60)
+        assert run.returncode == 1 and "did not write it" in run.stderr and "Traceback" not in run.stderr
+    assert sorted(p.name for p in mine.iterdir()) == ["chapter1.tex"]
+    assert (mine / "chapter1.tex").read_text() == "years of work"
+    assert (tmp_path / "ds.work" / "notes.txt").read_text() == "mine" and not (tmp_path / "ds").exists()
+    # the toolkit's own output of another kind is replaced only when asked
+    slam_out = claim_output(tmp_path / "slam_out", "slam")
+    with pytest.raises(OutputError, match="--overwrite"):
+        claim_output(slam_out, "synth")
+    claim_output(slam_out, "synth", overwrite=True, fresh=True)
+
+
+def _convert_one(session, out, options=OPTIONS):
+    events = []
+    result = convert_batch([session], out, options, workers=1, on_event=lambda *e: events.append(e))
+    return result, [e for e in events if e[1] in ("skipped", "changed", "failed")]
+
+
+def test_resume_reuses_a_shard_only_for_the_same_files_settings_and_version(sessions, tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    from umi2robot.convert import identity
+
+    good, _ = sessions
+    a, b = tmp_path / "a" / "sess", tmp_path / "b" / "sess"  # one folder name, two recordings
+    shutil.copytree(good[0], a)
+    shutil.copytree(good[1], b)
+    out = tmp_path / "ds"
+    _convert_one(a, out)
+    result, said = _convert_one(b, out)
+    assert said and said[0][1] == "changed" and "files changed" in said[0][2]
+    assert {e["umi2robot/session"] for e in LeRobotV3(out).episodes} == {"synth-default-1"}  # b's episodes, not a's
+    _, said = _convert_one(b, out, replace(OPTIONS, min_frames=30))
+    assert said[0][1] == "changed" and "settings changed" in said[0][2] and "min_frames" in said[0][2]
+    monkeypatch.setattr(identity, "toolkit_version", lambda: "99.0")
+    _, said = _convert_one(b, out, replace(OPTIONS, min_frames=30))
+    assert said[0][1] == "changed" and "changed version" in said[0][2] and "umi2robot" in said[0][2]
+    _, said = _convert_one(b, out, replace(OPTIONS, min_frames=30))
+    assert [e[1] for e in said] == ["skipped"]
+
+
+def test_a_damaged_shard_is_converted_again_never_assembled(sessions, tmp_path):
+    good, _ = sessions
+    out = tmp_path / "ds"
+    _convert_one(good[0], out)
+    shard = out.with_name("ds.work") / "shards" / "seed0"
+    (shard / "observation.images.left_wrist.mp4").unlink()  # what a concurrent writer once left behind
+    result, said = _convert_one(good[0], out)
+    assert not result.failed and not said  # not "skipped": converted again
+    ds = LeRobotV3(out)
+    assert len(ds.video_frames("observation.images.left_wrist", 0)) == ds.episodes[0]["length"]
+
+
+def test_duplicate_session_ids_are_refused_not_overwritten(sessions, tmp_path):
+    good, _ = sessions
+    twin = tmp_path / "twin"
+    shutil.copytree(good[0], twin)
+    out = tmp_path / "ds"
+    result = convert_batch([good[0], twin], out, OPTIONS, workers=1)
+    assert list(result.failed) == [str(twin)] and "session_id 'synth-default-0' is also the id of" in result.failed[str(twin)]
+    assert [p.name for p in (out / "meta" / "reports").iterdir()] == ["synth-default-0.json"]
+
+
+def test_one_writer_per_dataset_and_a_killed_writer_leaves_no_lock(sessions, tmp_path):
+    from umi2robot.outputs import OutputError
+
+    good, _ = sessions
+    out = tmp_path / "ds"
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time; from umi2robot.outputs import claim_output, writer_lock\n"
+        f"w = claim_output({str(out.with_name('ds.work'))!r}, 'convert-work')\n"
+        "with writer_lock(w, 'umi2robot convert (test)'):\n    print('held', flush=True); time.sleep(600)")],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(OutputError, match=f"pid {holder.pid} on .* is writing here"):
+            convert_batch([good[0]], out, OPTIONS)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert (out.with_name("ds.work") / "lock").exists()  # the file stays; the lock went with its process
+    assert not convert_batch([good[0]], out, OPTIONS).failed
+
+
+def test_workers_die_with_the_main_process(sessions, tmp_path):
+    psutil = pytest.importorskip("psutil")
+    good, _ = sessions
+    process = subprocess.Popen([sys.executable, "-m", "umi2robot.cli", "convert", *map(str, good), "--workers", "2",
+                                "--from-ground-truth", "--codec", "h264", "--resolution", "96", "--out", str(tmp_path / "ds")],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        end = time.time() + 60
+        workers = []
+        while time.time() < end and len(workers) < 2:
+            workers = [c for c in psutil.Process(process.pid).children(recursive=True)
+                       if "spawn_main" in " ".join(c.cmdline()) and "resource_tracker" not in " ".join(c.cmdline())]
+            time.sleep(0.2)
+        assert len(workers) >= 2, "the pool never started"
+        process.kill()  # SIGKILL: the main process runs no cleanup at all
+        process.wait()
+        gone, alive = psutil.wait_procs(workers, timeout=10)
+        assert not alive, f"{len(alive)} worker(s) outlived the main process"
+    finally:
+        try:
+            os.killpg(process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def test_a_busy_child_ends_with_its_killed_parent(tmp_path):
+    psutil = pytest.importorskip("psutil")
+    script = tmp_path / "parent.py"
+    script.write_text(
+        "import multiprocessing as mp, time\n"
+        "from umi2robot.processes import exit_with_parent\n"
+        "def busy():\n    exit_with_parent()\n    time.sleep(120)\n"
+        "if __name__ == '__main__':\n"
+        "    child = mp.get_context('spawn').Process(target=busy); child.start()\n"
+        "    print(child.pid, flush=True); time.sleep(120)\n")
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    child = psutil.Process(int(parent.stdout.readline()))
+    time.sleep(1.5)  # the child is past its start-up, sleeping in its job
+    parent.kill()
+    parent.wait()
+    try:
+        child.wait(timeout=2)
+    except psutil.TimeoutExpired:
+        child.kill()
+        pytest.fail("the child outlived its parent")

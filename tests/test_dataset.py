@@ -44,6 +44,7 @@ def written(tmp_path_factory):
             writer.add_episode(task, columns, videos)
             truth.append((task, columns))
         shards.append(writer.close())
+    (root / "dataset").mkdir()  # an empty folder the user made for it
     info = assemble(shards, root / "dataset", features)
     return root / "dataset", truth, info, features
 
@@ -143,3 +144,16 @@ def test_writer_rejects_inconsistent_episodes(tmp_path):
         writer.add_episode("t", columns, videos)
     writer.abort()
     assert not (tmp_path / "s").exists() and not (tmp_path / "s.tmp").exists()
+
+
+def test_an_empty_folder_becomes_the_dataset(tmp_path):
+    from umi2robot.outputs import remove_own
+
+    (tmp_path / "empty").mkdir()
+    remove_own(tmp_path / "empty")  # an empty folder holds nobody's work
+    assert not (tmp_path / "empty").exists()
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("y")
+    with pytest.raises(ValueError, match="will not delete it"):
+        remove_own(tmp_path / "full")
+    assert (tmp_path / "full" / "x").read_text() == "y"

@@ -129,3 +129,13 @@ def test_head_looks_at_the_hands(x2w_result):
         direction = (mid - camera[:3, 3]) / np.linalg.norm(mid - camera[:3, 3])
         angles.append(np.degrees(np.arccos(np.clip(camera[:3, 2] @ direction, -1, 1))))
     assert np.median(angles) < 3.0 and np.percentile(angles, 90) < 10.0
+
+
+def test_the_solver_leaves_no_temporary_file_behind(monkeypatch, tmp_path):
+    import tempfile
+
+    from retarget.solver import SolverConfig, WholeBodyIK
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # a temp dir of its own: nothing else writes there
+    WholeBodyIK(load_embodiment("x2w"), SolverConfig(self_collisions=True))
+    assert list(tmp_path.iterdir()) == []

@@ -293,3 +293,17 @@ def test_neither_world_tag_nor_imu_is_reported_not_guessed(tmp_path):
     assert (tmp_path / "o/left.tum").exists()  # partial result written, every frame marked lost
     trajectory = load_trajectory(tmp_path / "o")
     assert len(trajectory) > 80 and not any(h.valid.any() for h in trajectory.hands.values())
+
+
+def test_slam_is_repeatable_byte_for_byte_and_quiet(slam_session, tmp_path):
+    import re
+
+    session, out, _ = slam_session
+    again = tmp_path / "again"
+    run = subprocess.run([sys.executable, "-m", "umi2robot.cli", "slam", str(session), "--out", str(again)],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    glog = [line for line in (run.stdout + run.stderr).splitlines() if re.match(r"[IWE]\d{8} ", line)]
+    assert not glog, glog[:3]  # COLMAP's log only with --verbose
+    for name in ("left.tum", "right.tum", "grippers.csv", "left_frames.csv", "right_frames.csv"):
+        assert (again / name).read_bytes() == (out / name).read_bytes(), name

@@ -71,7 +71,7 @@ def robot(
 
 @app.command()
 def synth(
-    out_dir: Path = typer.Argument(..., help="Folder to write the session into (replaced if it exists)."),
+    out_dir: Path = typer.Argument(..., help="Folder to write the session into: new, empty, or an earlier synthetic session (replaced)."),
     seed: int = typer.Option(0, help="Random seed: same seed, same files."),
     seconds: float = typer.Option(10.0, help="Session length in seconds."),
     resolution: int = typer.Option(960, help="Square image size in pixels (960 is the real UMI crop)."),
@@ -79,10 +79,12 @@ def synth(
     imu: bool = typer.Option(True, "--imu/--no-imu", help="Write the 200 Hz IMU streams."),
     world_tag: bool = typer.Option(True, "--world-tag/--no-world-tag", help="Put the 160 mm world tag on the table."),
     workers: int = typer.Option(2, help="Processes (one camera each at most)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace another umi2robot output in OUT_DIR (never a folder umi2robot did not write)."),
 ) -> None:
     """Render a synthetic bimanual UMI session with exact ground truth (in OUT_DIR/ground_truth)."""
     import time
 
+    from umi2robot.outputs import OutputError
     from umi2robot.synth.generate import SynthConfig, synthesize
 
     try:
@@ -91,7 +93,10 @@ def synth(
     except ValueError as e:
         _fail(str(e))
     start = time.perf_counter()
-    synthesize(out_dir, config, workers=workers, progress=True)
+    try:
+        synthesize(out_dir, config, workers=workers, progress=True, overwrite=overwrite)
+    except OutputError as e:
+        _fail(str(e))
     typer.echo(f"wrote {out_dir} ({seconds:g} s, {resolution}x{resolution}, preset {preset}) "
                f"in {time.perf_counter() - start:.1f} s")
 
@@ -99,18 +104,21 @@ def synth(
 @app.command()
 def slam(
     session_dir: Path = typer.Argument(..., help="Session folder (see docs/session_format.md)."),
-    out: Path = typer.Option(Path("slam_out"), "--out", help="Output folder."),
+    out: Path = typer.Option(Path("slam_out"), "--out", help="Output folder: new, empty, or an earlier slam output."),
     workers: int = typer.Option(2, help="Processes (one camera each at most)."),
+    verbose: bool = typer.Option(False, "--verbose", help="Show COLMAP's own log lines."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace another umi2robot output in OUT (never a folder umi2robot did not write)."),
 ) -> None:
     """Recover both grippers' metric TCP trajectories and apertures from the wrist videos."""
     import json
 
     from slam.pipeline import run_slam
+    from umi2robot.outputs import OutputError
     from umi2robot.session import SessionError
 
     try:
-        report = run_slam(session_dir, out, workers=workers)
-    except SessionError as e:
+        report = run_slam(session_dir, out, workers=workers, verbose=verbose, overwrite=overwrite)
+    except (SessionError, OutputError) as e:
         _fail(str(e))
     for side, g in report["grippers"].items():
         if g["failure"]:
@@ -130,26 +138,30 @@ def slam(
 def retarget_cmd(
     traj_dir: Path = typer.Argument(..., help="slam output (left.tum, right.tum, grippers.csv) or a synthetic session's ground_truth/."),
     robot: str = typer.Option("x2w", "--robot", help="Shipped robot (x2w, dualarm) or an embodiment YAML."),
-    out: Path = typer.Option(Path("retarget_out"), "--out", help="Output folder."),
+    out: Path = typer.Option(Path("retarget_out"), "--out", help="Output folder: new, empty, or an earlier retarget output."),
     self_collisions: bool = typer.Option(True, "--self-collisions/--no-self-collisions",
                                          help="Avoid self-collision on the embodiment's curated pairs (1 cm margin)."),
     table_height: float = typer.Option(0.75, help="Height (m) of the UMI world's z = 0 (the table tag) above the robot's floor."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace another umi2robot output in OUT (never a folder umi2robot did not write)."),
 ) -> None:
     """Map both gripper trajectories through whole-body IK onto robot actions and states, with a feasibility report."""
-    _retarget(traj_dir, robot, out, self_collisions, table_height)
+    _retarget(traj_dir, robot, out, self_collisions, table_height, overwrite)
 
 
-def _retarget(traj_dir: Path, robot: str, out: Path, self_collisions: bool = True, table_height: float = 0.75) -> None:
+def _retarget(traj_dir: Path, robot: str, out: Path, self_collisions: bool = True, table_height: float = 0.75,
+              overwrite: bool = False) -> None:
     from retarget.pipeline import RetargetConfig, Retargeter, write_result
     from retarget.placement import PlacementConfig
     from retarget.solver import SolverConfig
     from umi2robot.embodiment import EmbodimentError, load_embodiment
+    from umi2robot.outputs import OutputError, check_output
     from umi2robot.trajectory import load_trajectory
 
     try:
+        check_output(out, "retarget", overwrite)  # before the solve: a refused folder costs nothing
         embodiment = load_embodiment(robot)
         trajectory = load_trajectory(traj_dir)
-    except (EmbodimentError, FileNotFoundError, ValueError) as e:
+    except (EmbodimentError, FileNotFoundError, ValueError, OutputError) as e:
         _fail(str(e))
     if len(trajectory) < 2:
         _fail(f"{traj_dir}: the trajectory has {len(trajectory)} frame(s); retargeting needs at least 2")
@@ -157,7 +169,7 @@ def _retarget(traj_dir: Path, robot: str, out: Path, self_collisions: bool = Tru
                             placement=PlacementConfig(table_height=table_height))
     typer.echo(f"retargeting {len(trajectory)} frames ({trajectory.t[-1] - trajectory.t[0]:.1f} s) onto {embodiment.name}")
     result = Retargeter(embodiment, config).run(trajectory)
-    write_result(result, out, traj_dir)
+    write_result(result, out, traj_dir, overwrite=overwrite)
     typer.echo((out / "summary.txt").read_text(), nl=False)
     typer.echo(f"wrote {out}/episode.parquet, report.json, summary.txt")
 
@@ -177,6 +189,7 @@ def convert(
                                            help="Synthetic sessions: use ground_truth/ instead of running slam."),
     min_frames: int = typer.Option(24, help="Episode pieces shorter than this are dropped."),
     task: str = typer.Option("bimanual manipulation", help="Task text for sessions without annotated items."),
+    verbose: bool = typer.Option(False, "--verbose", help="Show COLMAP's own log lines."),
 ) -> None:
     """Convert many UMI sessions into one LeRobot dataset (validate → slam → retarget → episodes); re-run to resume."""
     from umi2robot.convert.cli_view import run_convert
@@ -189,13 +202,13 @@ def convert(
         _fail(f"--codec {codec!r}: use av1 or h264")
     code = run_convert(sessions, out, robot=robot, workers=workers, executor=executor, address=address,
                        dataset_format=dataset_format, resolution=resolution, codec=codec,
-                       from_ground_truth=from_ground_truth, min_frames=min_frames, task=task)
+                       from_ground_truth=from_ground_truth, min_frames=min_frames, task=task, verbose=verbose)
     raise typer.Exit(code=code)
 
 
 @app.command("synth-robot")
 def synth_robot(
-    out: Path = typer.Argument(..., help="Dataset folder to write (LeRobot v3.0; replaced if it exists)."),
+    out: Path = typer.Argument(..., help="Dataset folder to write (LeRobot v3.0): new, empty, or an earlier synth-robot dataset (replaced)."),
     episodes: int = typer.Option(4, help="Teleoperation-like rollouts (each gives one episode per folded item)."),
     dagger: int = typer.Option(0, "--dagger", help="DAgger rollouts with alternating policy and human segments."),
     seconds: float = typer.Option(12.0, help="Length of each rollout."),
@@ -207,6 +220,7 @@ def synth_robot(
     """Write synthetic X2W robot demos (and DAgger rollouts) of the synthetic task family as a LeRobot dataset."""
     from rich.progress import Progress
 
+    from umi2robot.outputs import OutputError, check_output
     from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
 
     if episodes < 0 or dagger < 0 or episodes + dagger == 0:
@@ -215,6 +229,10 @@ def synth_robot(
         _fail(f"--codec {codec!r}: use av1 or h264")
     config = RobotDemoConfig(episodes=episodes, dagger_rollouts=dagger, seconds=seconds, resolution=resolution,
                              seed=seed, codec=codec)
+    try:
+        check_output(out, "synth-robot")
+    except OutputError as e:
+        _fail(str(e))
     with Progress() as bar:
         task = bar.add_task(f"rendering {episodes + dagger} rollouts", total=episodes + dagger)
         info = write_robot_demos(out, config, robot, progress=lambda: bar.advance(task))
@@ -445,13 +463,20 @@ def demo(
     out_dir: Path = typer.Argument(Path("demo_out"), help="Where the demo writes its session and results."),
     seconds: float = typer.Option(10.0, help="Length of the synthetic session."),
     resolution: int = typer.Option(960, help="Image size of the synthetic session."),
+    verbose: bool = typer.Option(False, "--verbose", help="Show COLMAP's own log lines."),
 ) -> None:
     """The main job on built-in data: synthesize a session, validate it, run slam on its videos, retarget onto X2W."""
     from slam.pipeline import run_slam
+    from umi2robot.outputs import OutputError, check_output
     from umi2robot.session import validate_session
     from umi2robot.synth.generate import SynthConfig, synthesize
 
     session_dir = out_dir / "session"
+    try:  # all three before the first: a refused folder costs nothing
+        for folder, kind in ((session_dir, "synth"), (out_dir / "slam", "slam"), (out_dir / "retarget", "retarget")):
+            check_output(folder, kind)
+    except OutputError as e:
+        _fail(str(e))
     typer.echo(f"[1/4] synthesizing a {seconds:g} s bimanual session in {session_dir}")
     synthesize(session_dir, SynthConfig(seed=0, seconds=seconds, resolution=resolution), progress=True)
     typer.echo("[2/4] validating it")
@@ -459,7 +484,7 @@ def demo(
     if problems:
         _fail("the synthetic session is invalid: " + "; ".join(problems))
     typer.echo("[3/4] recovering both grippers' trajectories and apertures from the wrist videos (slam)")
-    report = run_slam(session_dir, out_dir / "slam")
+    report = run_slam(session_dir, out_dir / "slam", verbose=verbose)
     failed = {s: g["failure"] for s, g in report["grippers"].items() if g["failure"]}
     if failed:
         _fail(f"slam failed: {failed}")

@@ -1,27 +1,30 @@
-"""Many sessions → one dataset, without ever losing finished work.
+"""Many sessions → one dataset, without ever losing finished work or mixing up whose it is.
 
-    OUT.work/options.json        what the shards were made with (a change starts them afresh)
-    OUT.work/shards/<key>/       one complete shard per converted session (renamed in when done)
+    OUT.work/lock                one writer at a time (the owner's pid and host; released by the kernel on exit)
+    OUT.work/shards/<key>/       one complete shard per converted session (renamed in when done),
+                                 with identity.json: the files, settings and versions it was made from
     OUT.work/failed/<key>.json   why a session failed (retried on the next run)
     OUT/                         the assembled dataset, swapped in atomically at the end
 
-Re-running the same command skips sessions whose shard exists, so a killed run resumes, and
-the dataset is assembled from the shards in the order the sessions were given: a resumed run
-and an uninterrupted one write the same dataset.
+Re-running the same command reuses a session's shard only when its identity is unchanged (else the
+session is converted again and the reason said), so a killed run resumes, and the dataset is
+assembled from the shards in the order the sessions were given: a resumed run and an
+uninterrupted one write the same dataset. OUT and OUT.work must be new, empty or the toolkit's.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import shutil
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
-from umi2robot.convert.job import ConvertOptions
 from umi2robot.convert.executors import run_jobs
+from umi2robot.convert.identity import shard_identity, stale_reason
+from umi2robot.convert.job import IDENTITY_FILE, ConvertOptions
 from umi2robot.dataset.shard import is_complete
+from umi2robot.outputs import check_output, claim_output, remove_own, writer_lock
 
 
 @dataclass
@@ -46,62 +49,102 @@ def work_dir(out: Path) -> Path:
     return out.with_name(out.name + ".work")
 
 
-def _prepare(work: Path, options: ConvertOptions) -> bool:
-    """Make the work folder; True when earlier shards were made with other options (and are cleared)."""
-    stamp = work / "options.json"
-    wanted = json.dumps(options.fingerprint(), sort_keys=True)
-    stale = stamp.exists() and stamp.read_text() != wanted
-    if stale:
-        shutil.rmtree(work)
-    (work / "shards").mkdir(parents=True, exist_ok=True)
-    (work / "failed").mkdir(exist_ok=True)
-    stamp.write_text(wanted)
-    return stale
+def _earlier_identity(shard: Path) -> dict | None:
+    try:
+        return json.loads((shard / IDENTITY_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def duplicate_ids(sessions: list[Path]) -> dict[int, str]:
+    """index → why that session is refused: its session_id was already used by an earlier one."""
+    from umi2robot.session import read_session_id
+
+    first: dict[str, Path] = {}
+    refused = {}
+    for i, s in enumerate(sessions):
+        sid = read_session_id(s)
+        if sid is None:
+            continue  # unreadable: the job says why
+        if sid in first:
+            refused[i] = (f"{s}: session_id {sid!r} is also the id of {first[sid]}; ids must be unique in a batch "
+                          "(each names its episodes and its report)")
+        else:
+            first[sid] = Path(s)
+    return refused
 
 
 def convert_batch(sessions: list[Path], out: Path, options: ConvertOptions, executor: str = "local", workers: int = 2,
                   address: str | None = None, on_event: Callable[[str, str, str], None] = lambda *a: None,
                   dataset_format: str = "v3") -> BatchResult:
-    """on_event(key, kind, detail): kind is 'stage', 'done', 'failed' or 'skipped'."""
+    """on_event(key, kind, detail): kind is 'stage', 'done', 'failed', 'skipped' or 'changed' (converted
+    again, detail says why). Raises OutputError when OUT or OUT.work is not the toolkit's to write,
+    or another run holds the lock."""
+    out = Path(out)
+    check_output(out, "convert")
+    work = claim_output(work_dir(out), "convert-work")
+    with writer_lock(work, f"umi2robot convert --out {out}"):
+        (work / "shards").mkdir(exist_ok=True)
+        (work / "failed").mkdir(exist_ok=True)
+        result = BatchResult()
+        keys = session_keys(sessions)
+        todo, identities = _plan(sessions, keys, work, options, result, on_event)
+        if executor == "local":  # share this machine's cores: a lone session's slam takes both cameras at once
+            cores = os.cpu_count() or 1
+            options = replace(options, slam_workers=max(1, min(2, cores // max(1, min(workers, len(todo) or 1)))))
+        for key, session, shard, outcome in run_jobs(todo, options, executor, workers, address, on_event):
+            failure = work / "failed" / f"{key}.json"
+            if isinstance(outcome, dict):
+                failure.unlink(missing_ok=True)
+            else:
+                result.failed[str(session)] = outcome
+                failure.write_text(json.dumps({"session": str(session), "reason": outcome}))
+        # A shard counts only when it is this batch's work: complete and made from what was asked for
+        # (a session that changed and then failed leaves its old shard out of the dataset).
+        done = [work / "shards" / k for k in keys if k in identities and is_complete(work / "shards" / k)
+                and stale_reason(_earlier_identity(work / "shards" / k), identities[k]) is None]
+        result.converted = [json.loads((d / "summary.json").read_text()) for d in done]
+        _write_dataset([d for d, s in zip(done, result.converted) if s["episodes"] > 0], out, work, options,
+                       dataset_format, result)
+    return result
+
+
+def _plan(sessions, keys, work: Path, options: ConvertOptions, result: BatchResult, on_event):
+    """The jobs to run, (key, session, shard, identity) each, and every session's identity by key."""
+    refused = duplicate_ids(sessions)
+    todo, identities = [], {}
+    for i, (key, session) in enumerate(zip(keys, sessions)):
+        shard = work / "shards" / key
+        if i in refused:
+            result.failed[str(session)] = refused[i]
+            on_event(key, "failed", refused[i])
+            continue
+        identity = identities[key] = shard_identity(session, options)
+        if is_complete(shard):
+            why = stale_reason(_earlier_identity(shard), identity)
+            if why is None:
+                result.skipped.append(key)
+                on_event(key, "skipped", "converted in an earlier run")
+                continue
+            on_event(key, "changed", why)
+        todo.append((key, Path(session), shard, identity))
+    return todo, identities
+
+
+def _write_dataset(shards: list[Path], out: Path, work: Path, options: ConvertOptions, dataset_format: str,
+                   result: BatchResult) -> None:
     from umi2robot.dataset import assemble, umi_features
     from umi2robot.embodiment import load_embodiment
 
-    out = Path(out)
-    work = work_dir(out)
-    if _prepare(work, options):
-        on_event("*", "restarted", "earlier shards were made with other options; starting afresh")
-    keys = session_keys(sessions)
-    result = BatchResult()
-    todo = []
-    for key, session in zip(keys, sessions):
-        shard = work / "shards" / key
-        if is_complete(shard) and (shard / "summary.json").exists():
-            result.skipped.append(key)
-            on_event(key, "skipped", "converted in an earlier run")
-        else:
-            todo.append((key, Path(session), shard))
-    if executor == "local":  # share this machine's cores: a lone session's slam takes both cameras at once
-        cores = os.cpu_count() or 1
-        options = replace(options, slam_workers=max(1, min(2, cores // max(1, min(workers, len(todo) or 1)))))
-    for key, session, shard, outcome in run_jobs(todo, options, executor, workers, address, on_event):
-        failure = work / "failed" / f"{key}.json"
-        if isinstance(outcome, dict):
-            failure.unlink(missing_ok=True)
-        else:
-            result.failed[str(session)] = outcome
-            failure.write_text(json.dumps({"session": str(session), "reason": outcome}))
-    done = [work / "shards" / k for k in keys if is_complete(work / "shards" / k) and (work / "shards" / k / "summary.json").exists()]
-    result.converted = [json.loads((d / "summary.json").read_text()) for d in done]
-    with_episodes = [d for d, s in zip(done, result.converted) if s["episodes"] > 0]
-    if with_episodes:
-        features = umi_features(load_embodiment(options.robot))
-        target = out if dataset_format == "v3" else out.with_name(f".{out.name}.v3")
-        result.info = assemble(with_episodes, target, features,
-                               extra_meta={"converted_by": "umi2robot convert", "options": options.fingerprint(),
-                                           "sessions": result.converted, "failed": result.failed})
-        if dataset_format == "v2.1":
-            from umi2robot.dataset.v21 import export_v21
+    if not shards:
+        return
+    features = umi_features(load_embodiment(options.robot))
+    target = out if dataset_format == "v3" else work / "v3"
+    result.info = assemble(shards, target, features, kind="convert" if dataset_format == "v3" else "convert-v3",
+                           extra_meta={"converted_by": "umi2robot convert", "options": options.fingerprint(),
+                                       "sessions": result.converted, "failed": result.failed})
+    if dataset_format == "v2.1":
+        from umi2robot.dataset.v21 import export_v21
 
-            result.info = export_v21(target, out)
-            shutil.rmtree(target)
-    return result
+        result.info = export_v21(target, out)
+        remove_own(target)

@@ -11,15 +11,16 @@ from rich.table import Table
 
 from umi2robot.convert.batch import convert_batch, session_keys
 from umi2robot.convert.job import STAGES, ConvertOptions
+from umi2robot.outputs import OutputError
 
 
 def run_convert(sessions: list[Path], out: Path, *, robot: str, workers: int, executor: str, address: str | None,
                 dataset_format: str, resolution: int, codec: str, from_ground_truth: bool, min_frames: int,
-                task: str) -> int:
+                task: str, verbose: bool = False) -> int:
     """Returns the exit code: 0 all converted, 2 some failed, 1 nothing could be written."""
     console = Console(stderr=True)
     options = ConvertOptions(robot=robot, from_ground_truth=from_ground_truth, codec=codec, resolution=resolution,
-                             min_frames=min_frames, default_task=task)
+                             min_frames=min_frames, default_task=task, verbose=verbose)
     start = time.perf_counter()
     progress = Progress(TextColumn("{task.fields[key]:<24}"), BarColumn(bar_width=24), TextColumn("{task.fields[stage]}"),
                         TimeElapsedColumn(), console=console, transient=False)
@@ -37,12 +38,18 @@ def run_convert(sessions: list[Path], out: Path, *, robot: str, workers: int, ex
             progress.update(row, completed=len(STAGES), stage="[green]done")
         elif kind == "skipped":
             progress.update(row, completed=len(STAGES), stage="[cyan]done earlier (resumed)")
+        elif kind == "changed":
+            console.print(f"[yellow]{key}: converting again: {detail}[/]")
         elif kind == "failed":
             progress.update(row, stage=f"[red]failed: {detail.splitlines()[0][:60]}")
 
-    with progress:
-        result = convert_batch(sessions, out, options, executor=executor, workers=workers, address=address,
-                               on_event=on_event, dataset_format=dataset_format)
+    try:
+        with progress:
+            result = convert_batch(sessions, out, options, executor=executor, workers=workers, address=address,
+                                   on_event=on_event, dataset_format=dataset_format)
+    except OutputError as e:
+        console.print(f"[red]error: {e}[/]")
+        return 1
     table = Table(title=f"umi2robot convert → {out}")
     for column in ("sessions converted", "failed", "hours", "episodes", "frames", "feasible", "time"):
         table.add_column(column, justify="right")

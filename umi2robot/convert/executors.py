@@ -2,7 +2,8 @@
 
 Both yield (key, session, shard, outcome) as jobs finish; outcome is the job's summary dict or the
 failure reason. A job's shard is committed by the job itself (atomic rename), so a run killed
-at any point keeps every session that had finished.
+at any point keeps every session that had finished. Local workers end themselves when the
+process that started them dies (kill -9 included), so no orphan goes on writing shards.
 """
 
 from __future__ import annotations
@@ -15,16 +16,25 @@ from pathlib import Path
 from queue import Empty
 
 from umi2robot.convert.job import ConvertOptions, SessionFailed, convert_session
+from umi2robot.processes import exit_with_parent
+
+_events = None  # a local worker's queue of stage events back to the parent
 
 
-def run_one(key: str, session: str, shard: str, options: ConvertOptions, events=None) -> dict | str:
+def _local_worker(events) -> None:
+    global _events
+    _events = events
+    exit_with_parent()
+
+
+def run_one(key: str, session: str, shard: str, options: ConvertOptions, identity: dict | None = None) -> dict | str:
     """The job as every executor runs it: a summary on success, one sentence on failure."""
     def on_stage(stage: str) -> None:
-        if events is not None:
-            events.put((key, "stage", stage))
+        if _events is not None:
+            _events.put((key, "stage", stage))
 
     try:
-        return convert_session(session, shard, options, on_stage)
+        return convert_session(session, shard, options, on_stage, identity)
     except SessionFailed as e:
         return str(e)
     except Exception as e:  # a bug or a broken file: the batch goes on, the reason is kept
@@ -56,9 +66,11 @@ def _local(todo, options, workers, on_event):
     # A fresh process per session: results then do not depend on what ran before in the same
     # worker (cached reach maps, allocator state changed the last bits), so resumed = uninterrupted.
     fresh = {"max_tasks_per_child": 1} if sys.version_info >= (3, 11) else {}
-    with context.Manager() as manager, ProcessPoolExecutor(max(1, workers), mp_context=context, **fresh) as pool:
-        events = manager.Queue()
-        futures = {pool.submit(run_one, key, str(s), str(shard), options, events): (key, s, shard) for key, s, shard in todo}
+    events = context.Queue()
+    with ProcessPoolExecutor(max(1, workers), mp_context=context, initializer=_local_worker, initargs=(events,),
+                             **fresh) as pool:
+        futures = {pool.submit(run_one, key, str(s), str(shard), options, identity): (key, s, shard)
+                   for key, s, shard, identity in todo}
         pending = set(futures)
         while pending:
             finished = {f for f in pending if f.done()}
@@ -94,8 +106,9 @@ def _ray(todo, options, workers, address, on_event):
             ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
     try:
         remote = ray.remote(num_cpus=1, max_retries=0, max_calls=1)(run_one)  # fresh worker, as locally
-        refs = {remote.remote(key, str(s), str(shard), options): (key, s, shard) for key, s, shard in todo}
-        for key, _, _ in todo:
+        refs = {remote.remote(key, str(s), str(shard), options, identity): (key, s, shard)
+                for key, s, shard, identity in todo}
+        for key, *_ in todo:
             on_event(key, "stage", "queued on ray")
         pending = list(refs)
         while pending:

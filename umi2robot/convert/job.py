@@ -17,6 +17,7 @@ import numpy as np
 from umi2robot.trajectory import INTERPOLATED, SIDES
 
 STAGES = ("validate", "slam", "retarget", "write")
+IDENTITY_FILE = "identity.json"  # in a shard: what it was made from
 
 
 class SessionFailed(RuntimeError):
@@ -34,10 +35,20 @@ class ConvertOptions:
     table_height: float = 0.75
     self_collisions: bool = True
     slam_workers: int = 2  # processes for one session's slam (its two cameras); not part of the result
+    verbose: bool = False  # COLMAP's log lines; not part of the result
 
     def fingerprint(self) -> dict:
-        """What decides the dataset's contents (how many processes ran it does not)."""
-        return {k: v for k, v in asdict(self).items() if k != "slam_workers"}
+        """What decides the dataset's contents (how many processes ran it, or what they printed, does not)."""
+        return {k: v for k, v in asdict(self).items() if k not in ("slam_workers", "verbose")}
+
+
+def retarget_config(options: ConvertOptions):
+    from retarget.pipeline import RetargetConfig
+    from retarget.placement import PlacementConfig
+    from retarget.solver import SolverConfig
+
+    return RetargetConfig(solver=SolverConfig(self_collisions=options.self_collisions),
+                          placement=PlacementConfig(table_height=options.table_height))
 
 
 class FramePicker:
@@ -77,7 +88,7 @@ def _trajectory(session, session_dir: Path, work: Path, options: ConvertOptions)
         return from_ground_truth(truth_dir), offsets, None
     from slam.pipeline import run_slam
 
-    report = run_slam(session_dir, work / "slam", workers=options.slam_workers)
+    report = run_slam(session_dir, work / "slam", workers=options.slam_workers, verbose=options.verbose)
     failed = {s: g["failure"] for s, g in report["grippers"].items() if g["failure"]}
     if failed:
         raise SessionFailed("slam failed: " + "; ".join(f"{s}: {why}" for s, why in failed.items()))
@@ -85,10 +96,10 @@ def _trajectory(session, session_dir: Path, work: Path, options: ConvertOptions)
 
 
 def convert_session(session_dir: str | Path, shard_dir: str | Path, options: ConvertOptions,
-                    on_stage: Callable[[str], None] = lambda stage: None) -> dict:
-    from retarget.pipeline import RetargetConfig, Retargeter
-    from retarget.placement import PlacementConfig
-    from retarget.solver import SolverConfig
+                    on_stage: Callable[[str], None] = lambda stage: None, identity: dict | None = None) -> dict:
+    """`identity` (umi2robot.convert.identity) is stored in the shard: a later run reuses the shard
+    only for the same files, settings and versions."""
+    from retarget.pipeline import Retargeter
     from umi2robot.dataset import ShardWriter, umi_features
     from umi2robot.embodiment import load_embodiment
     from umi2robot.episodes import cut_episodes, step_labels
@@ -114,9 +125,7 @@ def convert_session(session_dir: str | Path, shard_dir: str | Path, options: Con
     on_stage("retarget")
     t0 = time.perf_counter()
     embodiment = load_embodiment(options.robot)
-    config = RetargetConfig(solver=SolverConfig(self_collisions=options.self_collisions),
-                            placement=PlacementConfig(table_height=options.table_height))
-    result = Retargeter(embodiment, config).run(trajectory)
+    result = Retargeter(embodiment, retarget_config(options)).run(trajectory)
     timing["retarget"] = time.perf_counter() - t0
     on_stage("write")
     t0 = time.perf_counter()
@@ -162,6 +171,8 @@ def convert_session(session_dir: str | Path, shard_dir: str | Path, options: Con
                   "trajectory_source": "ground truth" if options.from_ground_truth else "slam"}
         writer.add_file(f"reports/{_safe(session.id)}.json", json.dumps(report, indent=1, default=float))
         writer.add_file("summary.json", json.dumps(summary, default=float))
+        if identity is not None:
+            writer.add_file(IDENTITY_FILE, json.dumps(identity, sort_keys=True))
         writer.close()
     except BaseException:
         writer.abort()

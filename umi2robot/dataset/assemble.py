@@ -19,6 +19,7 @@ import numpy as np
 from umi2robot.dataset.features import INDEX_COLUMNS, FeatureSet
 from umi2robot.dataset.shard import SHARD_FILE
 from umi2robot.dataset.stats import aggregate, array_stats, from_json, to_json
+from umi2robot.outputs import check_output, mark, remove_own
 
 CHUNKS_SIZE = 1000
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
@@ -58,16 +59,18 @@ def video_feature(shape: tuple[int, int], codec: str, fps: int) -> dict:
                      "video.is_depth_map": False, "video.fps": fps, "video.channels": 3, "has_audio": False}}
 
 
-def assemble(shards: list[str | Path], out: str | Path, features: FeatureSet, extra_meta: dict | None = None) -> dict:
-    """Write the dataset at `out` from complete shards; returns its info.json content."""
+def assemble(shards: list[str | Path], out: str | Path, features: FeatureSet, extra_meta: dict | None = None,
+             kind: str = "convert", overwrite: bool = False) -> dict:
+    """Write the dataset at `out` from complete shards; returns its info.json content. `out` must be
+    new, empty or an earlier `kind` output of the toolkit (umi2robot.outputs)."""
     import pyarrow as pa
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
     out = Path(out)
-    staging = out.with_name(f".{out.name}.assembling")
-    shutil.rmtree(staging, ignore_errors=True)
-    (staging / "meta").mkdir(parents=True)
+    check_output(out, kind, overwrite)
+    staging = staging_folder(out, "assembling", kind)
+    (staging / "meta").mkdir()
     metas = [json.loads((Path(s) / SHARD_FILE).read_text()) for s in shards]
     if not metas:
         raise ValueError("no shards to assemble")
@@ -86,6 +89,8 @@ def assemble(shards: list[str | Path], out: str | Path, features: FeatureSet, ex
         reports = Path(shard) / "reports"
         if reports.is_dir():
             for f in sorted(reports.iterdir()):
+                if (staging / "meta" / "reports" / f.name).exists():  # two sessions' reports under one name
+                    raise ValueError(f"{shard}: its report {f.name} has the name of another shard's report")
                 _link_or_copy(f, staging / "meta" / "reports" / f.name)
         if not meta["episodes"]:
             continue
@@ -133,7 +138,7 @@ def assemble(shards: list[str | Path], out: str | Path, features: FeatureSet, ex
             next_episode += 1
         next_index += n
     if not episode_rows:
-        shutil.rmtree(staging)
+        remove_own(staging)
         raise ValueError("the shards hold no episodes")
     episodes_path = staging / EPISODES_PATH
     episodes_path.parent.mkdir(parents=True)
@@ -152,7 +157,7 @@ def assemble(shards: list[str | Path], out: str | Path, features: FeatureSet, ex
     (staging / "meta" / "info.json").write_text(json.dumps(info, indent=2))
     if extra_meta:
         (staging / "meta" / "umi2robot.json").write_text(json.dumps(extra_meta, indent=1))
-    _swap_in(staging, out)
+    swap_in(staging, out)
     return info
 
 
@@ -174,10 +179,20 @@ def _global_stats(table, features: FeatureSet, episode_stats: list[dict]) -> dic
     return out
 
 
-def _swap_in(staging: Path, out: Path) -> None:
+def staging_folder(out: Path, purpose: str, kind: str) -> Path:
+    """`.<out>.<purpose>` beside `out`, empty and marked as the toolkit's (what a killed run left there is ours)."""
+    staging = out.with_name(f".{out.name}.{purpose}")
+    remove_own(staging)
+    staging.mkdir(parents=True)
+    mark(staging, kind)
+    return staging
+
+
+def swap_in(staging: Path, out: Path) -> None:
+    """Replace `out` (absent, empty or the toolkit's) by the finished `staging` folder."""
     old = out.with_name(f".{out.name}.old")
-    shutil.rmtree(old, ignore_errors=True)
+    remove_own(old)
     if out.exists():
         out.rename(old)
     staging.rename(out)
-    shutil.rmtree(old, ignore_errors=True)
+    remove_own(old)

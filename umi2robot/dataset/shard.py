@@ -2,8 +2,10 @@
 
 A shard is the unit of work and of resumption: `data.parquet` (its episodes' frames, episode
 indices local to the shard), one video file per camera holding all its episodes back to back,
-and `shard.json` (per-episode lengths, tasks, video time ranges, statistics). It becomes visible
-only when complete: everything is written under `<folder>.tmp` and renamed at `close()`.
+and `shard.json` (per-episode lengths, tasks, video time ranges, statistics, and the size of
+every other file in the shard). It becomes visible only when complete: everything is written under
+`<folder>.tmp`, `shard.json` last, and renamed at `close()`; `is_complete` also checks that every
+file `shard.json` lists is there at its size, so a damaged shard is converted again, never assembled.
 `assemble` turns shards into one LeRobot v3.0 dataset.
 """
 
@@ -138,8 +140,10 @@ class ShardWriter:
             w.close()
         if self._tables:
             pq.write_table(pa.concat_tables(self._tables), self.tmp / "data.parquet")
+        files = {str(p.relative_to(self.tmp)): p.stat().st_size for p in sorted(self.tmp.rglob("*")) if p.is_file()}
         meta = {"fps": self.features.fps, "robot_type": self.features.robot_type, "codec": self.codec,
-                "video_shape": {k: list(v) for k, v in self._video_shape.items()}, "episodes": self._episodes}
+                "video_shape": {k: list(v) for k, v in self._video_shape.items()}, "episodes": self._episodes,
+                "files": files}
         (self.tmp / SHARD_FILE).write_text(json.dumps(meta))
         shutil.rmtree(self.folder, ignore_errors=True)
         self.tmp.rename(self.folder)
@@ -167,4 +171,10 @@ def _arrow_int64(x):
 
 
 def is_complete(folder: str | Path) -> bool:
-    return (Path(folder) / SHARD_FILE).exists()
+    """The shard was committed and nothing it lists is missing or of another size."""
+    folder = Path(folder)
+    try:
+        files = json.loads((folder / SHARD_FILE).read_text())["files"]
+        return all((folder / name).stat().st_size == size for name, size in files.items())
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return False

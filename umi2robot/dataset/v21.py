@@ -11,7 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
+from umi2robot.dataset.assemble import staging_folder, swap_in
 from umi2robot.dataset.reader import LeRobotV3
+from umi2robot.outputs import check_output
 from umi2robot.video import VideoWriter
 
 DATA_PATH = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
@@ -22,15 +24,15 @@ def _jsonl(path: Path, rows: list[dict]) -> None:
     path.write_text("".join(json.dumps(r) + "\n" for r in rows))
 
 
-def export_v21(source: str | Path, out: str | Path, progress=None) -> dict:
+def export_v21(source: str | Path, out: str | Path, progress=None, kind: str = "convert", overwrite: bool = False) -> dict:
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
     ds = LeRobotV3(source)
     out = Path(out)
-    staging = out.with_name(f".{out.name}.exporting")
-    shutil.rmtree(staging, ignore_errors=True)
-    (staging / "meta").mkdir(parents=True)
+    check_output(out, kind, overwrite)
+    staging = staging_folder(out, "exporting", kind)
+    (staging / "meta").mkdir()
     chunks_size = int(ds.info["chunks_size"])
     episodes_rows, stats_rows = [], []
     for ep in ds.episodes:
@@ -72,10 +74,5 @@ def export_v21(source: str | Path, out: str | Path, progress=None) -> dict:
         if (ds.root / "meta" / extra).exists():
             src = ds.root / "meta" / extra
             (shutil.copytree if src.is_dir() else shutil.copy2)(src, staging / "meta" / extra)
-    old = out.with_name(f".{out.name}.old")
-    shutil.rmtree(old, ignore_errors=True)
-    if out.exists():
-        out.rename(old)
-    staging.rename(out)
-    shutil.rmtree(old, ignore_errors=True)
+    swap_in(staging, out)
     return info

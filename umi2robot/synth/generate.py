@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -21,6 +20,8 @@ from scipy.spatial.transform import Rotation
 
 from umi2robot.fisheye import Fisheye
 from umi2robot.geometry import invert, matrix_to_pose7, pose7_to_matrix, write_tum
+from umi2robot.outputs import claim_output
+from umi2robot.processes import exit_with_parent
 from umi2robot.synth import textures
 from umi2robot.synth.imu import ImuNoise, add_noise, true_imu
 from umi2robot.synth.motion import SIDES, fold_motion
@@ -151,6 +152,11 @@ class CameraRenderer:
         return cv2.add(img, self.noise_bank[k % 3], dtype=cv2.CV_8U)
 
 
+def _render_in_child(out: Path, config: SynthConfig, side: str, counter) -> None:
+    exit_with_parent()
+    _render_camera(out, config, side, counter)
+
+
 def _render_camera(out: Path, config: SynthConfig, side: str, counter=None) -> None:
     """Render and encode one camera's video; runs in its own process."""
     from umi2robot.video import VideoWriter
@@ -241,13 +247,12 @@ def _write_metadata_and_truth(out: Path, config: SynthConfig) -> None:
 
 
 def synthesize(out: str | Path, config: SynthConfig = SynthConfig(), workers: int = 2, progress: bool = False,
-               render: bool = True) -> Path:
-    """Write a synthetic session to `out` (replacing what is there) and return its path.
+               render: bool = True, overwrite: bool = False) -> Path:
+    """Write a synthetic session to `out` and return its path. An earlier synthetic session there is
+    replaced; any other non-empty folder is refused (OutputError), see umi2robot.outputs.
 
     render=False writes the metadata and ground truth only (no videos): enough for retargeting."""
-    out = Path(out)
-    if out.exists():
-        shutil.rmtree(out)
+    out = claim_output(out, "synth", overwrite=overwrite, fresh=True)
     for side in SIDES:
         (out / "cameras" / side).mkdir(parents=True)
     (out / "ground_truth").mkdir()
@@ -262,7 +267,7 @@ def synthesize(out: str | Path, config: SynthConfig = SynthConfig(), workers: in
         for side in SIDES:
             _render_camera(out, config, side, counter)
     else:
-        jobs = [ctx.Process(target=_render_camera, args=(out, config, side, counter)) for side in SIDES]
+        jobs = [ctx.Process(target=_render_in_child, args=(out, config, side, counter)) for side in SIDES]
         for job in jobs:
             job.start()
     if progress and jobs:

@@ -120,14 +120,16 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
     from umi2robot.dataset import ShardWriter, assemble, robot_features
     from umi2robot.embodiment import load_embodiment
     from umi2robot.episodes import cut_episodes, step_labels
+    from umi2robot.outputs import check_output, claim_output
     from umi2robot.robot_model import frame_poses
 
-    out = Path(out)
+    out = Path(out).resolve()
+    check_output(out, "synth-robot")  # before any rendering: refused folders cost nothing
     emb = load_embodiment(robot)
     features = robot_features(emb)
     retargeter = Retargeter(emb)
     cams = emb.spec.cameras
-    shard = out.with_name(out.name + ".work") / "demos"
+    shard = claim_output(out.with_name(out.name + ".work"), "synth-robot-work") / "demos"
     writer = ShardWriter(shard, features, codec=config.codec)
     arm_joints = np.array([any(j in emb.spec.groups.get(g, []) for g in ("left_arm", "right_arm")) for j in emb.joints], float)
     gripper_index = {s: emb.joints.index(emb.spec.grippers[s].joint) for s in SIDES}
@@ -179,5 +181,5 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
     except BaseException:
         writer.abort()
         raise
-    return assemble([shard], out, features, extra_meta={"written_by": "umi2robot synth-robot",
+    return assemble([shard], out, features, kind="synth-robot", extra_meta={"written_by": "umi2robot synth-robot",
                                                         "config": {k: v for k, v in config.__dict__.items()}})
