@@ -287,3 +287,16 @@ def test_a_busy_child_ends_with_its_killed_parent(tmp_path):
     except psutil.TimeoutExpired:
         child.kill()
         pytest.fail("the child outlived its parent")
+
+
+def test_with_slam_two_uninterrupted_runs_write_the_same_dataset(tmp_path):
+    from dataclasses import replace
+
+    from umi2robot.synth.generate import SynthConfig, synthesize
+
+    session = synthesize(tmp_path / "s", SynthConfig(seed=2, seconds=3.0, resolution=480))  # enough pixels for slam
+    with_slam = replace(OPTIONS, from_ground_truth=False)
+    first = convert_batch([session], tmp_path / "first", with_slam, workers=1)
+    assert not first.failed, first.failed
+    assert not convert_batch([session], tmp_path / "second", with_slam, workers=1).failed
+    assert _dataset_files(tmp_path / "first") == _dataset_files(tmp_path / "second")

@@ -220,7 +220,7 @@ def synth_robot(
     """Write synthetic X2W robot demos (and DAgger rollouts) of the synthetic task family as a LeRobot dataset."""
     from rich.progress import Progress
 
-    from umi2robot.outputs import OutputError, check_output
+    from umi2robot.outputs import OutputError
     from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
 
     if episodes < 0 or dagger < 0 or episodes + dagger == 0:
@@ -229,13 +229,12 @@ def synth_robot(
         _fail(f"--codec {codec!r}: use av1 or h264")
     config = RobotDemoConfig(episodes=episodes, dagger_rollouts=dagger, seconds=seconds, resolution=resolution,
                              seed=seed, codec=codec)
-    try:
-        check_output(out, "synth-robot")
+    try:  # the folder is checked before any rendering
+        with Progress() as bar:
+            task = bar.add_task(f"rendering {episodes + dagger} rollouts", total=episodes + dagger)
+            info = write_robot_demos(out, config, robot, progress=lambda: bar.advance(task))
     except OutputError as e:
         _fail(str(e))
-    with Progress() as bar:
-        task = bar.add_task(f"rendering {episodes + dagger} rollouts", total=episodes + dagger)
-        info = write_robot_demos(out, config, robot, progress=lambda: bar.advance(task))
     typer.echo(f"wrote {out}: {info['total_episodes']} episodes, {info['total_frames']} frames "
                f"({info['total_frames'] / info['fps'] / 60:.1f} min) of {info['robot_type']} data")
 

@@ -33,6 +33,7 @@ ARUCO_DICTIONARIES = {
 }
 MAX_YAML_BYTES = 16 * 2**20
 MAX_CSV_BYTES = 2 * 2**30  # an IMU file of many hours at 200 Hz
+MAX_IMAGE_BYTES = 64 * 2**20
 
 
 class SessionError(ValueError):
@@ -275,7 +276,7 @@ def _check_camera(root: Path, entry: CameraEntry, calib: CameraCalibration | Non
                                 "(truncated video or wrong timestamps file)")
         except VideoError as e:
             problems.append(str(e))
-    mask_path = session_file(root, calib.mask, "gripper mask image", problems, MAX_YAML_BYTES * 4,
+    mask_path = session_file(root, calib.mask, "gripper mask image", problems, MAX_IMAGE_BYTES,
                              f"calibration.yaml cameras.{entry.side}.mask") if calib else None
     if mask_path is not None:
         import cv2
