@@ -75,17 +75,20 @@ def synth(
     seed: int = typer.Option(0, help="Random seed: same seed, same files."),
     seconds: float = typer.Option(10.0, help="Session length in seconds."),
     resolution: int = typer.Option(960, help="Square image size in pixels (960 is the real UMI crop)."),
-    preset: str = typer.Option("default", help="Scene/motion preset: default, fast (motion blur), textureless, tag_occluded."),
+    preset: str = typer.Option("default", help="Scene/motion preset: default, fast (motion blur), textureless, tag_occluded, gripper_calibration."),
     imu: bool = typer.Option(True, "--imu/--no-imu", help="Write the 200 Hz IMU streams."),
     world_tag: bool = typer.Option(True, "--world-tag/--no-world-tag", help="Put the 160 mm world tag on the table."),
     workers: int = typer.Option(2, help="Processes (one camera each at most)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace another umi2robot output in OUT_DIR (never a folder umi2robot did not write)."),
+    gopro: bool = typer.Option(False, "--gopro", help="Write it as a UMI recording folder (GoPro MP4s with GPMF IMU and timecodes, "
+                                                       "gripper-calibration videos, UMI-style calibration files, cameras.yaml) for import-umi."),
 ) -> None:
     """Render a synthetic bimanual UMI session with exact ground truth (in OUT_DIR/ground_truth)."""
     import time
 
     from umi2robot.outputs import OutputError
     from umi2robot.synth.generate import SynthConfig, synthesize
+    from umi2robot.synth.gopro_folder import synthesize_gopro
 
     try:
         config = SynthConfig(seed=seed, seconds=seconds, resolution=resolution, preset=preset, imu=imu,
@@ -94,11 +97,83 @@ def synth(
         _fail(str(e))
     start = time.perf_counter()
     try:
-        synthesize(out_dir, config, workers=workers, progress=True, overwrite=overwrite)
+        (synthesize_gopro if gopro else synthesize)(out_dir, config, workers=workers, progress=True, overwrite=overwrite)
     except OutputError as e:
         _fail(str(e))
     typer.echo(f"wrote {out_dir} ({seconds:g} s, {resolution}x{resolution}, preset {preset}) "
                f"in {time.perf_counter() - start:.1f} s")
+
+
+@app.command("import-umi")
+def import_umi(
+    raw_dir: Path = typer.Argument(..., help="A UMI recording folder: GoPro MP4 files of both cameras (and gripper_calibration/ videos)."),
+    out: Path = typer.Option(..., "--out", help="Folder for the sessions (one per demo recorded by both cameras)."),
+    cameras: Optional[Path] = typer.Option(None, "--cameras", help="cameras.yaml: SERIAL: {side: left, gripper: 0}. Default: RAW_DIR/cameras.yaml."),
+    calibration: Optional[Path] = typer.Option(None, "--calibration", help="Folder with UMI's calibration files (intrinsics JSON, "
+                                                                            "aruco_config.yaml, mask.json, gopro9_maxlens_imu.yaml). Default: RAW_DIR/calibration."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace another umi2robot output in OUT (never a folder umi2robot did not write)."),
+) -> None:
+    """Turn a folder of GoPro recordings into sessions: IMU from GPMF, clocks from timecodes, calibration from UMI's files."""
+    sessions = _import_raw(raw_dir, out, cameras, calibration, overwrite)
+    typer.echo(f"wrote {len(sessions)} session(s) into {out}; check them with `umi2robot validate`")
+
+
+def _import_raw(raw_dir: Path, out: Path, cameras: Optional[Path] = None, calibration: Optional[Path] = None,
+                overwrite: bool = False) -> list[Path]:
+    """import-umi's work, also what convert does with a recording folder; says what became what."""
+    from umi2robot.outputs import OutputError, check_output
+    from umi2robot.umi_files import CalibrationFilesError, load_umi_calibration
+    from umi2robot.umi_import import UmiImportError, plan_import, write_sessions
+
+    cameras = cameras or (raw_dir / "cameras.yaml" if (raw_dir / "cameras.yaml").exists() else None)
+    calibration = calibration or raw_dir / "calibration"
+    try:
+        check_output(out, "import-umi", overwrite)
+        plan = plan_import(raw_dir, cameras)
+        calib = load_umi_calibration(calibration)
+        closed = {side: _closed_spacing(plan, calib, side) for side in plan.cameras}
+    except (UmiImportError, CalibrationFilesError, OutputError, ValueError) as e:
+        _fail(str(e))
+    for side, camera in plan.cameras.items():
+        typer.echo(f"{side}: camera {camera.serial} (from {cameras}), gripper {camera.gripper}, closed finger-tag "
+                   f"spacing {1000 * closed[side][0]:.1f} mm ({closed[side][1]})")
+    for problem in plan.problems:
+        typer.secho(f"  left out: {problem}", fg=typer.colors.YELLOW, err=True)
+    if not plan.demos:
+        _fail(f"{raw_dir}: no demo was recorded by both cameras")
+    mask = calibration / "mask.png" if (calibration / "mask.png").exists() else None
+    try:
+        sessions = write_sessions(plan, calib, closed, out, mask)
+    except (UmiImportError, CalibrationFilesError, OutputError, ValueError) as e:
+        _fail(str(e))
+    for pair, folder in zip(plan.demos, sessions):
+        typer.echo(f"{pair['left'].path.name} + {pair['right'].path.name} → {folder}")
+    return sessions
+
+
+def _closed_spacing(plan, calib, side: str) -> tuple[float, str]:
+    """The closed finger-tag spacing: from cameras.yaml, else measured in the side's calibration video."""
+    from slam.gripper_range import spacing_range
+    from umi2robot.fisheye import Fisheye
+    from umi2robot.gopro import probe_gopro
+    from umi2robot.session import FingerTags
+    from umi2robot.umi_import import DEPTH_TOLERANCE, EXPECTED_DEPTH, UmiImportError
+
+    camera = plan.cameras[side]
+    if camera.closed_spacing is not None:
+        return camera.closed_spacing, "cameras.yaml"
+    video = plan.calibration_videos.get(side)
+    if video is None:
+        raise UmiImportError(f"no gripper-calibration video for the {side} camera ({camera.serial}): record one "
+                             "(fingers closed and opened) or give finger_tag_spacing_closed in cameras.yaml")
+    clip = probe_gopro(video)
+    params, _ = calib.for_video(clip.width, clip.height, str(video))
+    ids = calib.finger_tags(camera.gripper)
+    tags = FingerTags(dictionary=calib.tag_dictionary, ids=ids, size=calib.tag_size(ids[0]),
+                      expected_depth=EXPECTED_DEPTH, depth_tolerance=DEPTH_TOLERANCE)
+    measured = spacing_range(video, Fisheye(clip.width, clip.height, tuple(params)), tags)
+    return measured.closed, f"measured in {video.name}: {measured.frames_measured}/{measured.frames} frames, " \
+                            f"open {1000 * measured.open:.1f} mm"
 
 
 @app.command()
@@ -176,7 +251,7 @@ def _retarget(traj_dir: Path, robot: str, out: Path, self_collisions: bool = Tru
 
 @app.command()
 def convert(
-    sessions: list[Path] = typer.Argument(..., help="Session folders (see docs/session_format.md)."),
+    sessions: list[Path] = typer.Argument(..., help="Session folders (see docs/session_format.md), or UMI recording folders of GoPro MP4s (imported first, into OUT.work/imported)."),
     out: Path = typer.Option(..., "--out", help="Dataset folder (LeRobot); its work folder is OUT.work."),
     robot: str = typer.Option("x2w", "--robot", help="Shipped robot (x2w, dualarm) or an embodiment YAML."),
     workers: int = typer.Option(2, help="Sessions converted at the same time."),
@@ -191,8 +266,10 @@ def convert(
     task: str = typer.Option("bimanual manipulation", help="Task text for sessions without annotated items."),
     verbose: bool = typer.Option(False, "--verbose", help="Show COLMAP's own log lines."),
 ) -> None:
-    """Convert many UMI sessions into one LeRobot dataset (validate → slam → retarget → episodes); re-run to resume."""
+    """Convert many UMI sessions (or UMI recording folders of GoPro files) into one LeRobot dataset; re-run to resume."""
+    from umi2robot.convert.batch import work_dir
     from umi2robot.convert.cli_view import run_convert
+    from umi2robot.outputs import OutputError, claim_output
 
     if executor not in ("local", "ray"):
         _fail(f"--executor {executor!r}: use local or ray")
@@ -200,7 +277,18 @@ def convert(
         _fail(f"--format {dataset_format!r}: use v3 or v2.1")
     if codec not in ("av1", "h264"):
         _fail(f"--codec {codec!r}: use av1 or h264")
-    code = run_convert(sessions, out, robot=robot, workers=workers, executor=executor, address=address,
+    expanded = []
+    for path in sessions:  # a recording folder (GoPro files, no session.yaml) is imported first
+        if not (path / "session.yaml").exists() and path.is_dir() and any(path.glob("*.[mM][pP]4")):
+            typer.echo(f"{path}: a recording folder; importing it")
+            try:
+                imported = claim_output(work_dir(out), "convert-work") / "imported" / path.resolve().name
+            except OutputError as e:
+                _fail(str(e))
+            expanded += _import_raw(path, imported)
+        else:
+            expanded.append(path)
+    code = run_convert(expanded, out, robot=robot, workers=workers, executor=executor, address=address,
                        dataset_format=dataset_format, resolution=resolution, codec=codec,
                        from_ground_truth=from_ground_truth, min_frames=min_frames, task=task, verbose=verbose)
     raise typer.Exit(code=code)

@@ -196,10 +196,17 @@ def _udta_gpmf(path: Path) -> bytes | None:
 
 
 def _device_strings(path: Path) -> dict[str, str]:
-    """CASN (serial), MINF (model), DVNM (device name) from the udta GPMF block."""
+    """CASN (serial), MINF (model), DVNM (device name) from the udta GPMF block where GoPro puts
+    them, else from the metadata track's first payload."""
     block = _udta_gpmf(path)
+    items = gpmf_items(block) if block else []
+    if not any(key == "CASN" for key, _, _ in items):
+        try:
+            items += _payload_items(path)
+        except GoProError:
+            pass
     strings: dict[str, str] = {}
-    for key, raw, _ in gpmf_items(block) if block else []:
+    for key, raw, _ in items:
         if key in ("CASN", "MINF", "DVNM"):
             strings.setdefault(key, _text(raw))
     return strings

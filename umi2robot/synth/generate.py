@@ -24,11 +24,11 @@ from umi2robot.outputs import claim_output
 from umi2robot.processes import exit_with_parent
 from umi2robot.synth import textures
 from umi2robot.synth.imu import ImuNoise, add_noise, true_imu
-from umi2robot.synth.motion import SIDES, fold_motion
+from umi2robot.synth.motion import SIDES, fold_motion, gripper_calibration_motion
 from umi2robot.synth.render import FisheyeRenderer
 from umi2robot.synth.scene import TAG_LAYER, GripperGeometry, build_scene, finger_quads, gripper_body, scene_mask
 
-PRESETS = ("default", "fast", "textureless", "tag_occluded")
+PRESETS = ("default", "fast", "textureless", "tag_occluded", "gripper_calibration")
 T_CAM_TCP = (0.0, 0.086, 0.21965, 0.0, 0.0, 0.0, 1.0)  # UMI's camera → TCP offset
 T_CAM_IMU = (0.012, -0.008, -0.015, 0.0, 0.0, 0.7071067811865476, 0.7071067811865476)
 THETA_MAX = np.deg2rad(86.0)  # the lens' image circle
@@ -78,6 +78,8 @@ def _frame_times(config: SynthConfig, side: str) -> np.ndarray:
 
 
 def _motion(config: SynthConfig):
+    if config.preset == "gripper_calibration":
+        return gripper_calibration_motion(np.random.default_rng([config.seed, 3]), config.seconds)
     speed = 1.8 if config.preset == "fast" else 1.0
     board = (0.35 * config.seconds, 0.7 * config.seconds) if config.preset == "textureless" else None
     return fold_motion(np.random.default_rng([config.seed, 3]), config.seconds, speed, board)

@@ -145,3 +145,19 @@ def fold_motion(rng: np.random.Generator, seconds: float, speed: float = 1.0,
         motion.hands[s] = HandTrajectory(b.keys[s], tremor)
     motion.duration = seconds
     return motion
+
+
+def gripper_calibration_motion(rng: np.random.Generator, seconds: float, max_aperture: float = 0.088) -> Motion:
+    """UMI's gripper-calibration clip: each hand held still in front of the table while its fingers
+    close fully and open fully, over and over."""
+    b = _Builder(rng, 1.0)
+    b.pause(0.3)
+    closed = True
+    while b.t < seconds - 0.5:
+        b.move({s: (b.keys[s][-1].position, b.keys[s][-1].rotation, 0.0 if closed else max_aperture) for s in SIDES}, 0.6)
+        b.pause(0.25)
+        closed = not closed
+    b.pause(max(0.5, seconds - b.t + 0.5))
+    motion = Motion({s: HandTrajectory(b.keys[s], np.zeros((0, 4))) for s in SIDES})
+    motion.duration = seconds
+    return motion

@@ -1,0 +1,87 @@
+"""Real UMI recordings in (issue: GoPro files → sessions): synth --gopro → import-umi → slam against
+ground truth, next to slam on the native synthetic session of the same seed (the baseline: the
+same frames, never through GoPro files), and the time the import takes.
+
+    python benchmarks/bench_import.py --work /tmp/umi2robot-sessions          # 3 seeds x 60 s, 960 px
+    python benchmarks/bench_import.py --seeds 0 --seconds 15 --resolution 480
+
+Targets: the native accuracy targets through the import (absolute TCP ≤ 3 mm, SE(3) ≤ 2 mm,
+rotation ≤ 0.3°, aperture ≤ 0.5 mm), and the import of a 60 s camera pair ≤ 10 s on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from common import header
+
+from slam.evaluate import evaluate
+from slam.pipeline import run_slam
+from umi2robot.synth.generate import SynthConfig, synthesize
+from umi2robot.synth.gopro_folder import UMI_TAGS, synthesize_gopro
+
+KEYS = ("ate_abs_rmse_mm", "ate_se3_rmse_mm", "rotation_rmse_deg", "aperture_rmse_mm")
+
+
+def cached(path: Path, make) -> Path:
+    done = path.with_suffix(".done")
+    if not done.exists():
+        make(path)
+        done.touch()
+    return path
+
+
+def worst(result: dict) -> dict:
+    return {k: max(g[k] for g in result["grippers"].values()) for k in KEYS}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--resolution", type=int, default=960)
+    parser.add_argument("--work", type=Path, default=Path("/tmp/umi2robot-sessions"))
+    args = parser.parse_args()
+    header("UMI recordings in: synth --gopro → import-umi → slam, against the native session")
+    rows, import_times = [], []
+    for seed in args.seeds:
+        config = SynthConfig(seed=seed, seconds=args.seconds, resolution=args.resolution)
+        tag = f"{args.seconds:g}s-{args.resolution}-seed{seed}"
+        raw = cached(args.work / f"gopro-{tag}", lambda p: synthesize_gopro(p, config, overwrite=True))
+        native = cached(args.work / f"native-umi-tags-{tag}",
+                        lambda p: synthesize(p, replace(config, **UMI_TAGS), overwrite=True))
+        sessions = args.work / f"imported-{tag}"
+        shutil.rmtree(sessions, ignore_errors=True)
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "umi2robot.cli", "import-umi", str(raw), "--out", str(sessions)],
+                       check=True, capture_output=True)
+        import_times.append(time.perf_counter() - start)
+        session = next(sessions.glob("umi-*"))
+        shutil.copytree(raw / "ground_truth", session / "ground_truth")  # for the evaluation only
+        results = {}
+        for name, folder in (("imported", session), ("native", native)):
+            out = args.work / f"slam-{name}-{tag}"
+            run_slam(folder, out, overwrite=True)
+            results[name] = worst(evaluate(folder, out))
+        rows.append((seed, results))
+        print(f"seed {seed}: import {import_times[-1]:.1f} s; worst hand, imported vs native: " + ", ".join(
+            f"{k} {results['imported'][k]:.3f} vs {results['native'][k]:.3f}" for k in KEYS), flush=True)
+    print(f"\nmedians over seeds {args.seeds} ({args.seconds:g} s, {args.resolution} px):")
+    print(f"{'metric':<20} {'imported':>9} {'native':>9} {'ratio':>6}  target")
+    targets = {"ate_abs_rmse_mm": 3.0, "ate_se3_rmse_mm": 2.0, "rotation_rmse_deg": 0.3, "aperture_rmse_mm": 0.5}
+    for k in KEYS:
+        a = statistics.median(r["imported"][k] for _, r in rows)
+        b = statistics.median(r["native"][k] for _, r in rows)
+        print(f"{k:<20} {a:9.3f} {b:9.3f} {a / b:6.2f}  ≤ {targets[k]}")
+    print(f"import of one camera pair: median {statistics.median(import_times):.1f} s (target ≤ 10 s for 60 s)")
+
+
+if __name__ == "__main__":
+    main()

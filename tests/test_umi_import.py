@@ -1,0 +1,156 @@
+"""Real UMI recordings in: GoPro files we write are read back by both GPMF parsers; a synthetic
+recording folder imports into a session that slam measures against its ground truth; UMI's own
+calibration files convert, and a video of another size is refused in one sentence."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from datetime import datetime, timezone
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from umi2robot.gopro import probe_gopro, read_gopro_imu
+from umi2robot.synth.gopro_files import ACCEL_SCALE, GYRO_SCALE, write_gopro_mp4
+
+FIXTURES = Path(__file__).resolve().parents[2] / "shared" / "fixtures"
+
+
+def test_the_gpmf_we_write_reads_back_with_both_parsers(tmp_path):
+    rng = np.random.default_rng(1)
+    t = np.arange(0, 3.0, 1 / 200)
+    imu = np.column_stack([t, rng.normal(0, 2, (len(t), 3)) + [0, 9.81, 0], rng.normal(0, 0.5, (len(t), 3))])
+    start = datetime(2026, 3, 4, 12, 30, 15, 400000, tzinfo=timezone.utc)
+    path = tmp_path / "GX010007.MP4"
+    write_gopro_mp4(path, (np.full((48, 64, 3), 2 * k, np.uint8) for k in range(90)), Fraction(30000, 1001), start,
+                    "C3301234567890", imu)
+    clip = probe_gopro(path)
+    assert (clip.width, clip.height, len(clip.frame_times), clip.serial) == (64, 48, 90, "C3301234567890")
+    assert clip.timecode == "12:30:15:12" and abs((clip.start - start).total_seconds()) <= 1 / 60
+    ours = read_gopro_imu(path, clip)
+    np.testing.assert_allclose(ours.t, t, atol=1e-9)
+    np.testing.assert_allclose(ours.accel, imu[:, 1:4], atol=0.5 / ACCEL_SCALE + 1e-9)  # int16 steps
+    np.testing.assert_allclose(ours.gyro, imu[:, 4:7], atol=0.5 / GYRO_SCALE + 1e-9)
+    telemetry_parser = pytest.importorskip("telemetry_parser")
+    rows = telemetry_parser.Parser(str(path)).normalized_imu()
+    np.testing.assert_allclose(np.array([r["accl"] for r in rows]), ours.accel, atol=1e-9)
+    np.testing.assert_allclose(np.deg2rad(np.array([r["gyro"] for r in rows])), ours.gyro, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def imported(tmp_path_factory):
+    root = tmp_path_factory.mktemp("umi")
+    raw = root / "raw"
+    cli = [sys.executable, "-m", "umi2robot.cli"]
+    made = subprocess.run(cli + ["synth", str(raw), "--gopro", "--seconds", "4", "--resolution", "480", "--seed", "2"],
+                          capture_output=True, text=True, timeout=300)
+    assert made.returncode == 0, made.stderr
+    run = subprocess.run(cli + ["import-umi", str(raw), "--out", str(root / "sessions")], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr
+    sessions = sorted((root / "sessions").glob("umi-*"))
+    assert len(sessions) == 1
+    return raw, sessions[0], run.stdout
+
+
+def test_a_recording_folder_imports_into_a_valid_session(imported):
+    from umi2robot.session import load_session
+
+    raw, session_dir, printed = imported
+    session = load_session(session_dir)
+    assert "GX010001.MP4 + GX010002.MP4" in printed and "measured in GX020001.MP4" in printed
+    truth = yaml.safe_load((raw / "ground_truth" / "truth.yaml").read_text())
+    spacing = truth["gripper"]["closed_spacing"]
+    for side in ("left", "right"):
+        calib = session.cameras[side].calibration
+        assert abs(calib.finger_tag_spacing_closed - spacing) < 0.0005  # measured from the calibration video
+        assert calib.finger_tags.ids == ((0, 1) if side == "left" else (6, 7))  # UMI: gripper g owns 6g, 6g + 1
+        assert (session_dir / "cameras" / side / "video.mp4").stat().st_ino == (raw / f"GX01000{1 + (side == 'right')}.MP4").stat().st_ino
+    # the right camera's clock is the timecodes' offset: the truth says what is left of it
+    right = session.cameras["right"].timestamps
+    assert abs(truth["clock_offsets"]["right"]["camera_minus_session"]) <= 1 / 60
+    assert abs(right[0]) < 1 / 29  # both started within a frame of each other
+    # the IMU is the synthetic one (on the writer's 200 Hz grid), to the int16 steps GPMF stores
+    imu = session.cameras["left"].imu
+    assert np.all(np.diff(imu[:, 0]) > 0) and 9.0 < np.median(np.linalg.norm(imu[:, 1:4], axis=1)) < 10.6
+
+
+def test_slam_on_the_imported_session_meets_the_native_bounds(imported, tmp_path):
+    import shutil
+
+    from slam.evaluate import evaluate
+    from slam.pipeline import run_slam
+
+    raw, session_dir, _ = imported
+    session = tmp_path / "session"
+    shutil.copytree(session_dir, session)
+    shutil.copytree(raw / "ground_truth", session / "ground_truth")  # for the evaluation only
+    report = run_slam(session, tmp_path / "slam")
+    assert all(g["failure"] is None for g in report["grippers"].values())
+    result = evaluate(session, tmp_path / "slam")
+    for side, g in result["grippers"].items():  # the bounds of the native 480 px test (test_slam.py)
+        assert g["ate_abs_rmse_mm"] < 15.0 and g["ate_se3_rmse_mm"] < 8.0, (side, g)
+        assert g["rotation_rmse_deg"] < 2.0 and g["aperture_rmse_mm"] < 2.0, (side, g)
+    assert result["time_offset_error_ms"] < 30.0
+
+
+def test_problems_are_one_sentence_each(imported, tmp_path):
+    from umi2robot.umi_import import UmiImportError, plan_import
+
+    raw, _, _ = imported
+    with pytest.raises(UmiImportError, match="--cameras cameras.yaml"):
+        plan_import(raw, None)
+    lonely = tmp_path / "lonely"
+    lonely.mkdir()
+    (lonely / "GX010001.MP4").symlink_to(raw / "GX010001.MP4")
+    (lonely / "GX030001.MP4").symlink_to(raw / "GX010002.MP4")
+    cameras = yaml.safe_load((raw / "cameras.yaml").read_text())
+    other = dict(cameras)
+    other["C3399999999R"] = other.pop(next(s for s, c in cameras.items() if c["side"] == "right"))
+    (tmp_path / "cameras.yaml").write_text(yaml.safe_dump(other))
+    plan = plan_import(lonely, tmp_path / "cameras.yaml")
+    assert not plan.demos
+    assert any("GX030001.MP4: camera serial" in p and "is not in" in p for p in plan.problems)
+    assert any("GX010001.MP4: no video of the right camera" in p for p in plan.problems)
+
+
+@pytest.mark.skipif(not (FIXTURES / "umi").exists(), reason="UMI fixtures not found")
+def test_umis_calibration_files_convert():
+    from umi2robot.fisheye import Fisheye
+    from umi2robot.geometry import pose7_to_matrix
+    from umi2robot.umi_files import CalibrationFilesError, load_umi_calibration
+
+    calib = load_umi_calibration(FIXTURES / "umi")
+    assert (calib.width, calib.height) == (2704, 2028)
+    assert calib.params[:4] == pytest.approx([796.8544625226342, 796.8544625226342, 1354.4265245977356, 1011.4847310011687])
+    assert calib.finger_tags(1) == (6, 7) and calib.tag_size(6) == 0.016 and calib.tag_size(13) == 0.16
+    R = pose7_to_matrix(np.array(calib.T_cam_imu))[:3, :3]
+    np.testing.assert_allclose(R, [[-1, 0, 0], [0, 0, -1], [0, -1, 0]], atol=0.01)  # UMI's Tbc, inverted
+    # a half-size proxy of the same mode: the same rays through the scaled intrinsics
+    full = Fisheye(2704, 2028, tuple(calib.params))
+    half = Fisheye(1352, 1014, tuple(calib.for_video(1352, 1014, "proxy")[0]))
+    points = np.array([[0.1, -0.2, 1.0], [-0.5, 0.3, 0.8], [0.02, 0.01, 0.5]])
+    np.testing.assert_allclose((half.project(points) + 0.5) * 2 - 0.5, full.project(points), atol=1e-6)
+    mask = calib.mask_image(1352, 1014, "proxy")
+    assert mask.shape == (1014, 1352) and 0.05 < (mask == 0).mean() < 0.4 and mask[10, 676] == 255
+    with pytest.raises(CalibrationFilesError, match="848x480 but the intrinsics .* are for 2704x2028"):
+        calib.for_video(848, 480, "max-heromode.mp4")
+
+
+def test_convert_takes_a_recording_folder_and_resumes(imported, tmp_path):
+    from umi2robot.dataset import LeRobotV3
+
+    raw, _, _ = imported
+    command = [sys.executable, "-m", "umi2robot.cli", "convert", str(raw), "--out", str(tmp_path / "ds"),
+               "--codec", "h264", "--resolution", "64"]
+    first = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stderr
+    assert "GX010001.MP4 + GX010002.MP4 →" in first.stdout  # which demos became which session
+    episodes = LeRobotV3(tmp_path / "ds").episodes
+    assert episodes and all(e["umi2robot/session"].endswith("GX010001-GX010002") for e in episodes)
+    again = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and "resumed" in again.stderr  # re-importing changes nothing

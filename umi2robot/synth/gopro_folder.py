@@ -1,0 +1,136 @@
+"""`umi2robot synth --gopro OUT`: a synthetic session written as a UMI recording folder, the way
+UMI's hardware leaves one, with its ground truth beside it.
+
+    OUT/GX01<nnnn>.MP4                         one demo per camera (GPMF IMU, timecode, serial)
+    OUT/gripper_calibration/GX02<nnnn>.MP4     per camera: fingers closed and opened in front of it
+    OUT/calibration/                           UMI's forms: gopro_intrinsics_2_7k.json, aruco_config.yaml,
+                                               gopro9_maxlens_imu.yaml, and mask.png (our synthetic gripper)
+    OUT/cameras.yaml                           serial → side and gripper index
+    OUT/ground_truth/                          as a synthetic session's, on the clock `import-umi` gives
+                                               the session (the left camera's first frame at 0)
+
+Tags follow UMI: gripper g's finger tags are ids 6g and 6g + 1, the 160 mm table tag is id 13.
+The cameras' timecodes are their true start times rounded to a frame, as a QR-synchronised GoPro's
+are; truth.yaml says what that rounding left between the two clocks.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import asdict, replace
+from datetime import datetime, timedelta, timezone
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from umi2robot.geometry import invert, pose7_to_matrix, read_tum, write_tum
+from umi2robot.outputs import claim_output, remove_own
+from umi2robot.synth.generate import T_CAM_IMU, SynthConfig, synthesize
+from umi2robot.synth.gopro_files import write_gopro_mp4
+from umi2robot.synth.imu import ImuNoise
+from umi2robot.synth.motion import SIDES
+
+BASE = datetime(2026, 1, 1, 10, 0, 0, tzinfo=timezone.utc)  # the demo's left camera starts here
+UMI_TAGS = {"finger_tag_ids": {"left": (0, 1), "right": (6, 7)},
+            "world_tag_spec": {"dictionary": "DICT_4X4_50", "id": 13, "size": 0.16}}
+GRIPPER = {"left": 0, "right": 1}
+IMU_RATE = 200.0
+CALIBRATION_SECONDS = 4.0
+
+
+def _serial(config: SynthConfig, side: str) -> str:
+    return f"C33{config.seed:08d}{'L' if side == 'left' else 'R'}"
+
+
+def _imu_on_video_clock(session: Path, side: str, first_frame: float, duration: float) -> np.ndarray:
+    """The camera's IMU on a grid of 1/200 s from its first frame, as GoPro's parser times samples."""
+    rows = np.loadtxt(session / f"cameras/{side}/imu.csv", delimiter=",", skiprows=1)
+    t = np.arange(0.0, duration, 1 / IMU_RATE)
+    own = rows[:, 0] - first_frame
+    return np.column_stack([t] + [np.interp(t, own, rows[:, k]) for k in range(1, 7)])
+
+
+def _write_calibration_files(folder: Path, session: Path) -> None:
+    calib = yaml.safe_load((session / "calibration.yaml").read_text())["cameras"]["left"]
+    fx, fy, cx, cy, *k = calib["params"]
+    (folder / "gopro_intrinsics_2_7k.json").write_text(json.dumps({
+        "image_width": calib["width"], "image_height": calib["height"], "intrinsic_type": "FISHEYE", "fps": 29.97,
+        "intrinsics": {"focal_length": fx, "aspect_ratio": fy / fx, "principal_pt_x": cx, "principal_pt_y": cy,
+                       **{f"radial_distortion_{i + 1}": v for i, v in enumerate(k)}, "skew": 0.0}}, indent=1))
+    sizes = {"default": 0.16, **{i: 0.016 for ids in UMI_TAGS["finger_tag_ids"].values() for i in ids}}
+    (folder / "aruco_config.yaml").write_text(yaml.safe_dump({"aruco_dict": {"predefined": "DICT_4X4_50"},
+                                                              "marker_size_map": sizes}))
+    shutil.copy2(session / calib["mask"], folder / "mask.png")
+    (folder / "mask.json").write_text(json.dumps({"resolution": [calib["height"], calib["width"]]}))
+    noise = asdict(ImuNoise())
+    (folder / "gopro9_maxlens_imu.yaml").write_text(yaml.safe_dump({
+        "T_imu_cam": invert(pose7_to_matrix(np.array(T_CAM_IMU))).tolist(),
+        "imu_noise": {k: float(noise[k]) for k in ("accel_noise_density", "gyro_noise_density", "accel_random_walk",
+                                                   "gyro_random_walk", "rate")}}))
+
+
+def _shift_truth(src: Path, dst: Path, shift: float, camera_minus_session_right: float) -> None:
+    """Ground truth onto the imported session's clock (t - shift)."""
+    dst.mkdir()
+    for path in sorted(src.iterdir()):
+        if path.suffix == ".tum":
+            t, pose7 = read_tum(path)
+            write_tum(dst / path.name, t - shift, pose7)
+        elif path.suffix == ".csv":
+            header = path.read_text().splitlines()[0]
+            rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+            rows[:, 0] -= shift
+            np.savetxt(dst / path.name, rows, delimiter=",", header=header, comments="", fmt="%.9g")
+    truth = yaml.safe_load((src / "truth.yaml").read_text())
+    truth["time"] = "all timestamps here are on the imported session's clock (the left camera's first frame at 0)"
+    truth["clock_offsets"] = {"left": {"camera_minus_session": 0.0},
+                              "right": {"camera_minus_session": float(camera_minus_session_right)}}
+    (dst / "truth.yaml").write_text(yaml.safe_dump(truth, sort_keys=False))
+    shutil.copy2(src / "calibration.yaml", dst / "calibration.yaml")
+
+
+def _frames(video: Path):
+    from umi2robot.video import read_frames
+
+    return read_frames(video)
+
+
+def synthesize_gopro(out: str | Path, config: SynthConfig = SynthConfig(), workers: int = 2, progress: bool = False,
+                     overwrite: bool = False) -> Path:
+    out = claim_output(out, "synth-gopro", overwrite=overwrite, fresh=True)
+    work = claim_output(out / ".render", "synth-gopro-work")
+    demo = synthesize(work / "demo", replace(config, **UMI_TAGS), workers=workers, progress=progress)
+    calibration = synthesize(work / "calibration", replace(config, **UMI_TAGS, preset="gripper_calibration",
+                                                           seconds=CALIBRATION_SECONDS, imu=False, seed=config.seed + 1),
+                             workers=workers, progress=progress)
+    raw = out
+    (raw / "gripper_calibration").mkdir()
+    (out / "calibration").mkdir()
+    truth = yaml.safe_load((demo / "ground_truth/truth.yaml").read_text())
+    fps = Fraction(30000, 1001)
+    first = {s: float(np.loadtxt(demo / f"cameras/{s}/frames.csv", delimiter=",", skiprows=1, max_rows=1)[1])
+             for s in SIDES}
+    # true time of each camera's first frame = its own clock minus its offset from true time
+    true_first = {s: first[s] - truth["clock_offsets"][s]["camera_minus_true"] for s in SIDES}
+    cameras = {}
+    for index, side in enumerate(SIDES):
+        delay = true_first[side] - true_first["left"]
+        frames = sum(1 for _ in open(demo / f"cameras/{side}/frames.csv")) - 1
+        imu = _imu_on_video_clock(demo, side, first[side], frames / float(fps))
+        write_gopro_mp4(raw / f"GX01{index + 1:04d}.MP4", _frames(demo / f"cameras/{side}/video.mp4"), fps,
+                        BASE + timedelta(seconds=delay), _serial(config, side), imu)
+        write_gopro_mp4(raw / "gripper_calibration" / f"GX02{index + 1:04d}.MP4",
+                        _frames(calibration / f"cameras/{side}/video.mp4"), fps, BASE - timedelta(minutes=5),
+                        _serial(config, side))
+        cameras[_serial(config, side)] = {"side": side, "gripper": GRIPPER[side]}
+    (out / "cameras.yaml").write_text(yaml.safe_dump(cameras, sort_keys=False))
+    _write_calibration_files(out / "calibration", demo)
+    delay = true_first["right"] - true_first["left"]
+    rate = round(float(fps))
+    timecode_delay = round(delay * rate) / rate  # what the two timecodes say, to a frame
+    _shift_truth(demo / "ground_truth", out / "ground_truth", first["left"], timecode_delay - delay)
+    remove_own(work)
+    return out
