@@ -1,6 +1,6 @@
 """Real UMI recordings in (issue: GoPro files → sessions): synth --gopro → import-umi → slam against
 ground truth, next to slam on the native synthetic session of the same seed (the baseline: the
-same frames, never through GoPro files), and the time the import takes.
+same 59.94 fps frames, never through GoPro files), and the time the import takes.
 
     python benchmarks/bench_import.py --work /tmp/umi2robot-sessions          # 3 seeds x 60 s, 960 px
     python benchmarks/bench_import.py --seeds 0 --seconds 15 --resolution 480
@@ -25,7 +25,7 @@ from common import header
 from slam.evaluate import evaluate
 from slam.pipeline import run_slam
 from umi2robot.synth.generate import SynthConfig, synthesize
-from umi2robot.synth.gopro_folder import UMI_TAGS, synthesize_gopro
+from umi2robot.synth.gopro_folder import GOPRO_FPS, UMI_TAGS, synthesize_gopro
 
 KEYS = ("ate_abs_rmse_mm", "ate_se3_rmse_mm", "rotation_rmse_deg", "aperture_rmse_mm")
 
@@ -54,9 +54,9 @@ def main() -> None:
     for seed in args.seeds:
         config = SynthConfig(seed=seed, seconds=args.seconds, resolution=args.resolution)
         tag = f"{args.seconds:g}s-{args.resolution}-seed{seed}"
-        raw = cached(args.work / f"gopro-{tag}", lambda p: synthesize_gopro(p, config, overwrite=True))
-        native = cached(args.work / f"native-umi-tags-{tag}",
-                        lambda p: synthesize(p, replace(config, **UMI_TAGS), overwrite=True))
+        raw = cached(args.work / f"gopro-5994-{tag}", lambda p: synthesize_gopro(p, config, overwrite=True))
+        native = cached(args.work / f"native-umi-tags-5994-{tag}",  # the same frames as the GoPro files
+                        lambda p: synthesize(p, replace(config, **UMI_TAGS, fps=float(GOPRO_FPS)), overwrite=True))
         sessions = args.work / f"imported-{tag}"
         shutil.rmtree(sessions, ignore_errors=True)
         start = time.perf_counter()

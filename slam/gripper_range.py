@@ -53,3 +53,22 @@ def spacing_range(video: str | Path, camera: Fisheye, tags: FingerTags, percenti
     closed = np.median(values[values <= low + PLATEAU])
     opened = np.median(values[values >= high - PLATEAU])
     return SpacingRange(float(closed), float(opened), len(values), frames)
+
+
+def tag_pair_rates(video: str | Path, dictionary: str, grippers: int = 4, samples: int = 60) -> dict[int, float]:
+    """gripper g → share of `samples` frames spread over the video where both of its finger tags
+    (UMI: ids 6g and 6g + 1) are detected; what tells a camera's gripper without any calibration."""
+    from slam.tags import find_tag_corners
+    from umi2robot.video import probe_video, read_frames
+
+    every = max(1, probe_video(video).frames // samples)
+    detector = make_detector(dictionary)
+    seen = np.zeros(grippers)
+    checked = 0
+    for k, gray in enumerate(read_frames(video, gray=True)):
+        if k % every:
+            continue
+        ids = {i for i, _ in find_tag_corners(gray, detector)}
+        seen += [6 * g in ids and 6 * g + 1 in ids for g in range(grippers)]
+        checked += 1
+    return {g: float(seen[g] / max(1, checked)) for g in range(grippers)}

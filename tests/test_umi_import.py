@@ -99,11 +99,9 @@ def test_slam_on_the_imported_session_meets_the_native_bounds(imported, tmp_path
 
 
 def test_problems_are_one_sentence_each(imported, tmp_path):
-    from umi2robot.umi_import import UmiImportError, plan_import
+    from umi2robot.umi_import import UmiImportError, cameras_from_tags, plan_import, read_cameras, scan
 
     raw, _, _ = imported
-    with pytest.raises(UmiImportError, match="--cameras cameras.yaml"):
-        plan_import(raw, None)
     lonely = tmp_path / "lonely"
     lonely.mkdir()
     (lonely / "GX010001.MP4").symlink_to(raw / "GX010001.MP4")
@@ -112,10 +110,30 @@ def test_problems_are_one_sentence_each(imported, tmp_path):
     other = dict(cameras)
     other["C3399999999R"] = other.pop(next(s for s, c in cameras.items() if c["side"] == "right"))
     (tmp_path / "cameras.yaml").write_text(yaml.safe_dump(other))
-    plan = plan_import(lonely, tmp_path / "cameras.yaml")
-    assert not plan.demos
-    assert any("GX030001.MP4: camera serial" in p and "is not in" in p for p in plan.problems)
+    recordings, unreadable = scan(lonely)
+    plan = plan_import(recordings, read_cameras(tmp_path / "cameras.yaml"), "cameras.yaml")
+    assert not plan.demos and not unreadable
+    assert any("GX030001.MP4: camera serial" in p and "is not in cameras.yaml" in p for p in plan.problems)
     assert any("GX010001.MP4: no video of the right camera" in p for p in plan.problems)
+    with pytest.raises(UmiImportError, match="sees no gripper's finger-tag pair in ≥ 80 %"):
+        cameras_from_tags(recordings, lambda video: {0: 0.3, 1: 0.1})
+    (tmp_path / "bad.yaml").write_text("C33: {side: up}")
+    with pytest.raises(UmiImportError, match="bad.yaml: camera C33: give side: left or side: right"):
+        read_cameras(tmp_path / "bad.yaml")
+
+
+def test_without_cameras_yaml_the_finger_tags_tell_the_sides(imported, tmp_path):
+    import shutil
+
+    raw, session_dir, _ = imported
+    bare = tmp_path / "bare"
+    shutil.copytree(raw, bare, ignore=shutil.ignore_patterns("cameras.yaml", "ground_truth"))
+    run = subprocess.run([sys.executable, "-m", "umi2robot.cli", "import-umi", str(bare), "--out", str(tmp_path / "s")],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert "is the left hand's (gripper 0): tags 0+1: 100 %" in run.stdout  # the decision with its evidence
+    imported_again = next((tmp_path / "s").glob("umi-*"))
+    assert (imported_again / "session.yaml").read_text() == (session_dir / "session.yaml").read_text()
 
 
 @pytest.mark.skipif(not (FIXTURES / "umi").exists(), reason="UMI fixtures not found")

@@ -121,21 +121,31 @@ def import_umi(
 def _import_raw(raw_dir: Path, out: Path, cameras: Optional[Path] = None, calibration: Optional[Path] = None,
                 overwrite: bool = False) -> list[Path]:
     """import-umi's work, also what convert does with a recording folder; says what became what."""
+    from slam.gripper_range import tag_pair_rates
     from umi2robot.outputs import OutputError, check_output
     from umi2robot.umi_files import CalibrationFilesError, load_umi_calibration
-    from umi2robot.umi_import import UmiImportError, plan_import, write_sessions
+    from umi2robot.umi_import import UmiImportError, cameras_from_tags, plan_import, read_cameras, scan, write_sessions
 
     cameras = cameras or (raw_dir / "cameras.yaml" if (raw_dir / "cameras.yaml").exists() else None)
     calibration = calibration or raw_dir / "calibration"
     try:
         check_output(out, "import-umi", overwrite)
-        plan = plan_import(raw_dir, cameras)
         calib = load_umi_calibration(calibration)
+        recordings, unreadable = scan(raw_dir)
+        if cameras is not None:
+            by_serial, source = read_cameras(cameras), str(cameras)
+        else:
+            by_serial, evidence = cameras_from_tags(recordings, lambda video: tag_pair_rates(video, calib.tag_dictionary))
+            source = "the finger tags each camera sees"
+            for line in evidence:
+                typer.echo(line)
+        plan = plan_import(recordings, by_serial, source)
+        plan.problems[:0] = unreadable
         closed = {side: _closed_spacing(plan, calib, side) for side in plan.cameras}
     except (UmiImportError, CalibrationFilesError, OutputError, ValueError) as e:
         _fail(str(e))
     for side, camera in plan.cameras.items():
-        typer.echo(f"{side}: camera {camera.serial} (from {cameras}), gripper {camera.gripper}, closed finger-tag "
+        typer.echo(f"{side}: camera {camera.serial} (from {source}), gripper {camera.gripper}, closed finger-tag "
                    f"spacing {1000 * closed[side][0]:.1f} mm ({closed[side][1]})")
     for problem in plan.problems:
         typer.secho(f"  left out: {problem}", fg=typer.colors.YELLOW, err=True)

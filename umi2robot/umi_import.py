@@ -1,11 +1,14 @@
 """A UMI recording folder (GoPro MP4 files of two cameras) → session folders in our format.
 
-    plan = plan_import(raw_dir, cameras_yaml)        # read every MP4's facts; find demos, pairs, videos
+    recordings, problems = scan(raw_dir)              # every MP4's facts and role
+    cameras = read_cameras(cameras_yaml)              # or cameras_from_tags(recordings, pair_rates)
+    plan = plan_import(recordings, cameras, source)   # demos paired across the cameras
     sessions = write_sessions(plan, calibration, closed_spacing, out)
 
 Roles by name (UMI's layout): a file under a folder or with a name containing `mapping` is the
 mapping video, `gripper_calibration` (or `calibration`) the gripper-calibration videos, the rest
-demos. Sides and gripper indices come from `cameras.yaml` (serial → {side, gripper}). Demos of
+demos. Sides and gripper indices come from `cameras.yaml` (serial → {side, gripper}) or from the
+finger tags each camera sees (`cameras_from_tags`). Demos of
 the two cameras are paired by overlapping absolute time (timecode + creation date). A session's
 clock is its left camera's: 0 at the left camera's first frame; the right camera's timestamps are
 offset by what the timecodes say (to a frame; to ~1 s where a camera has no timecode, which
@@ -92,43 +95,77 @@ def _overlap(a: GoProClip, b: GoProClip) -> float:
     return min(a0 + a.duration_s, b0 + b.duration_s) - max(a0, b0)
 
 
-def plan_import(raw_dir: str | Path, cameras_yaml: str | Path | None) -> ImportPlan:
+@dataclass(frozen=True)
+class Recording:
+    clip: GoProClip
+    role: str  # demo, mapping or gripper_calibration
+
+
+def scan(raw_dir: str | Path) -> tuple[list[Recording], list[str]]:
+    """Every readable MP4 of the folder with its role, and one sentence per file that is not."""
     raw_dir = Path(raw_dir)
     if not raw_dir.is_dir():
         raise UmiImportError(f"{raw_dir}: no such recording folder")
     videos = sorted(p for p in raw_dir.rglob("*") if p.suffix.lower() == ".mp4" and p.is_file())
     if not videos:
         raise UmiImportError(f"{raw_dir}: no MP4 files in the folder")
-    if cameras_yaml is None:
-        raise UmiImportError(f"{raw_dir}: say which camera is on which hand with --cameras cameras.yaml "
-                           "(SERIAL: {side: left, gripper: 0}); telling the sides from the finger tags a camera "
-                           "sees is not implemented yet")
-    by_serial = read_cameras(Path(cameras_yaml))
-    plan = ImportPlan({c.side: c for c in by_serial.values()}, [], {}, None)
-    demos: dict[str, list[GoProClip]] = {s: [] for s in SIDES}
+    found, problems = [], []
     for path in videos:
         try:
-            clip = probe_gopro(path)
+            found.append(Recording(probe_gopro(path), role(path, raw_dir)))
         except GoProError as e:
-            plan.problems.append(str(e))
-            continue
-        kind = role(path, raw_dir)
-        if kind == "mapping":
-            plan.mapping = path
+            problems.append(str(e))
+    return found, problems
+
+
+def cameras_from_tags(recordings: list[Recording], pair_rates, min_rate: float = 0.8) -> tuple[dict[str, Camera], list[str]]:
+    """Sides from the finger tags each camera sees, without cameras.yaml: gripper g owns tags 6g
+    and 6g + 1 (UMI's rule), and a camera is gripper g's where that pair shows in ≥ 80 % of the
+    sampled frames of its calibration video (else of its first demo). Gripper 0 is the left hand,
+    1 the right (a cameras.yaml says otherwise). pair_rates(video) → {g: rate}. Returns the cameras
+    by serial and one line of evidence per camera."""
+    cameras, evidence = {}, []
+    serials = sorted({r.clip.serial for r in recordings if r.clip.serial and r.role != "mapping"})
+    for serial in serials:
+        mine = [r for r in recordings if r.clip.serial == serial and r.role != "mapping"]
+        video = min(mine, key=lambda r: (r.role != "gripper_calibration", str(r.clip.path))).clip.path
+        rates = pair_rates(video)
+        best = max(rates, key=rates.get, default=None)
+        shown = ", ".join(f"tags {6 * g}+{6 * g + 1}: {100 * r:.0f} %" for g, r in sorted(rates.items()))
+        if best is None or rates[best] < min_rate or best > 1:
+            raise UmiImportError(f"{video}: camera {serial} sees no gripper's finger-tag pair in ≥ {100 * min_rate:.0f} % "
+                                 f"of its frames ({shown or 'none seen'}); give its side in cameras.yaml")
+        side = SIDES[best]
+        cameras[serial] = Camera(serial, side, best)
+        evidence.append(f"camera {serial} is the {side} hand's (gripper {best}): {shown} of the frames of {video.name}")
+    sides = [c.side for c in cameras.values()]
+    if len(set(sides)) != len(sides):
+        raise UmiImportError("two cameras see the same gripper's finger tags: " + "; ".join(evidence))
+    return cameras, evidence
+
+
+def plan_import(recordings: list[Recording], by_serial: dict[str, Camera], source: str) -> ImportPlan:
+    """Pair the demos of the cameras in `by_serial` (source: where the sides came from, for messages)."""
+    plan = ImportPlan({c.side: c for c in by_serial.values()}, [], {}, None)
+    demos: dict[str, list[GoProClip]] = {s: [] for s in SIDES}
+    for rec in recordings:
+        clip = rec.clip
+        if rec.role == "mapping":
+            plan.mapping = clip.path
             continue
         camera = by_serial.get(clip.serial or "")
         if camera is None:
-            plan.problems.append(f"{path}: camera serial {clip.serial or '(none in the file)'} is not in "
-                                 f"{cameras_yaml}, so its side is unknown; the file was left out")
+            plan.problems.append(f"{clip.path}: camera serial {clip.serial or '(none in the file)'} is not in "
+                                 f"{source}, so its side is unknown; the file was left out")
             continue
-        if kind == "gripper_calibration":
-            plan.calibration_videos.setdefault(camera.side, path)
+        if rec.role == "gripper_calibration":
+            plan.calibration_videos.setdefault(camera.side, clip.path)
         elif clip.start is None:
-            plan.problems.append(f"{path}: neither a timecode nor a creation time, so it cannot be paired; left out")
+            plan.problems.append(f"{clip.path}: neither a timecode nor a creation time, so it cannot be paired; left out")
         else:
             demos[camera.side].append(clip)
     if len(plan.cameras) < 2:
-        raise UmiImportError(f"{cameras_yaml}: lists one camera; one-gripper recordings are not imported yet")
+        raise UmiImportError(f"{source}: one camera only; one-gripper recordings are not imported yet")
     used = set()
     for left in sorted(demos["left"], key=lambda c: c.start):
         candidates = [(r, _overlap(left, r)) for r in demos["right"] if r.path not in used]

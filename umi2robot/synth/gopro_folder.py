@@ -38,6 +38,7 @@ UMI_TAGS = {"finger_tag_ids": {"left": (0, 1), "right": (6, 7)},
             "world_tag_spec": {"dictionary": "DICT_4X4_50", "id": 13, "size": 0.16}}
 GRIPPER = {"left": 0, "right": 1}
 IMU_RATE = 200.0
+GOPRO_FPS = Fraction(60000, 1001)  # UMI's 2.7K mode
 CALIBRATION_SECONDS = 4.0
 
 
@@ -53,11 +54,11 @@ def _imu_on_video_clock(session: Path, side: str, first_frame: float, duration: 
     return np.column_stack([t] + [np.interp(t, own, rows[:, k]) for k in range(1, 7)])
 
 
-def _write_calibration_files(folder: Path, session: Path) -> None:
+def _write_calibration_files(folder: Path, session: Path, fps: Fraction) -> None:
     calib = yaml.safe_load((session / "calibration.yaml").read_text())["cameras"]["left"]
     fx, fy, cx, cy, *k = calib["params"]
     (folder / "gopro_intrinsics_2_7k.json").write_text(json.dumps({
-        "image_width": calib["width"], "image_height": calib["height"], "intrinsic_type": "FISHEYE", "fps": 29.97,
+        "image_width": calib["width"], "image_height": calib["height"], "intrinsic_type": "FISHEYE", "fps": float(fps),
         "intrinsics": {"focal_length": fx, "aspect_ratio": fy / fx, "principal_pt_x": cx, "principal_pt_y": cy,
                        **{f"radial_distortion_{i + 1}": v for i, v in enumerate(k)}, "skew": 0.0}}, indent=1))
     sizes = {"default": 0.16, **{i: 0.016 for ids in UMI_TAGS["finger_tag_ids"].values() for i in ids}}
@@ -99,18 +100,19 @@ def _frames(video: Path):
 
 
 def synthesize_gopro(out: str | Path, config: SynthConfig = SynthConfig(), workers: int = 2, progress: bool = False,
-                     overwrite: bool = False) -> Path:
+                     overwrite: bool = False, fps: Fraction = GOPRO_FPS) -> Path:
+    """The cameras run at `fps` (UMI records at 59.94), whatever `config.fps` says."""
     out = claim_output(out, "synth-gopro", overwrite=overwrite, fresh=True)
     work = claim_output(out / ".render", "synth-gopro-work")
-    demo = synthesize(work / "demo", replace(config, **UMI_TAGS), workers=workers, progress=progress)
-    calibration = synthesize(work / "calibration", replace(config, **UMI_TAGS, preset="gripper_calibration",
+    config = replace(config, **UMI_TAGS, fps=float(fps))
+    demo = synthesize(work / "demo", config, workers=workers, progress=progress)
+    calibration = synthesize(work / "calibration", replace(config, preset="gripper_calibration",
                                                            seconds=CALIBRATION_SECONDS, imu=False, seed=config.seed + 1),
                              workers=workers, progress=progress)
     raw = out
     (raw / "gripper_calibration").mkdir()
     (out / "calibration").mkdir()
     truth = yaml.safe_load((demo / "ground_truth/truth.yaml").read_text())
-    fps = Fraction(30000, 1001)
     first = {s: float(np.loadtxt(demo / f"cameras/{s}/frames.csv", delimiter=",", skiprows=1, max_rows=1)[1])
              for s in SIDES}
     # true time of each camera's first frame = its own clock minus its offset from true time
@@ -127,7 +129,7 @@ def synthesize_gopro(out: str | Path, config: SynthConfig = SynthConfig(), worke
                         _serial(config, side))
         cameras[_serial(config, side)] = {"side": side, "gripper": GRIPPER[side]}
     (out / "cameras.yaml").write_text(yaml.safe_dump(cameras, sort_keys=False))
-    _write_calibration_files(out / "calibration", demo)
+    _write_calibration_files(out / "calibration", demo, fps)
     delay = true_first["right"] - true_first["left"]
     rate = round(float(fps))
     timecode_delay = round(delay * rate) / rate  # what the two timecodes say, to a frame
