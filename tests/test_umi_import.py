@@ -172,3 +172,24 @@ def test_convert_takes_a_recording_folder_and_resumes(imported, tmp_path):
     assert episodes and all(e["umi2robot/session"].endswith("GX010001-GX010002") for e in episodes)
     again = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and "resumed" in again.stderr  # re-importing changes nothing
+
+
+def test_annotations_land_on_the_session_clock(imported, tmp_path):
+    from umi2robot.session import load_session
+
+    raw, _, _ = imported
+    (tmp_path / "notes.csv").write_text(
+        "start,end,text,level,video\n"
+        "0.5,3.0,fold the red shirt,item,GX010001.MP4\n"
+        "2026-01-01T10:00:01.5Z,2026-01-01T10:00:02.5Z,grasp,step,\n"
+        "100,101,after the end,step,GX010002.MP4\n")
+    run = subprocess.run([sys.executable, "-m", "umi2robot.cli", "import-umi", str(raw), "--out", str(tmp_path / "s"),
+                          "--annotations", str(tmp_path / "notes.csv")], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    session = load_session(next((tmp_path / "s").glob("umi-*")))
+    assert [(s.start, s.end, s.text) for s in session.annotations.items] == [(0.5, 3.0, "fold the red shirt")]
+    assert [(s.start, s.end, s.text) for s in session.annotations.steps] == [(1.5, 2.5, "grasp")]  # absolute time
+    (tmp_path / "bad.csv").write_text("start,end,text,level\n1,2,grasp,phase\n")
+    bad = subprocess.run([sys.executable, "-m", "umi2robot.cli", "import-umi", str(raw), "--out", str(tmp_path / "t"),
+                          "--annotations", str(tmp_path / "bad.csv")], capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 1 and "bad.csv: segment 1: level must be item or step" in bad.stderr

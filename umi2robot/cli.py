@@ -111,20 +111,23 @@ def import_umi(
     cameras: Optional[Path] = typer.Option(None, "--cameras", help="cameras.yaml: SERIAL: {side: left, gripper: 0}. Default: RAW_DIR/cameras.yaml."),
     calibration: Optional[Path] = typer.Option(None, "--calibration", help="Folder with UMI's calibration files (intrinsics JSON, "
                                                                             "aruco_config.yaml, mask.json, gopro9_maxlens_imu.yaml). Default: RAW_DIR/calibration."),
+    annotations: Optional[Path] = typer.Option(None, "--annotations", help="YAML or CSV of item/step segments (start, end, text, "
+                                                                           "level[, video]): seconds into a video, or absolute ISO times."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace another umi2robot output in OUT (never a folder umi2robot did not write)."),
 ) -> None:
     """Turn a folder of GoPro recordings into sessions: IMU from GPMF, clocks from timecodes, calibration from UMI's files."""
-    sessions = _import_raw(raw_dir, out, cameras, calibration, overwrite)
+    sessions = _import_raw(raw_dir, out, cameras, calibration, overwrite, annotations)
     typer.echo(f"wrote {len(sessions)} session(s) into {out}; check them with `umi2robot validate`")
 
 
 def _import_raw(raw_dir: Path, out: Path, cameras: Optional[Path] = None, calibration: Optional[Path] = None,
-                overwrite: bool = False) -> list[Path]:
+                overwrite: bool = False, annotations: Optional[Path] = None) -> list[Path]:
     """import-umi's work, also what convert does with a recording folder; says what became what."""
     from slam.gripper_range import tag_pair_rates
     from umi2robot.outputs import OutputError, check_output
     from umi2robot.umi_files import CalibrationFilesError, load_umi_calibration
-    from umi2robot.umi_import import UmiImportError, cameras_from_tags, plan_import, read_cameras, scan, write_sessions
+    from umi2robot.umi_import import (UmiImportError, cameras_from_tags, plan_import, read_annotations, read_cameras, scan,
+                                      write_sessions)
 
     cameras = cameras or (raw_dir / "cameras.yaml" if (raw_dir / "cameras.yaml").exists() else None)
     calibration = calibration or raw_dir / "calibration"
@@ -141,6 +144,7 @@ def _import_raw(raw_dir: Path, out: Path, cameras: Optional[Path] = None, calibr
                 typer.echo(line)
         plan = plan_import(recordings, by_serial, source)
         plan.problems[:0] = unreadable
+        segments = read_annotations(annotations) if annotations is not None else None
         closed = {side: _closed_spacing(plan, calib, side) for side in plan.cameras}
     except (UmiImportError, CalibrationFilesError, OutputError, ValueError) as e:
         _fail(str(e))
@@ -149,11 +153,17 @@ def _import_raw(raw_dir: Path, out: Path, cameras: Optional[Path] = None, calibr
                    f"spacing {1000 * closed[side][0]:.1f} mm ({closed[side][1]})")
     for problem in plan.problems:
         typer.secho(f"  left out: {problem}", fg=typer.colors.YELLOW, err=True)
+    for pair in plan.demos:
+        for clip in pair.values():
+            if clip.timecode is None:
+                typer.secho(f"  {clip.path}: no timecode; its start is the creation time, good to ~"
+                            f"{clip.start_uncertainty_s:.0f} s (slam still aligns the clocks from the motion)",
+                            fg=typer.colors.YELLOW, err=True)
     if not plan.demos:
         _fail(f"{raw_dir}: no demo was recorded by both cameras")
     mask = calibration / "mask.png" if (calibration / "mask.png").exists() else None
     try:
-        sessions = write_sessions(plan, calib, closed, out, mask)
+        sessions = write_sessions(plan, calib, closed, out, mask, segments)
     except (UmiImportError, CalibrationFilesError, OutputError, ValueError) as e:
         _fail(str(e))
     for pair, folder in zip(plan.demos, sessions):

@@ -183,6 +183,60 @@ def plan_import(recordings: list[Recording], by_serial: dict[str, Camera], sourc
     return plan
 
 
+def read_annotations(path: Path) -> list[dict]:
+    """Item and step segments from a YAML list or a CSV (columns start, end, text, level[, video]):
+    with `video` (a file name of either camera) the times are seconds into that video; without,
+    start and end are absolute ISO times (e.g. 2026-01-01T10:00:03.5Z). level: item or step."""
+    import csv
+
+    from umi2robot.gopro import _parse_time
+
+    try:
+        text = path.read_text()
+        rows = list(csv.DictReader(text.splitlines())) if path.suffix.lower() == ".csv" else yaml.safe_load(text)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, csv.Error) as e:
+        raise UmiImportError(f"{path}: not readable ({str(e).splitlines()[0]})") from None
+    if not isinstance(rows, list):
+        raise UmiImportError(f"{path}: expected a list of segments (start, end, text, level[, video])")
+    segments = []
+    for n, row in enumerate(rows, start=1):
+        try:
+            level, text_ = str(row.get("level", "item")), str(row["text"])
+            if level not in ("item", "step") or not text_:
+                raise ValueError("level must be item or step and text non-empty")
+            if row.get("video"):
+                start, end = float(row["start"]), float(row["end"])
+            else:
+                start, end = (_parse_time(str(row[k])) for k in ("start", "end"))
+                if start is None or end is None:
+                    raise ValueError("without a video, start and end must be ISO times")
+            segments.append({"video": row.get("video") or None, "start": start, "end": end, "text": text_,
+                             "level": level})
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            raise UmiImportError(f"{path}: segment {n}: {e}") from None
+    return segments
+
+
+def _session_annotations(segments: list[dict], pair: dict[str, GoProClip]) -> dict:
+    """The segments that fall in this session, on its clock (0 at the left camera's first frame)."""
+    origin = pair["left"].start
+    length = max((c.start - origin).total_seconds() + c.duration_s for c in pair.values())
+    out = {"items": [], "steps": []}
+    for seg in segments:
+        if seg["video"]:
+            clip = next((c for c in pair.values() if c.path.name == seg["video"]), None)
+            if clip is None:
+                continue
+            shift = (clip.start - origin).total_seconds()
+            start, end = seg["start"] + shift, seg["end"] + shift
+        else:
+            start, end = ((seg[k] - origin).total_seconds() for k in ("start", "end"))
+        if end > 0 and start < length:
+            out["items" if seg["level"] == "item" else "steps"].append(
+                {"start": round(max(start, 0.0), 4), "end": round(min(end, length), 4), "text": seg["text"]})
+    return out
+
+
 def camera_calibration(calib: UmiCalibration, camera: Camera, clip: GoProClip, closed_spacing: float) -> dict:
     """One camera's calibration.yaml entry, for this video's size."""
     if calib.T_cam_imu is None or calib.imu_noise is None:
@@ -209,8 +263,10 @@ def _write_csv(path: Path, header: str, rows: np.ndarray, fmt) -> None:
 
 
 def write_sessions(plan: ImportPlan, calib: UmiCalibration, closed_spacing: dict[str, tuple[float, str]],
-                   out: str | Path, mask_png: Path | None = None, progress=lambda: None) -> list[Path]:
-    """One session folder per paired demo under `out`. closed_spacing: side → (metres, where it came from)."""
+                   out: str | Path, mask_png: Path | None = None, annotations: list[dict] | None = None,
+                   progress=lambda: None) -> list[Path]:
+    """One session folder per paired demo under `out`. closed_spacing: side → (metres, where it came
+    from); annotations: read_annotations' segments, each given to the sessions it falls in."""
     import cv2
 
     out = claim_output(out, "import-umi")
@@ -250,6 +306,8 @@ def write_sessions(plan: ImportPlan, calib: UmiCalibration, closed_spacing: dict
                 "offset_from_left_s": offset, "imu_axis_order_in_file": imu.source_order,
                 "finger_tag_spacing_closed_from": closed_spacing[side][1]}
         (folder / "session.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+        if annotations:
+            (folder / "annotations.yaml").write_text(yaml.safe_dump(_session_annotations(annotations, pair), sort_keys=False))
         (folder / "calibration.yaml").write_text(yaml.safe_dump(calibration, sort_keys=False))
         (folder / "import.json").write_text(json.dumps(report, indent=1))
         written.append(folder)
