@@ -4,6 +4,7 @@ same 59.94 fps frames, never through GoPro files), and the time the import takes
 
     python benchmarks/bench_import.py --work /tmp/umi2robot-sessions          # 3 seeds x 60 s, 960 px
     python benchmarks/bench_import.py --seeds 0 --seconds 15 --resolution 480
+    python benchmarks/bench_import.py --pair-2k7        # only the import of a 60 s 2.7K 59.94 fps camera pair
 
 Targets: the native accuracy targets through the import (absolute TCP ≤ 3 mm, SE(3) ≤ 2 mm,
 rotation ≤ 0.3°, aperture ≤ 0.5 mm), and the import of a 60 s camera pair ≤ 10 s on 2 cores.
@@ -17,15 +18,14 @@ import statistics
 import subprocess
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from common import header
 
 from slam.evaluate import evaluate
 from slam.pipeline import run_slam
-from umi2robot.synth.generate import SynthConfig, synthesize
-from umi2robot.synth.gopro_folder import GOPRO_FPS, UMI_TAGS, synthesize_gopro
+from umi2robot.synth.generate import SynthConfig
+from umi2robot.synth.gopro_folder import synthesize_gopro
 
 KEYS = ("ate_abs_rmse_mm", "ate_se3_rmse_mm", "rotation_rmse_deg", "aperture_rmse_mm")
 
@@ -42,21 +42,68 @@ def worst(result: dict) -> dict:
     return {k: max(g[k] for g in result["grippers"].values()) for k in KEYS}
 
 
+def time_2k7_import(work: Path, seconds: float = 60.0, repeats: int = 3) -> None:
+    """A 2704x2028 59.94 fps camera pair (plain frames: the import decodes none) with GPMF IMU, UMI's
+    own calibration files and a cameras.yaml, imported `repeats` times."""
+    from datetime import datetime, timezone
+    from fractions import Fraction
+
+    import numpy as np
+    import yaml
+
+    from umi2robot.synth.gopro_files import write_gopro_mp4
+
+    raw = work / f"gopro-pair-2k7-{seconds:g}s"
+    fps = Fraction(60000, 1001)
+    n = int(seconds * float(fps))
+    if not raw.with_suffix(".done").exists():
+        shutil.rmtree(raw, ignore_errors=True)
+        raw.mkdir(parents=True)
+        t = np.arange(0, seconds, 1 / 200)
+        imu = np.column_stack([t, np.tile([0.0, 9.81, 0.0], (len(t), 1)), np.zeros((len(t), 3))])
+        cameras = {}
+        for k, side in enumerate(("left", "right")):
+            serial = f"C3300000002K{k}"
+            frame = np.full((2028, 2704, 3), 90 + 40 * k, np.uint8)
+            write_gopro_mp4(raw / f"GX01{k + 1:04d}.MP4", (frame for _ in range(n)), fps,
+                            datetime(2026, 1, 1, 9, 0, k, tzinfo=timezone.utc), serial, imu)
+            cameras[serial] = {"side": side, "gripper": k, "finger_tag_spacing_closed": 0.035}
+        (raw / "cameras.yaml").write_text(yaml.safe_dump(cameras))
+        shutil.copytree(Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "umi", raw / "calibration")
+        raw.with_suffix(".done").touch()
+    size = sum(p.stat().st_size for p in raw.glob("*.MP4")) / 2**20
+    times = []
+    for _ in range(repeats):
+        out = work / "imported-2k7"
+        shutil.rmtree(out, ignore_errors=True)
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "umi2robot.cli", "import-umi", str(raw), "--out", str(out)],
+                       check=True, capture_output=True)
+        times.append(time.perf_counter() - start)
+    print(f"import of a {seconds:g} s 2704x2028 59.94 fps camera pair ({n} frames each, {size:.0f} MiB, UMI's own "
+          f"calibration files): median {statistics.median(times):.1f} s of {repeats} (target ≤ 10 s)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--resolution", type=int, default=960)
     parser.add_argument("--work", type=Path, default=Path("/tmp/umi2robot-sessions"))
+    parser.add_argument("--pair-2k7", action="store_true", help="Only time the import of a 60 s 2.7K camera pair.")
     args = parser.parse_args()
+    if args.pair_2k7:
+        header("UMI recordings in: import of a 2.7K camera pair")
+        time_2k7_import(args.work)
+        return
     header("UMI recordings in: synth --gopro → import-umi → slam, against the native session")
     rows, import_times = [], []
     for seed in args.seeds:
         config = SynthConfig(seed=seed, seconds=args.seconds, resolution=args.resolution)
         tag = f"{args.seconds:g}s-{args.resolution}-seed{seed}"
-        raw = cached(args.work / f"gopro-5994-{tag}", lambda p: synthesize_gopro(p, config, overwrite=True))
-        native = cached(args.work / f"native-umi-tags-5994-{tag}",  # the same frames as the GoPro files
-                        lambda p: synthesize(p, replace(config, **UMI_TAGS, fps=float(GOPRO_FPS)), overwrite=True))
+        native = args.work / f"native-umi-tags-5994-{tag}"  # the session the GoPro files are made from
+        raw = cached(args.work / f"gopro-5994-{tag}", lambda p: synthesize_gopro(p, config, overwrite=True,
+                                                                                 keep_session=native))
         sessions = args.work / f"imported-{tag}"
         shutil.rmtree(sessions, ignore_errors=True)
         start = time.perf_counter()

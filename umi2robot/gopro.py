@@ -87,7 +87,7 @@ def timecode_seconds(timecode: str, fps: float) -> float:
     return hh * 3600 + mm * 60 + ss + ff / max(1, round(fps))
 
 
-def _parse_time(text: str | None) -> datetime | None:
+def parse_time(text: str | None) -> datetime | None:
     if not text:
         return None
     try:
@@ -111,7 +111,7 @@ def probe_gopro(path: str | Path) -> GoProClip:
             rate = video.average_rate or video.guessed_rate
             timecode = video.metadata.get("timecode") or next(
                 (s.metadata["timecode"] for s in container.streams if "timecode" in s.metadata), None)
-            created = _parse_time(video.metadata.get("creation_time") or container.metadata.get("creation_time"))
+            created = parse_time(video.metadata.get("creation_time") or container.metadata.get("creation_time"))
             width, height = video.codec_context.width, video.codec_context.height
             time_base = float(video.time_base)
     except av.error.FFmpegError as e:

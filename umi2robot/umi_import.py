@@ -189,7 +189,7 @@ def read_annotations(path: Path) -> list[dict]:
     start and end are absolute ISO times (e.g. 2026-01-01T10:00:03.5Z). level: item or step."""
     import csv
 
-    from umi2robot.gopro import _parse_time
+    from umi2robot.gopro import parse_time
 
     try:
         text = path.read_text()
@@ -207,7 +207,7 @@ def read_annotations(path: Path) -> list[dict]:
             if row.get("video"):
                 start, end = float(row["start"]), float(row["end"])
             else:
-                start, end = (_parse_time(str(row[k])) for k in ("start", "end"))
+                start, end = (parse_time(str(row[k])) for k in ("start", "end"))
                 if start is None or end is None:
                     raise ValueError("without a video, start and end must be ISO times")
             segments.append({"video": row.get("video") or None, "start": start, "end": end, "text": text_,
@@ -278,7 +278,9 @@ def write_sessions(plan: ImportPlan, calib: UmiCalibration, closed_spacing: dict
         meta = {"format_version": 1, "session_id": name, "cameras": [], "annotation_clock": "left"}
         calibration = {"world_tag": {"dictionary": calib.tag_dictionary, "id": UMI_MAPPING_TAG_ID,
                                      "size": calib.tag_size(UMI_MAPPING_TAG_ID)}, "cameras": {}}
-        report = {"source": {}, "clock": "0 at the left camera's first frame"}
+        report = {"source": {}, "clock": "0 at the left camera's first frame",
+                  "mapping_video": str(plan.mapping) if plan.mapping else None,  # not used by slam yet
+                  "mapping_video_used": False}
         for side in SIDES:
             clip, camera = pair[side], plan.cameras[side]
             cam_dir = folder / "cameras" / side

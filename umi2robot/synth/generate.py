@@ -19,7 +19,7 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from umi2robot.fisheye import Fisheye
-from umi2robot.geometry import invert, matrix_to_pose7, pose7_to_matrix, write_tum
+from umi2robot.geometry import invert, pose7_to_matrix, write_tum
 from umi2robot.outputs import claim_output
 from umi2robot.processes import exit_with_parent
 from umi2robot.synth import textures

@@ -32,6 +32,7 @@ from umi2robot.synth.generate import T_CAM_IMU, SynthConfig, synthesize
 from umi2robot.synth.gopro_files import write_gopro_mp4
 from umi2robot.synth.imu import ImuNoise
 from umi2robot.synth.motion import SIDES
+from umi2robot.video import read_frames
 
 BASE = datetime(2026, 1, 1, 10, 0, 0, tzinfo=timezone.utc)  # the demo's left camera starts here
 UMI_TAGS = {"finger_tag_ids": {"left": (0, 1), "right": (6, 7)},
@@ -93,15 +94,10 @@ def _shift_truth(src: Path, dst: Path, shift: float, camera_minus_session_right:
     shutil.copy2(src / "calibration.yaml", dst / "calibration.yaml")
 
 
-def _frames(video: Path):
-    from umi2robot.video import read_frames
-
-    return read_frames(video)
-
-
 def synthesize_gopro(out: str | Path, config: SynthConfig = SynthConfig(), workers: int = 2, progress: bool = False,
-                     overwrite: bool = False, fps: Fraction = GOPRO_FPS) -> Path:
-    """The cameras run at `fps` (UMI records at 59.94), whatever `config.fps` says."""
+                     overwrite: bool = False, fps: Fraction = GOPRO_FPS, keep_session: Path | None = None) -> Path:
+    """The cameras run at `fps` (UMI records at 59.94), whatever `config.fps` says. keep_session: where
+    to keep the synthetic session the files were made from (a benchmark's baseline), else it goes."""
     out = claim_output(out, "synth-gopro", overwrite=overwrite, fresh=True)
     work = claim_output(out / ".render", "synth-gopro-work")
     config = replace(config, **UMI_TAGS, fps=float(fps))
@@ -122,10 +118,10 @@ def synthesize_gopro(out: str | Path, config: SynthConfig = SynthConfig(), worke
         delay = true_first[side] - true_first["left"]
         frames = sum(1 for _ in open(demo / f"cameras/{side}/frames.csv")) - 1
         imu = _imu_on_video_clock(demo, side, first[side], frames / float(fps))
-        write_gopro_mp4(raw / f"GX01{index + 1:04d}.MP4", _frames(demo / f"cameras/{side}/video.mp4"), fps,
+        write_gopro_mp4(raw / f"GX01{index + 1:04d}.MP4", read_frames(demo / f"cameras/{side}/video.mp4"), fps,
                         BASE + timedelta(seconds=delay), _serial(config, side), imu)
         write_gopro_mp4(raw / "gripper_calibration" / f"GX02{index + 1:04d}.MP4",
-                        _frames(calibration / f"cameras/{side}/video.mp4"), fps, BASE - timedelta(minutes=5),
+                        read_frames(calibration / f"cameras/{side}/video.mp4"), fps, BASE - timedelta(minutes=5),
                         _serial(config, side))
         cameras[_serial(config, side)] = {"side": side, "gripper": GRIPPER[side]}
     (out / "cameras.yaml").write_text(yaml.safe_dump(cameras, sort_keys=False))
@@ -134,5 +130,8 @@ def synthesize_gopro(out: str | Path, config: SynthConfig = SynthConfig(), worke
     rate = round(float(fps))
     timecode_delay = round(delay * rate) / rate  # what the two timecodes say, to a frame
     _shift_truth(demo / "ground_truth", out / "ground_truth", first["left"], timecode_delay - delay)
+    if keep_session is not None:
+        remove_own(keep_session)
+        demo.rename(keep_session)
     remove_own(work)
     return out
