@@ -193,3 +193,22 @@ def test_annotations_land_on_the_session_clock(imported, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "umi2robot.cli", "import-umi", str(raw), "--out", str(tmp_path / "t"),
                           "--annotations", str(tmp_path / "bad.csv")], capture_output=True, text=True, timeout=300)
     assert bad.returncode == 1 and "bad.csv: segment 1: level must be item or step" in bad.stderr
+
+
+def test_a_square_view_keeps_every_ray(imported, tmp_path):
+    from umi2robot.fisheye import Fisheye
+    from umi2robot.session import load_session
+    from umi2robot.umi_import import SquareView
+
+    params = [796.85, 796.85, 1354.43, 1011.48, -0.022, -0.019, 0.0017, -0.00017]  # UMI's 2.7K lens
+    view = SquareView(2704, 2028, 960)
+    full, square = Fisheye(2704, 2028, tuple(params)), Fisheye(960, 960, tuple(view.intrinsics(params)))
+    points = np.array([[0.1, -0.2, 1.0], [-0.3, 0.3, 0.8], [0.02, 0.01, 0.5], [0.4, 0.1, 0.6]])
+    (x0, y0), s = view.corner, view.scale
+    np.testing.assert_allclose((full.project(points) - [x0, y0] + 0.5) * s - 0.5, square.project(points), atol=1e-6)
+    raw, _, _ = imported
+    run = subprocess.run([sys.executable, "-m", "umi2robot.cli", "import-umi", str(raw), "--out", str(tmp_path / "s"),
+                          "--resolution", "240"], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    session = load_session(next((tmp_path / "s").glob("umi-*")))  # validated: video size and frame count match
+    assert session.cameras["left"].calibration.width == 240 and session.cameras["left"].mask().shape == (240, 240)

@@ -113,15 +113,19 @@ def import_umi(
                                                                             "aruco_config.yaml, mask.json, gopro9_maxlens_imu.yaml). Default: RAW_DIR/calibration."),
     annotations: Optional[Path] = typer.Option(None, "--annotations", help="YAML or CSV of item/step segments (start, end, text, "
                                                                            "level[, video]): seconds into a video, or absolute ISO times."),
+    resolution: int = typer.Option(0, help="0 links the videos as they are; N re-encodes their centred square at N x N px "
+                                             "(intrinsics and mask changed to match; e.g. 960)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace another umi2robot output in OUT (never a folder umi2robot did not write)."),
 ) -> None:
     """Turn a folder of GoPro recordings into sessions: IMU from GPMF, clocks from timecodes, calibration from UMI's files."""
-    sessions = _import_raw(raw_dir, out, cameras, calibration, overwrite, annotations)
+    if resolution < 0 or 0 < resolution < 64:
+        _fail(f"--resolution {resolution}: give 0 (keep the videos) or at least 64 px")
+    sessions = _import_raw(raw_dir, out, cameras, calibration, overwrite, annotations, resolution)
     typer.echo(f"wrote {len(sessions)} session(s) into {out}; check them with `umi2robot validate`")
 
 
 def _import_raw(raw_dir: Path, out: Path, cameras: Optional[Path] = None, calibration: Optional[Path] = None,
-                overwrite: bool = False, annotations: Optional[Path] = None) -> list[Path]:
+                overwrite: bool = False, annotations: Optional[Path] = None, resolution: int = 0) -> list[Path]:
     """import-umi's work, also what convert does with a recording folder; says what became what."""
     from slam.gripper_range import tag_pair_rates
     from umi2robot.outputs import OutputError, check_output
@@ -163,7 +167,7 @@ def _import_raw(raw_dir: Path, out: Path, cameras: Optional[Path] = None, calibr
         _fail(f"{raw_dir}: no demo was recorded by both cameras")
     mask = calibration / "mask.png" if (calibration / "mask.png").exists() else None
     try:
-        sessions = write_sessions(plan, calib, closed, out, mask, segments)
+        sessions = write_sessions(plan, calib, closed, out, mask, segments, resolution)
     except (UmiImportError, CalibrationFilesError, OutputError, ValueError) as e:
         _fail(str(e))
     for pair, folder in zip(plan.demos, sessions):

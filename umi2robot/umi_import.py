@@ -237,18 +237,63 @@ def _session_annotations(segments: list[dict], pair: dict[str, GoProClip]) -> di
     return out
 
 
-def camera_calibration(calib: UmiCalibration, camera: Camera, clip: GoProClip, closed_spacing: float) -> dict:
-    """One camera's calibration.yaml entry, for this video's size."""
+@dataclass(frozen=True)
+class SquareView:
+    """The centred square of a width x height image, resized to `size` px: what `--resolution` makes."""
+
+    width: int
+    height: int
+    size: int
+
+    @property
+    def corner(self) -> tuple[int, int]:
+        side = min(self.width, self.height)
+        return (self.width - side) // 2, (self.height - side) // 2
+
+    @property
+    def scale(self) -> float:
+        return self.size / min(self.width, self.height)
+
+    def image(self, img: np.ndarray, interpolation=None) -> np.ndarray:
+        import cv2
+
+        x0, y0 = self.corner
+        side = min(self.width, self.height)
+        return cv2.resize(img[y0:y0 + side, x0:x0 + side], (self.size, self.size),
+                          interpolation=cv2.INTER_AREA if interpolation is None else interpolation)
+
+    def intrinsics(self, params: list[float]) -> list[float]:
+        """The same rays: a pixel (u, v) of the original lands at ((u - x0 + ½)·s − ½, (v − y0 + ½)·s − ½)."""
+        (x0, y0), s = self.corner, self.scale
+        fx, fy, cx, cy, *k = params
+        return [fx * s, fy * s, (cx - x0 + 0.5) * s - 0.5, (cy - y0 + 0.5) * s - 0.5, *k]
+
+
+def camera_calibration(calib: UmiCalibration, camera: Camera, clip: GoProClip, closed_spacing: float,
+                       view: SquareView | None = None) -> dict:
+    """One camera's calibration.yaml entry, for this video's size (or for its square view)."""
     if calib.T_cam_imu is None or calib.imu_noise is None:
         raise UmiImportError("the calibration folder has no camera-IMU calibration (gopro9_maxlens_imu.yaml)")
     params, _ = calib.for_video(clip.width, clip.height, str(clip.path))
+    width, height = clip.width, clip.height
+    if view is not None:
+        params, width, height = view.intrinsics(params), view.size, view.size
     ids = calib.finger_tags(camera.gripper)
-    return {"model": "OPENCV_FISHEYE", "width": clip.width, "height": clip.height, "params": params,
+    return {"model": "OPENCV_FISHEYE", "width": width, "height": height, "params": params,
             "T_cam_tcp": list(UMI_T_CAM_TCP), "T_cam_imu": list(calib.T_cam_imu),
             "finger_tags": {"dictionary": calib.tag_dictionary, "ids": list(ids), "size": calib.tag_size(ids[0]),
                             "expected_depth": EXPECTED_DEPTH, "depth_tolerance": DEPTH_TOLERANCE},
             "mask": f"cameras/{camera.side}/mask.png", "finger_tag_spacing_closed": float(closed_spacing),
             "imu_noise": dict(calib.imu_noise)}
+
+
+def _write_square(clip: GoProClip, view: SquareView, dst: Path) -> None:
+    from umi2robot.video import VideoWriter, read_frames
+
+    # frames.csv keeps the original times; the new file only has to hold the same frames in order
+    with VideoWriter(dst, max(1, round(clip.fps)), codec="h264", crf=18) as writer:
+        for frame in read_frames(clip.path):
+            writer.write(view.image(frame))
 
 
 def _link_or_copy(src: Path, dst: Path) -> None:
@@ -264,9 +309,11 @@ def _write_csv(path: Path, header: str, rows: np.ndarray, fmt) -> None:
 
 def write_sessions(plan: ImportPlan, calib: UmiCalibration, closed_spacing: dict[str, tuple[float, str]],
                    out: str | Path, mask_png: Path | None = None, annotations: list[dict] | None = None,
-                   progress=lambda: None) -> list[Path]:
+                   resolution: int = 0, progress=lambda: None) -> list[Path]:
     """One session folder per paired demo under `out`. closed_spacing: side → (metres, where it came
-    from); annotations: read_annotations' segments, each given to the sessions it falls in."""
+    from); annotations: read_annotations' segments, each given to the sessions it falls in;
+    resolution: 0 links the videos as they are, N re-encodes their centred square at N x N px (the
+    intrinsics and mask changed to match)."""
     import cv2
 
     out = claim_output(out, "import-umi")
@@ -285,7 +332,11 @@ def write_sessions(plan: ImportPlan, calib: UmiCalibration, closed_spacing: dict
             clip, camera = pair[side], plan.cameras[side]
             cam_dir = folder / "cameras" / side
             cam_dir.mkdir(parents=True)
-            _link_or_copy(clip.path, cam_dir / "video.mp4")
+            view = SquareView(clip.width, clip.height, resolution) if resolution else None
+            if view is None:
+                _link_or_copy(clip.path, cam_dir / "video.mp4")
+            else:
+                _write_square(clip, view, cam_dir / "video.mp4")
             offset = (clip.start - origin).total_seconds()
             _write_csv(cam_dir / "frames.csv", "frame_index,timestamp",
                        np.column_stack([np.arange(len(clip.frame_times)), clip.frame_times + offset]), ["%d", "%.9f"])
@@ -298,8 +349,10 @@ def write_sessions(plan: ImportPlan, calib: UmiCalibration, closed_spacing: dict
                                   interpolation=cv2.INTER_NEAREST)
             else:
                 mask = calib.mask_image(clip.width, clip.height, str(clip.path))
+            if view is not None:
+                mask = view.image(mask, cv2.INTER_NEAREST)
             cv2.imwrite(str(cam_dir / "mask.png"), mask)
-            calibration["cameras"][side] = camera_calibration(calib, camera, clip, closed_spacing[side][0])
+            calibration["cameras"][side] = camera_calibration(calib, camera, clip, closed_spacing[side][0], view)
             meta["cameras"].append({"name": camera.serial, "side": side, "video": f"cameras/{side}/video.mp4",
                                     "timestamps": f"cameras/{side}/frames.csv", "imu": f"cameras/{side}/imu.csv"})
             report["source"][side] = {
