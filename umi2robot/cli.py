@@ -179,22 +179,19 @@ def _closed_spacing(plan, calib, side: str) -> tuple[float, str]:
     """The closed finger-tag spacing: from cameras.yaml, else measured in the side's calibration video."""
     from slam.gripper_range import spacing_range
     from umi2robot.fisheye import Fisheye
-    from umi2robot.gopro import probe_gopro
     from umi2robot.session import FingerTags
-    from umi2robot.umi_import import DEPTH_TOLERANCE, EXPECTED_DEPTH, UmiImportError
+    from umi2robot.umi_import import UmiImportError, finger_tag_spec
 
     camera = plan.cameras[side]
     if camera.closed_spacing is not None:
         return camera.closed_spacing, "cameras.yaml"
-    video = plan.calibration_videos.get(side)
-    if video is None:
+    clip = plan.calibration_videos.get(side)
+    if clip is None:
         raise UmiImportError(f"no gripper-calibration video for the {side} camera ({camera.serial}): record one "
                              "(fingers closed and opened) or give finger_tag_spacing_closed in cameras.yaml")
-    clip = probe_gopro(video)
+    video = clip.path
     params, _ = calib.for_video(clip.width, clip.height, str(video))
-    ids = calib.finger_tags(camera.gripper)
-    tags = FingerTags(dictionary=calib.tag_dictionary, ids=ids, size=calib.tag_size(ids[0]),
-                      expected_depth=EXPECTED_DEPTH, depth_tolerance=DEPTH_TOLERANCE)
+    tags = FingerTags(**finger_tag_spec(calib, camera))
     measured = spacing_range(video, Fisheye(clip.width, clip.height, tuple(params)), tags)
     return measured.closed, f"measured in {video.name}: {measured.frames_measured}/{measured.frames} frames, " \
                             f"open {1000 * measured.open:.1f} mm"

@@ -52,7 +52,7 @@ class Camera:
 class ImportPlan:
     cameras: dict[str, Camera]  # by side
     demos: list[dict[str, GoProClip]]  # side → clip, one per session
-    calibration_videos: dict[str, Path]  # side → gripper-calibration video
+    calibration_videos: dict[str, GoProClip]  # side → gripper-calibration video
     mapping: Path | None
     problems: list[str] = field(default_factory=list)  # demos left out, one sentence each
 
@@ -159,7 +159,7 @@ def plan_import(recordings: list[Recording], by_serial: dict[str, Camera], sourc
                                  f"{source}, so its side is unknown; the file was left out")
             continue
         if rec.role == "gripper_calibration":
-            plan.calibration_videos.setdefault(camera.side, clip.path)
+            plan.calibration_videos.setdefault(camera.side, clip)
         elif clip.start is None:
             plan.problems.append(f"{clip.path}: neither a timecode nor a creation time, so it cannot be paired; left out")
         else:
@@ -269,6 +269,13 @@ class SquareView:
         return [fx * s, fy * s, (cx - x0 + 0.5) * s - 0.5, (cy - y0 + 0.5) * s - 0.5, *k]
 
 
+def finger_tag_spec(calib: UmiCalibration, camera: Camera) -> dict:
+    """The camera's finger tags as calibration.yaml states them (UMI: gripper g owns ids 6g, 6g + 1)."""
+    ids = calib.finger_tags(camera.gripper)
+    return {"dictionary": calib.tag_dictionary, "ids": list(ids), "size": calib.tag_size(ids[0]),
+            "expected_depth": EXPECTED_DEPTH, "depth_tolerance": DEPTH_TOLERANCE}
+
+
 def camera_calibration(calib: UmiCalibration, camera: Camera, clip: GoProClip, closed_spacing: float,
                        view: SquareView | None = None) -> dict:
     """One camera's calibration.yaml entry, for this video's size (or for its square view)."""
@@ -278,11 +285,9 @@ def camera_calibration(calib: UmiCalibration, camera: Camera, clip: GoProClip, c
     width, height = clip.width, clip.height
     if view is not None:
         params, width, height = view.intrinsics(params), view.size, view.size
-    ids = calib.finger_tags(camera.gripper)
     return {"model": "OPENCV_FISHEYE", "width": width, "height": height, "params": params,
             "T_cam_tcp": list(UMI_T_CAM_TCP), "T_cam_imu": list(calib.T_cam_imu),
-            "finger_tags": {"dictionary": calib.tag_dictionary, "ids": list(ids), "size": calib.tag_size(ids[0]),
-                            "expected_depth": EXPECTED_DEPTH, "depth_tolerance": DEPTH_TOLERANCE},
+            "finger_tags": finger_tag_spec(calib, camera),
             "mask": f"cameras/{camera.side}/mask.png", "finger_tag_spacing_closed": float(closed_spacing),
             "imu_noise": dict(calib.imu_noise)}
 
