@@ -157,3 +157,17 @@ def test_an_empty_folder_becomes_the_dataset(tmp_path):
     with pytest.raises(ValueError, match="will not delete it"):
         remove_own(tmp_path / "full")
     assert (tmp_path / "full" / "x").read_text() == "y"
+
+
+def test_outputs_of_earlier_versions_are_still_known_as_ours(tmp_path):
+    from umi2robot.outputs import check_output, output_kind
+
+    old_session = tmp_path / "demo_out" / "session"  # what `make demo` left before folders were marked
+    (old_session / "ground_truth").mkdir(parents=True)
+    (old_session / "ground_truth" / "truth.yaml").write_text(
+        "note: Ground truth of a synthetic session. No pipeline stage reads this folder.\n")
+    assert output_kind(old_session) == "synth" and check_output(old_session, "synth")
+    lookalike = tmp_path / "mine"
+    (lookalike / "ground_truth").mkdir(parents=True)
+    (lookalike / "ground_truth" / "truth.yaml").write_text("my own notes\n")
+    assert output_kind(lookalike) is None

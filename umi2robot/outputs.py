@@ -34,11 +34,35 @@ def toolkit_version() -> str:
         return "unknown"
 
 
+# Outputs of toolkit versions that wrote no marker, known by a file only the toolkit writes and a
+# sentence in it: so that `make demo` or a resumed convert keeps working after an upgrade.
+LEGACY_SIGNS = {
+    "synth": ("ground_truth/truth.yaml", "No pipeline stage reads this folder"),
+    "slam": ("report.json", '"time_offset_s"'),
+    "retarget": ("summary.txt", "QP failures"),
+    "convert": ("meta/umi2robot.json", '"converted_by": "umi2robot convert"'),
+    "convert-work": ("options.json", '"min_frames"'),
+    "synth-robot": ("meta/umi2robot.json", '"written_by": "umi2robot synth-robot"'),
+    "synth-robot-work": ("demos/shard.json", '"video_shape"'),
+}
+
+
+def _legacy_kind(folder: Path) -> str | None:
+    for kind, (name, sign) in LEGACY_SIGNS.items():
+        path = folder / name
+        try:
+            if path.is_file() and path.stat().st_size < 2**24 and sign in path.read_text(errors="replace"):
+                return kind
+        except OSError:
+            continue
+    return None
+
+
 def output_kind(folder: str | Path) -> str | None:
     """The kind of job that wrote `folder`, or None when the toolkit did not write it."""
     marker = Path(folder) / MARKER
     if not marker.is_file():
-        return None
+        return _legacy_kind(Path(folder)) if Path(folder).is_dir() else None
     try:
         meta = json.loads(marker.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
