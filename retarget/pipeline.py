@@ -35,6 +35,11 @@ class RetargetConfig:
     reach_orientation_deg: float = 5.0  # ... and below this one
     collision_check_margin: float = 0.01  # m: closer than this counts as a self-collision violation
 
+    @classmethod
+    def from_settings(cls, self_collisions: bool = True, table_height: float = 0.75) -> "RetargetConfig":
+        """The two settings a user chooses (retarget's and convert's flags), the rest as default."""
+        return cls(solver=SolverConfig(self_collisions=self_collisions), placement=PlacementConfig(table_height=table_height))
+
 
 @dataclass
 class RetargetResult:

@@ -55,13 +55,14 @@ def spacing_range(video: str | Path, camera: Fisheye, tags: FingerTags, percenti
     return SpacingRange(float(closed), float(opened), len(values), frames)
 
 
-def tag_pair_rates(video: str | Path, dictionary: str, grippers: int = 4, samples: int = 60) -> dict[int, float]:
-    """gripper g → share of `samples` frames spread over the video where both of its finger tags
-    (UMI: ids 6g and 6g + 1) are detected; what tells a camera's gripper without any calibration."""
+def tag_pair_rates(video: str | Path, frames: int, dictionary: str, grippers: int = 4, samples: int = 60) -> dict[int, float]:
+    """gripper g → share of `samples` frames spread over the video (of `frames` frames) where both of
+    its finger tags (UMI: ids 6g and 6g + 1) are detected; what tells a camera's gripper without any
+    calibration."""
     from slam.tags import find_tag_corners
-    from umi2robot.video import probe_video, read_frames
+    from umi2robot.video import read_frames
 
-    every = max(1, probe_video(video).frames // samples)
+    every = max(1, frames // samples)
     detector = make_detector(dictionary)
     seen = np.zeros(grippers)
     checked = 0

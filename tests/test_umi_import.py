@@ -116,7 +116,7 @@ def test_problems_are_one_sentence_each(imported, tmp_path):
     assert any("GX030001.MP4: camera serial" in p and "is not in cameras.yaml" in p for p in plan.problems)
     assert any("GX010001.MP4: no video of the right camera" in p for p in plan.problems)
     with pytest.raises(UmiImportError, match="sees no gripper's finger-tag pair in ≥ 80 %"):
-        cameras_from_tags(recordings, lambda video: {0: 0.3, 1: 0.1})
+        cameras_from_tags(recordings, lambda clip: {0: 0.3, 1: 0.1})
     (tmp_path / "bad.yaml").write_text("C33: {side: up}")
     with pytest.raises(UmiImportError, match="bad.yaml: camera C33: give side: left or side: right"):
         read_cameras(tmp_path / "bad.yaml")

@@ -142,7 +142,8 @@ def _import_raw(raw_dir: Path, out: Path, cameras: Optional[Path] = None, calibr
         if cameras is not None:
             by_serial, source = read_cameras(cameras), str(cameras)
         else:
-            by_serial, evidence = cameras_from_tags(recordings, lambda video: tag_pair_rates(video, calib.tag_dictionary))
+            by_serial, evidence = cameras_from_tags(
+                recordings, lambda clip: tag_pair_rates(clip.path, len(clip.frame_times), calib.tag_dictionary))
             source = "the finger tags each camera sees"
             for line in evidence:
                 typer.echo(line)
@@ -247,8 +248,6 @@ def retarget_cmd(
 def _retarget(traj_dir: Path, robot: str, out: Path, self_collisions: bool = True, table_height: float = 0.75,
               overwrite: bool = False) -> None:
     from retarget.pipeline import RetargetConfig, Retargeter, write_result
-    from retarget.placement import PlacementConfig
-    from retarget.solver import SolverConfig
     from umi2robot.embodiment import EmbodimentError, load_embodiment
     from umi2robot.outputs import OutputError, check_output
     from umi2robot.trajectory import load_trajectory
@@ -261,8 +260,7 @@ def _retarget(traj_dir: Path, robot: str, out: Path, self_collisions: bool = Tru
         _fail(str(e))
     if len(trajectory) < 2:
         _fail(f"{traj_dir}: the trajectory has {len(trajectory)} frame(s); retargeting needs at least 2")
-    config = RetargetConfig(solver=SolverConfig(self_collisions=self_collisions),
-                            placement=PlacementConfig(table_height=table_height))
+    config = RetargetConfig.from_settings(self_collisions, table_height)
     typer.echo(f"retargeting {len(trajectory)} frames ({trajectory.t[-1] - trajectory.t[0]:.1f} s) onto {embodiment.name}")
     result = Retargeter(embodiment, config).run(trajectory)
     write_result(result, out, traj_dir, overwrite=overwrite)

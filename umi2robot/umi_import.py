@@ -122,14 +122,15 @@ def cameras_from_tags(recordings: list[Recording], pair_rates, min_rate: float =
     """Sides from the finger tags each camera sees, without cameras.yaml: gripper g owns tags 6g
     and 6g + 1 (UMI's rule), and a camera is gripper g's where that pair shows in ≥ 80 % of the
     sampled frames of its calibration video (else of its first demo). Gripper 0 is the left hand,
-    1 the right (a cameras.yaml says otherwise). pair_rates(video) → {g: rate}. Returns the cameras
+    1 the right (a cameras.yaml says otherwise). pair_rates(clip) → {g: rate}. Returns the cameras
     by serial and one line of evidence per camera."""
     cameras, evidence = {}, []
     serials = sorted({r.clip.serial for r in recordings if r.clip.serial and r.role != "mapping"})
     for serial in serials:
         mine = [r for r in recordings if r.clip.serial == serial and r.role != "mapping"]
-        video = min(mine, key=lambda r: (r.role != "gripper_calibration", str(r.clip.path))).clip.path
-        rates = pair_rates(video)
+        clip = min(mine, key=lambda r: (r.role != "gripper_calibration", str(r.clip.path))).clip
+        video = clip.path
+        rates = pair_rates(clip)
         best = max(rates, key=rates.get, default=None)
         shown = ", ".join(f"tags {6 * g}+{6 * g + 1}: {100 * r:.0f} %" for g, r in sorted(rates.items()))
         if best is None or rates[best] < min_rate or best > 1:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Callable
 
 from umi2robot.convert.executors import run_jobs
-from umi2robot.convert.identity import shard_identity, stale_reason
+from umi2robot.convert.identity import pipeline_identity, shard_identity, stale_reason
 from umi2robot.convert.job import IDENTITY_FILE, ConvertOptions
 from umi2robot.dataset.shard import is_complete
 from umi2robot.outputs import check_output, claim_output, remove_own, writer_lock
@@ -112,6 +112,7 @@ def convert_batch(sessions: list[Path], out: Path, options: ConvertOptions, exec
 def _plan(sessions, keys, work: Path, options: ConvertOptions, result: BatchResult, on_event):
     """The jobs to run, (key, session, shard, identity) each, and every session's identity by key."""
     refused = duplicate_ids(sessions)
+    pipeline = pipeline_identity(options)
     todo, identities = [], {}
     for i, (key, session) in enumerate(zip(keys, sessions)):
         shard = work / "shards" / key
@@ -119,7 +120,7 @@ def _plan(sessions, keys, work: Path, options: ConvertOptions, result: BatchResu
             result.failed[str(session)] = refused[i]
             on_event(key, "failed", refused[i])
             continue
-        identity = identities[key] = shard_identity(session, options)
+        identity = identities[key] = shard_identity(session, options, pipeline)
         if is_complete(shard):
             why = stale_reason(_earlier_identity(shard), identity)
             if why is None:

@@ -72,9 +72,15 @@ def library_versions() -> dict[str, str]:
     return found
 
 
-def shard_identity(session_dir: str | Path, options: ConvertOptions) -> dict:
+def pipeline_identity(options: ConvertOptions) -> dict:
+    """The part of every shard's identity that the batch shares: settings and versions."""
+    return {"settings": pipeline_settings(options), "versions": library_versions()}
+
+
+def shard_identity(session_dir: str | Path, options: ConvertOptions, pipeline: dict | None = None) -> dict:
+    """pipeline: pipeline_identity(options), computed once for a batch."""
     identity = {"files": session_digests(session_dir, options.from_ground_truth),
-                "settings": pipeline_settings(options), "versions": library_versions()}
+                **(pipeline or pipeline_identity(options))}
     return json.loads(json.dumps(identity))  # as stored: tuples become lists, so a stored one compares equal
 
 

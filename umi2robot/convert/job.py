@@ -44,11 +44,8 @@ class ConvertOptions:
 
 def retarget_config(options: ConvertOptions):
     from retarget.pipeline import RetargetConfig
-    from retarget.placement import PlacementConfig
-    from retarget.solver import SolverConfig
 
-    return RetargetConfig(solver=SolverConfig(self_collisions=options.self_collisions),
-                          placement=PlacementConfig(table_height=options.table_height))
+    return RetargetConfig.from_settings(options.self_collisions, options.table_height)
 
 
 class FramePicker:
