@@ -107,6 +107,16 @@ def claim_output(folder: str | Path, kind: str, overwrite: bool = False, fresh: 
     return folder
 
 
+def link_or_copy(src: str | Path, dst: str | Path) -> None:
+    """dst as a hard link to src (no bytes copied), a copy where the filesystem cannot link."""
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
 def remove_own(folder: str | Path) -> None:
     """Delete a folder the toolkit wrote (a staging or superseded copy) or an empty one; refuse any other."""
     folder = Path(folder)

@@ -229,6 +229,11 @@ def _read_yaml(path: Path, schema: type[BaseModel], problems: list[str]):
     return None
 
 
+def write_csv(path: Path, header: str, rows: np.ndarray, fmt="%.9f") -> None:
+    """A session CSV (frames.csv, imu.csv) or a ground-truth one: one header line, comma-separated."""
+    np.savetxt(path, rows, delimiter=",", header=header, comments="", fmt=fmt)
+
+
 def _read_csv(root: Path, relative: str, columns: int, what: str, problems: list[str], key: str) -> np.ndarray | None:
     path = session_file(root, relative, f"{what} file", problems, MAX_CSV_BYTES, key)
     if path is None:

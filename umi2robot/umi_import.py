@@ -19,8 +19,6 @@ re-encoded.
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,7 +26,8 @@ import numpy as np
 import yaml
 
 from umi2robot.gopro import GoProClip, GoProError, probe_gopro, read_gopro_imu
-from umi2robot.outputs import claim_output
+from umi2robot.outputs import claim_output, link_or_copy
+from umi2robot.session import write_csv
 from umi2robot.umi_files import UMI_MAPPING_TAG_ID, UMI_T_CAM_TCP, UmiCalibration
 
 SIDES = ("left", "right")
@@ -302,17 +301,6 @@ def _write_square(clip: GoProClip, view: SquareView, dst: Path) -> None:
             writer.write(view.image(frame))
 
 
-def _link_or_copy(src: Path, dst: Path) -> None:
-    try:
-        os.link(src, dst)
-    except OSError:
-        shutil.copy2(src, dst)
-
-
-def _write_csv(path: Path, header: str, rows: np.ndarray, fmt) -> None:
-    np.savetxt(path, rows, delimiter=",", header=header, comments="", fmt=fmt)
-
-
 def write_sessions(plan: ImportPlan, calib: UmiCalibration, closed_spacing: dict[str, tuple[float, str]],
                    out: str | Path, mask_png: Path | None = None, annotations: list[dict] | None = None,
                    resolution: int = 0, progress=lambda: None) -> list[Path]:
@@ -340,16 +328,16 @@ def write_sessions(plan: ImportPlan, calib: UmiCalibration, closed_spacing: dict
             cam_dir.mkdir(parents=True)
             view = SquareView(clip.width, clip.height, resolution) if resolution else None
             if view is None:
-                _link_or_copy(clip.path, cam_dir / "video.mp4")
+                link_or_copy(clip.path, cam_dir / "video.mp4")
             else:
                 _write_square(clip, view, cam_dir / "video.mp4")
             offset = (clip.start - origin).total_seconds()
-            _write_csv(cam_dir / "frames.csv", "frame_index,timestamp",
+            write_csv(cam_dir / "frames.csv", "frame_index,timestamp",
                        np.column_stack([np.arange(len(clip.frame_times)), clip.frame_times + offset]), ["%d", "%.9f"])
             imu = read_gopro_imu(clip.path, clip)
             rows = imu.rows()
             rows[:, 0] += offset
-            _write_csv(cam_dir / "imu.csv", "timestamp,ax,ay,az,gx,gy,gz", rows, "%.9g")
+            write_csv(cam_dir / "imu.csv", "timestamp,ax,ay,az,gx,gy,gz", rows, "%.9g")
             if mask_png is not None:
                 mask = cv2.resize(cv2.imread(str(mask_png), cv2.IMREAD_GRAYSCALE), (clip.width, clip.height),
                                   interpolation=cv2.INTER_NEAREST)

@@ -10,8 +10,6 @@ episodes per file and addresses them by index range and time range).
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -19,21 +17,13 @@ import numpy as np
 from umi2robot.dataset.features import INDEX_COLUMNS, FeatureSet
 from umi2robot.dataset.shard import SHARD_FILE
 from umi2robot.dataset.stats import aggregate, array_stats, from_json, to_json
-from umi2robot.outputs import check_output, mark, remove_own
+from umi2robot.outputs import check_output, link_or_copy, mark, remove_own
 
 CHUNKS_SIZE = 1000
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
 CODEC_NAMES = {"av1": "av1", "h264": "h264"}
-
-
-def _link_or_copy(src: Path, dst: Path) -> None:
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        os.link(src, dst)
-    except OSError:
-        shutil.copy2(src, dst)
 
 
 def write_tasks(path: Path, tasks: list[str]) -> None:
@@ -91,7 +81,7 @@ def assemble(shards: list[str | Path], out: str | Path, features: FeatureSet, ex
             for f in sorted(reports.iterdir()):
                 if (staging / "meta" / "reports" / f.name).exists():  # two sessions' reports under one name
                     raise ValueError(f"{shard}: its report {f.name} has the name of another shard's report")
-                _link_or_copy(f, staging / "meta" / "reports" / f.name)
+                link_or_copy(f, staging / "meta" / "reports" / f.name)
         if not meta["episodes"]:
             continue
         chunk, file_index = divmod(file_number, CHUNKS_SIZE)
@@ -112,7 +102,7 @@ def assemble(shards: list[str | Path], out: str | Path, features: FeatureSet, ex
             video_shape.setdefault(key, tuple(shape))
             if tuple(shape) != video_shape[key]:
                 raise ValueError(f"{shard}: {key} is {shape}, other shards {list(video_shape[key])}")
-            _link_or_copy(Path(shard) / f"{key}.mp4",
+            link_or_copy(Path(shard) / f"{key}.mp4",
                           staging / VIDEO_PATH.format(video_key=key, chunk_index=chunk, file_index=file_index))
         offset = next_index
         for ep in meta["episodes"]:

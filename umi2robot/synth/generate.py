@@ -22,6 +22,7 @@ from umi2robot.fisheye import Fisheye
 from umi2robot.geometry import invert, pose7_to_matrix, write_tum
 from umi2robot.outputs import claim_output
 from umi2robot.processes import exit_with_parent
+from umi2robot.session import write_csv
 from umi2robot.synth import textures
 from umi2robot.synth.imu import ImuNoise, add_noise, true_imu
 from umi2robot.synth.motion import SIDES, fold_motion, gripper_calibration_motion
@@ -174,10 +175,6 @@ def _render_camera(out: Path, config: SynthConfig, side: str, counter=None) -> N
     cv2.imwrite(str(out / "cameras" / side / "mask.png"), mask)
 
 
-def _write_csv(path: Path, header: str, rows: np.ndarray, fmt: str = "%.9f") -> None:
-    np.savetxt(path, rows, delimiter=",", header=header, comments="", fmt=fmt)
-
-
 def _write_metadata_and_truth(out: Path, config: SynthConfig) -> None:
     camera = fisheye_for(config.resolution)
     geometry = GripperGeometry()
@@ -192,13 +189,13 @@ def _write_metadata_and_truth(out: Path, config: SynthConfig) -> None:
         cam_dir = out / "cameras" / side
         times = _frame_times(config, side)
         own = times + clocks[side]["offset"]
-        _write_csv(cam_dir / "frames.csv", "frame_index,timestamp", np.column_stack([np.arange(len(times)), own]),
+        write_csv(cam_dir / "frames.csv", "frame_index,timestamp", np.column_stack([np.arange(len(times)), own]),
                    fmt=["%d", "%.9f"])
         T_world_tcp, T_world_cam, aperture = camera_poses(motion, side, times)
         session_t = times + session_offset
         write_tum(gt / f"{side}_tcp.tum", session_t, T_world_tcp)
         write_tum(gt / f"{side}_camera.tum", session_t, T_world_cam)
-        _write_csv(gt / f"{side}_aperture.csv", "timestamp,aperture", np.column_stack([session_t, aperture]))
+        write_csv(gt / f"{side}_aperture.csv", "timestamp,aperture", np.column_stack([session_t, aperture]))
         entry = {"name": f"synthcam-{side}-{config.seed}", "side": side, "video": f"cameras/{side}/video.mp4",
                  "timestamps": f"cameras/{side}/frames.csv"}
         if config.imu:
@@ -212,11 +209,11 @@ def _write_metadata_and_truth(out: Path, config: SynthConfig) -> None:
 
             truth = true_imu(imu_pose, t_imu)
             acc, gyro, (bias_a, bias_g) = add_noise(imu_rng, truth["accel"], truth["gyro"], noise)
-            _write_csv(cam_dir / "imu.csv", "timestamp,ax,ay,az,gx,gy,gz",
+            write_csv(cam_dir / "imu.csv", "timestamp,ax,ay,az,gx,gy,gz",
                        np.column_stack([t_imu + clocks[side]["offset"], acc, gyro]))
             pose7 = np.column_stack([truth["position"], truth["rotation"].as_quat()])
             write_tum(gt / f"{side}_imu.tum", t_imu + session_offset, pose7)
-            _write_csv(gt / f"{side}_imu_truth.csv",
+            write_csv(gt / f"{side}_imu_truth.csv",
                        "timestamp,ax,ay,az,gx,gy,gz,vx,vy,vz,bax,bay,baz,bgx,bgy,bgz",
                        np.column_stack([t_imu + session_offset, truth["accel"], truth["gyro"], truth["velocity"],
                                         bias_a, bias_g]))

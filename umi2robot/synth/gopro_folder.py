@@ -28,6 +28,7 @@ import yaml
 
 from umi2robot.geometry import invert, pose7_to_matrix, read_tum, write_tum
 from umi2robot.outputs import claim_output, remove_own
+from umi2robot.session import write_csv
 from umi2robot.synth.generate import T_CAM_IMU, SynthConfig, synthesize
 from umi2robot.synth.gopro_files import write_gopro_mp4
 from umi2robot.synth.imu import ImuNoise
@@ -85,7 +86,7 @@ def _shift_truth(src: Path, dst: Path, shift: float, camera_minus_session_right:
             header = path.read_text().splitlines()[0]
             rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
             rows[:, 0] -= shift
-            np.savetxt(dst / path.name, rows, delimiter=",", header=header, comments="", fmt="%.9g")
+            write_csv(dst / path.name, header, rows, "%.9g")
     truth = yaml.safe_load((src / "truth.yaml").read_text())
     truth["time"] = "all timestamps here are on the imported session's clock (the left camera's first frame at 0)"
     truth["clock_offsets"] = {"left": {"camera_minus_session": 0.0},
