@@ -21,7 +21,7 @@ from retarget.states import EpisodeArrays, build_episode
 from umi2robot.embodiment import Embodiment
 from umi2robot.geometry import pose7_to_matrix, write_tum
 from umi2robot.outputs import claim_output
-from umi2robot.robot_model import RobotModel, frame_poses, load_robot_model, min_distances
+from umi2robot.robot_model import RobotModel, arm_joints, frame_poses, load_robot_model, min_distances
 from umi2robot.trajectory import SIDES, BimanualTrajectory
 
 _REACH_MAPS: dict[tuple, dict[str, ReachMap]] = {}  # per process: built once per embodiment
@@ -77,54 +77,71 @@ class Retargeter:
         home = self.robot.q_from_joints(embodiment.home_vector())
         poses = frame_poses(self.robot, home, [embodiment.spec.tcp_frames[s] for s in SIDES])
         self.home_forward_reach = float(np.mean([p[0, 3] for p in poses.values()]))
-        self._placement_ik = WholeBodyIK(embodiment, config.solver)  # same constraints as the real solve
+        self._placement_iks: dict[tuple, WholeBodyIK] = {}  # by recorded sides: same constraints as the real solve
+
+    def held_joints(self, sides: tuple[str, ...]) -> tuple[str, ...]:
+        """The arms of the hands not recorded (a one-gripper recording): they hold their home pose."""
+        return tuple(j for s in SIDES if s not in sides for j in arm_joints(self.robot, s))
+
+    def _ik(self, sides: tuple[str, ...]) -> WholeBodyIK:
+        if sides not in self._placement_iks:
+            self._placement_iks[sides] = WholeBodyIK(self.embodiment, self.config.solver, sides, self.held_joints(sides))
+        return self._placement_iks[sides]
 
     def run(self, trajectory: BimanualTrajectory) -> RetargetResult:
         targets, valid = self.robot_targets(trajectory)
-        placement = place_base(self.reach_maps, targets, valid, trajectory.t, self.config.placement,
-                               self.home_forward_reach, lambda base, frames: self.reach_fraction(targets, base, frames),
+        sides = tuple(targets)
+        placement = place_base({s: self.reach_maps[s] for s in sides}, targets, valid, trajectory.t,
+                               self.config.placement, self.home_forward_reach,
+                               lambda base, frames: self.reach_fraction(targets, base, frames),
                                can_move=bool(self.embodiment.wheels))
         joints, reached, failures, seconds = self.solve(targets, trajectory, placement)
         dt = float(np.median(np.diff(trajectory.t))) if len(trajectory) > 1 else 1 / 30
-        episode = build_episode(self.robot, joints, placement.T_world_base, dt)
+        held = self.held_joints(sides)
+        episode = build_episode(self.robot, joints, placement.T_world_base, dt, held,
+                                tuple(s for s in SIDES if s not in sides))
         report = build_report(self.robot, trajectory.t, targets, reached, valid, joints, episode,
                               placement.T_world_base, failures, seconds, placement.reason, placement.moving,
                               self.config.reach_position, self.config.reach_orientation_deg,
                               self.config.collision_check_margin)
+        report["held_at_home"] = list(held)
         return RetargetResult(trajectory.t, joints, episode, placement.T_world_base, targets, reached, valid, report,
                               self.embodiment)
 
-    def reach_fraction(self, targets, T_world_base: np.ndarray, frames: np.ndarray) -> float:
+    def reach_fraction(self, targets, T_world_base: np.ndarray, frames: np.ndarray) -> tuple[float, float]:
         """Placement score: track the given (sub-sampled) frames with this base and count the
-        frames both hands reach; among equals, more self-collision clearance and less error win."""
-        ik = self._placement_ik
+        frames every recorded hand reaches; among equals, more self-collision clearance and less error win."""
+        ik = self._ik(tuple(targets))
         idx = np.flatnonzero(frames)
         ik.reset(self.embodiment.home_vector(), T_world_base[idx[0]])
         ik.solver.enable_velocity_limits(False)  # sub-sampled frames are further apart than one step
         hits, errors, solved = [], [], []
         for i, k in enumerate(idx):
             ik.set_base(T_world_base[k])
-            ik.step({s: targets[s][k] for s in SIDES}, 60 if i == 0 else self.config.placement.verify_iterations)
-            hits.append(all(_reached(ik.tcp_pose(s), targets[s][k], self.config) for s in SIDES))
-            errors.append(max(np.linalg.norm(ik.tcp_pose(s)[:3, 3] - targets[s][k][:3, 3]) for s in SIDES))
+            ik.step({s: targets[s][k] for s in targets}, 60 if i == 0 else self.config.placement.verify_iterations)
+            hits.append(all(_reached(ik.tcp_pose(s), targets[s][k], self.config) for s in targets))
+            errors.append(max(np.linalg.norm(ik.tcp_pose(s)[:3, 3] - targets[s][k][:3, 3]) for s in targets))
             solved.append(ik.joints())
         clearance = np.minimum(min_distances(self.robot, np.array(solved)), 0.05).mean() / 0.05
-        return float(np.mean(hits) + 0.01 * clearance - 10.0 * np.mean(errors))  # 1 mm mean error costs 1 % reach
+        score = np.mean(hits) + 0.01 * clearance - 10.0 * np.mean(errors)  # 1 mm mean error costs 1 % reach
+        return float(score), float(np.mean(hits))
 
     def robot_targets(self, trajectory: BimanualTrajectory) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """UMI TCP → robot TCP through the embodiment's fixed transform; invalid frames held."""
-        valid = np.logical_and.reduce([trajectory.hands[s].valid for s in SIDES])
-        targets = {s: _held(trajectory.hands[s].T_world_tcp, valid) @ self.T_umi_robot_tcp for s in SIDES}
+        """UMI TCP → robot TCP through the embodiment's fixed transform, for the recorded hands;
+        invalid frames held."""
+        valid = np.logical_and.reduce([trajectory.hands[s].valid for s in trajectory.sides])
+        targets = {s: _held(trajectory.hands[s].T_world_tcp, valid) @ self.T_umi_robot_tcp for s in trajectory.sides}
         return targets, valid
 
     def solve(self, targets, trajectory: BimanualTrajectory, placement: Placement):
         emb = self.embodiment
-        ik = WholeBodyIK(emb, self.config.solver)
+        sides = tuple(targets)
+        ik = WholeBodyIK(emb, self.config.solver, sides, self.held_joints(sides))
         n = len(trajectory)
         lower, upper = self.robot.lower_upper()
-        gripper_index = {s: emb.joints.index(emb.spec.grippers[s].joint) for s in SIDES}
+        gripper_index = {s: emb.joints.index(emb.spec.grippers[s].joint) for s in sides}
         gripper_targets = {}
-        for s in SIDES:
+        for s in sides:
             j = gripper_index[s]
             aperture = trajectory.hands[s].aperture.astype(float)
             finite = np.isfinite(aperture)
@@ -133,16 +150,16 @@ class Retargeter:
             step = self.robot.velocity_limits()[j] * self.config.solver.dt
             gripper_targets[s] = _rate_limited(wanted, step)
         joints = np.empty((n, len(emb.joints)))
-        reached = {s: np.empty((n, 4, 4)) for s in SIDES}
+        reached = {s: np.empty((n, 4, 4)) for s in sides}
         failures = 0
         start = time.perf_counter()
         ik.reset(emb.home_vector(), placement.T_world_base[0])
-        failures += ik.converge({s: targets[s][0] for s in SIDES})
+        failures += ik.converge({s: targets[s][0] for s in sides})
         for k in range(n):
             ik.set_base(placement.T_world_base[k])
-            failures += ik.step({s: targets[s][k] for s in SIDES})
+            failures += ik.step({s: targets[s][k] for s in sides})
             q = ik.joints()
-            for s in SIDES:
+            for s in sides:
                 q[gripper_index[s]] = gripper_targets[s][k]
                 ik.robot.set_joint(emb.spec.grippers[s].joint, float(gripper_targets[s][k]))
                 reached[s][k] = ik.tcp_pose(s)
@@ -188,13 +205,14 @@ def write_result(result: RetargetResult, out: str | Path, trajectory_dir: str | 
     })
     pq.write_table(table, out / "episode.parquet")
     write_tum(out / "base.tum", result.t, result.T_world_base)
-    for s in SIDES:
+    for s in result.targets:
         write_tum(out / f"{s}_target.tum", result.t, result.targets[s])
         write_tum(out / f"{s}_reached.tum", result.t, result.reached[s])
     meta = {"robot": emb.name, "embodiment": str(emb.path), "session_clock_start": float(result.t[0]),
             "trajectory_dir": str(Path(trajectory_dir).resolve()) if trajectory_dir else None,
             "action_names": list(emb.action.names), "state_names": list(emb.state.names),
             "action_mask": ep.action_mask.tolist(), "state_mask": ep.state_mask.tolist(),
+            "hands": list(result.targets), "held_at_home": result.report["held_at_home"],
             "estimated": {"joint_position": "whole-body IK", "joint_velocity": "finite differences",
                           "joint_effort": "inverse dynamics (RNEA, fixed base)", "ee_pose": "forward kinematics",
                           "wheel_position": "integrated base kinematics", "wheel_velocity": "base kinematics",

@@ -187,7 +187,9 @@ def _stance_candidates(maps, targets, valid, centroid, yaw0, cfg, z):
     return [((xs[k], ys[k], yaws[k]), float(scores[k])) for k in order]
 
 
-Verifier = Callable[[np.ndarray, np.ndarray], float]  # (T_world_base (N, 4, 4), frames mask) → reach fraction
+# (T_world_base (N, 4, 4), frames mask) → (score, reach fraction): the score ranks (reach, then
+# clearance and accuracy as tie-breaks), the fraction is what the placement reason reports
+Verifier = Callable[[np.ndarray, np.ndarray], tuple[float, float]]
 
 
 def place_base(maps: dict[str, ReachMap], targets: dict[str, np.ndarray], valid: np.ndarray, t: np.ndarray,
@@ -210,10 +212,10 @@ def place_base(maps: dict[str, ReachMap], targets: dict[str, np.ndarray], valid:
     best = None
     for (x, y, yaw), _ in _stance_candidates(maps, targets, valid, centroid, yaw0, cfg, z):
         poses = np.repeat(planar_pose(x, y, yaw, z)[None], n, axis=0)
-        reach = verify(poses, checked)
-        if best is None or reach > best[1]:
-            best = (poses, reach, (x, y, yaw))
-    fixed, reach, (x, y, yaw) = best
+        score, reach = verify(poses, checked)
+        if best is None or score > best[1]:
+            best = (poses, score, (x, y, yaw), reach)
+    fixed, score, (x, y, yaw), reach = best
     if reach >= cfg.min_fixed_reach or not can_move:
         how = "" if can_move else " (the robot has a fixed base)"
         return Placement(fixed, reach, False, f"one base placement reaches {reach:.0%} of the checked frames{how}")
@@ -240,8 +242,8 @@ def place_base(maps: dict[str, ReachMap], targets: dict[str, np.ndarray], valid:
     padded = np.pad(smooth, ((len(kernel), len(kernel)), (0, 0)), mode="edge")
     smooth = np.stack([np.convolve(padded[:, i], kernel, mode="same")[len(kernel):-len(kernel)] for i in range(3)], axis=1)
     moving = np.array([planar_pose(px, py, pyaw, z) for px, py, pyaw in smooth])
-    reach_moving = verify(moving, checked)
-    if reach_moving <= reach:
+    score_moving, reach_moving = verify(moving, checked)
+    if score_moving <= score:
         return Placement(fixed, reach, False, f"one base placement reaches {reach:.0%}; moving the base did not help")
     return Placement(moving, reach_moving, True,
                      f"one base placement reaches only {reach:.0%} of the checked frames; "

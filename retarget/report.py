@@ -48,10 +48,13 @@ def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict,
         ok &= hit
         hands[side] = {"position_error_mm": _stats(pos[valid], 1000), "orientation_error_deg": _stats(ori[valid]),
                        "reach_rate": float(hit[valid].mean()) if valid.any() else 0.0, "_hit": hit}
-    rel_target = invert(targets["left"]) @ targets["right"]
-    rel_reached = invert(reached["left"]) @ reached["right"]
-    rel_pos = np.linalg.norm(rel_target[:, :3, 3] - rel_reached[:, :3, 3], axis=1)
-    rel_ori = np.degrees(rotation_angle(np.swapaxes(rel_reached[:, :3, :3], 1, 2) @ rel_target[:, :3, :3]))
+    inter = None  # the two hands' relative pose: what a bimanual task needs kept (none with one hand)
+    if len(targets) == 2:
+        rel_target = invert(targets["left"]) @ targets["right"]
+        rel_reached = invert(reached["left"]) @ reached["right"]
+        rel_pos = np.linalg.norm(rel_target[:, :3, 3] - rel_reached[:, :3, 3], axis=1)
+        rel_ori = np.degrees(rotation_angle(np.swapaxes(rel_reached[:, :3, :3], 1, 2) @ rel_target[:, :3, :3]))
+        inter = {"position_error_mm": _stats(rel_pos[valid], 1000), "orientation_error_deg": _stats(rel_ori[valid])}
     lower, upper = robot.lower_upper()
     limit_bad = ((joints < lower - 1e-6) | (joints > upper + 1e-6)).any(axis=1)
     vel_limit = robot.velocity_limits()
@@ -72,8 +75,8 @@ def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict,
         "valid_frames": int(valid.sum()),
         "duration_s": float(t[-1] - t[0]) if len(t) else 0.0,
         "hands": hands,
-        "reach_rate_both": float(ok[valid].mean()) if valid.any() else 0.0,
-        "inter_gripper": {"position_error_mm": _stats(rel_pos[valid], 1000), "orientation_error_deg": _stats(rel_ori[valid])},
+        "reach_rate_both": float(ok[valid].mean()) if valid.any() else 0.0,  # every recorded hand reached
+        "inter_gripper": inter,
         "joint_limit_violations": int(limit_bad.sum()),
         "velocity_limit_violations": int(vel_bad.sum()),
         "collision": {"frames_in_collision": int((distance < 0).sum()),
@@ -91,8 +94,11 @@ def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict,
 
 
 def summary_text(report: dict) -> str:
-    lines = [f"{report['frames']} frames ({report['duration_s']:.1f} s), {report['valid_frames']} with both hands tracked",
-             f"feasible: {report['feasible_fraction']:.1%} of frames; reach (<1 cm, <5 deg) both hands: {report['reach_rate_both']:.1%}"]
+    hands = "both hands" if len(report["hands"]) == 2 else f"the {next(iter(report['hands']))} hand"
+    lines = [f"{report['frames']} frames ({report['duration_s']:.1f} s), {report['valid_frames']} with {hands} tracked",
+             f"feasible: {report['feasible_fraction']:.1%} of frames; reach (<1 cm, <5 deg) {hands}: {report['reach_rate_both']:.1%}"]
+    if report.get("held_at_home"):
+        lines.append(f"one-gripper recording: {', '.join(report['held_at_home'])} held at home (masked in the dataset)")
     for side, h in report["hands"].items():
         p, o = h["position_error_mm"], h["orientation_error_deg"]
         if p["mean"] is not None:

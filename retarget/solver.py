@@ -47,7 +47,10 @@ class SolverConfig:
 class WholeBodyIK:
     """One placo solver per episode (placo state is per episode working data, like pinocchio's Data)."""
 
-    def __init__(self, embodiment: Embodiment, config: SolverConfig = SolverConfig()):
+    def __init__(self, embodiment: Embodiment, config: SolverConfig = SolverConfig(),
+                 sides: tuple[str, ...] = ("left", "right"), held: tuple[str, ...] = ()):
+        """sides: the TCPs to track (one, for a one-gripper recording); held: joints kept where
+        `reset` puts them (the unrecorded arm at home)."""
         import placo
 
         self.embodiment, self.config = embodiment, config
@@ -68,6 +71,8 @@ class WholeBodyIK:
         self.solver.dt = config.dt / config.iterations
         self.tcp_tasks = {}
         for side, frame in spec.tcp_frames.items():
+            if side not in sides:
+                continue
             task = self.solver.add_frame_task(frame, np.eye(4))
             task.configure(f"{side}_tcp", "soft", config.position_weight, config.orientation_weight)
             self.tcp_tasks[side] = task
@@ -106,7 +111,7 @@ class WholeBodyIK:
                                                                np.array([1.0, 0.0, 0.0]))
             self.look_at.configure("look_at", "soft", config.look_at_weight)
             self.head_solver.add_regularization_task(1e-4)
-        for j in embodiment.wheels:
+        for j in (*embodiment.wheels, *held):
             self.solver.mask_dof(j)
         if config.self_collisions and spec.collision_pairs:
             constraint = self.solver.add_avoid_self_collisions_constraint()

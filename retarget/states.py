@@ -61,7 +61,11 @@ def integrate_base(T_start: np.ndarray, twists: np.ndarray, dt: float) -> np.nda
     return np.array(poses)
 
 
-def build_episode(robot: RobotModel, joints: np.ndarray, T_world_base: np.ndarray, dt: float) -> EpisodeArrays:
+def build_episode(robot: RobotModel, joints: np.ndarray, T_world_base: np.ndarray, dt: float,
+                  held: tuple[str, ...] = (), unrecorded: tuple[str, ...] = ()) -> EpisodeArrays:
+    """held: joints kept at home because their hand was not recorded, and unrecorded: those hands'
+    sides. Their values stay in the vectors (home is what the robot is told to hold) but are masked:
+    no recording says what that arm would have done."""
     import pinocchio as pin
 
     emb = robot.embodiment
@@ -101,4 +105,7 @@ def build_episode(robot: RobotModel, joints: np.ndarray, T_world_base: np.ndarra
     action_blocks = {"joint_position": next_joints, "wheel_velocity": wheel_vel}
     action_names = {b.name for b in emb.action.blocks}
     action, action_mask = emb.action.pack({k: v for k, v in action_blocks.items() if k in action_names})
+    unmeasured = {*held, *(f"{s}_ee" for s in unrecorded)}  # item names are "<joint>.<kind>" and "<side>_ee.<x>"
+    for layout, mask in ((emb.state, state_mask), (emb.action, action_mask)):
+        mask &= np.array([name.rsplit(".", 1)[0] not in unmeasured for name in layout.names])
     return EpisodeArrays(state, state_mask, action, action_mask, joint_vel, qdd[:, robot.v_index], wheel_vel, twist)

@@ -13,7 +13,7 @@ import numpy as np
 import yaml
 
 from umi2robot.geometry import invert, pose7_to_matrix, read_tum, rotation_angle, umeyama
-from umi2robot.trajectory import SIDES, TRACKED, load_trajectory, resample_poses
+from umi2robot.trajectory import TRACKED, load_trajectory, resample_poses
 
 
 def _rmse(x: np.ndarray) -> float:
@@ -31,7 +31,7 @@ def evaluate(session_dir: str | Path, slam_dir: str | Path, states: tuple[str, .
     estimate = load_trajectory(slam_dir)
     truth_meta = yaml.safe_load((session_dir / "ground_truth/truth.yaml").read_text())
     out, truth_poses, masks = {"grippers": {}}, {}, {}
-    for side in SIDES:
+    for side in estimate.sides:
         t, pose7 = read_tum(session_dir / f"ground_truth/{side}_tcp.tum")
         truth, inside = resample_poses(t, pose7_to_matrix(pose7), estimate.t)
         hand = estimate.hands[side]
@@ -52,6 +52,8 @@ def evaluate(session_dir: str | Path, slam_dir: str | Path, states: tuple[str, .
             "aperture_rmse_mm": 1000 * _rmse(ap_err[np.isfinite(ap_err)]),
         }
         truth_poses[side], masks[side] = truth, ok
+    if len(estimate.sides) < 2:
+        return out  # one gripper: no relative pose, no second clock
     both = masks["left"] & masks["right"]
     rel_est = invert(estimate.hands["left"].T_world_tcp[both]) @ estimate.hands["right"].T_world_tcp[both]
     rel_ref = invert(truth_poses["left"][both]) @ truth_poses["right"][both]

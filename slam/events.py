@@ -37,7 +37,24 @@ def gripper_events(grid: np.ndarray, states: np.ndarray, times: np.ndarray, inli
         for a, b in runs(~world_seen):
             if b - a >= world_tag_seconds * fps:
                 out.append(f"world tag not seen: {_span(times, a, b)}")
+    elif world_seen is not None:
+        out.append("world tag never seen: no table frame; the world frame and scale are whatever else gave them "
+                   "(scale_source)")
+    if not aperture_measured.any():
+        out.append("finger tags never seen: no aperture measured (left empty, never made up)")
+        return out
     for a, b in runs(~aperture_measured):
         if b - a >= shortest:
             out.append(f"finger tags not seen, aperture interpolated: {_span(times, a, b)}")
     return out
+
+
+def imu_events(stats: dict, max_bias: float = 1.0) -> list[str]:
+    """A visual-inertial fit that needs an implausible accelerometer bias fits a wrong model: the
+    camera-IMU transform or the intrinsics are not this camera's (MEMS biases stay well under 1 m/s²)."""
+    bias = stats.get("imu_accel_bias")
+    if bias is None or np.linalg.norm(bias) <= max_bias:
+        return []
+    return [f"the IMU fit needs an accelerometer bias of {np.linalg.norm(bias):.1f} m/s² (a real one is under "
+            f"{max_bias:g}): T_cam_imu or the intrinsics are likely not this camera's, so the IMU's scale "
+            f"(±{100 * stats.get('imu_scale_uncertainty', float('nan')):.0f} %) and gravity are not to be trusted"]

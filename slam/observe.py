@@ -32,20 +32,21 @@ class CameraObservations:
 
 
 def camera_model(session: Session, side: str) -> Fisheye:
-    c = session.cameras[side].calibration
+    c = session.stream(side).calibration
     return Fisheye(c.width, c.height, tuple(c.params))
 
 
 def observe_camera(session: Session, side: str, config: FrontendConfig = FrontendConfig(),
                    tag_refinements: int = 80, crop_every: int = 4) -> CameraObservations:
-    """tag_refinements: world-tag sightings refined on their edges, spread over the video, from the
-    crops of every `crop_every`-th sighting."""
+    """side: a wrist camera, or "mapping" (the session's mapping video). tag_refinements: world-tag
+    sightings refined on their edges, spread over the video, from the crops of every
+    `crop_every`-th sighting."""
     import cv2
 
     from umi2robot.video import read_frames
 
     cv2.setNumThreads(1)  # one process per camera already fills the cores
-    stream = session.cameras[side]
+    stream = session.stream(side)
     calib, camera = stream.calibration, camera_model(session, side)
     world = session.calibration.world_tag
     sizes = {i: calib.finger_tags.size for i in calib.finger_tags.ids}

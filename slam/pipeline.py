@@ -1,9 +1,10 @@
-"""Both wrist videos → metric TCP trajectories and apertures on one 30 Hz grid, plus a report.
+"""The wrist videos (two, or one for a one-gripper recording) → metric TCP trajectories and apertures on one 30 Hz grid, plus a report.
 
 1. Per camera (one process each), one pass over the video: KLT tracks and keyframes, finger tags
    (aperture), world-tag sightings (`slam.observe`).
-2. One COLMAP map over both cameras' keyframes (`slam.mapping.build_map`); every frame of each
-   camera is posed in it by PnP. A camera the joint map leaves out gets a map of its own.
+2. One COLMAP map over both cameras' keyframes, and the session's mapping video's when it has one
+   (`slam.mapping.build_map`); every frame of each camera is posed in it by PnP. A camera the
+   joint map leaves out gets a map of its own. The mapping video's world-tag views count in step 3.
 3. World frame and metric scale for each map: the world tag's corners triangulated from every
    camera that saw it, and the IMU (visual-inertial alignment), reported against each other;
    without the tag, the IMU's gravity and scale at the first pose.
@@ -24,7 +25,7 @@ from queue import Empty
 import numpy as np
 
 from slam.aperture import ApertureTrack, aperture_track
-from slam.events import gripper_events
+from slam.events import gripper_events, imu_events
 from slam.frontend import FrontendConfig
 from slam.inertial import align_imu
 from slam.mapping import MappingConfig, build_map, colmap_logging, localise, registered_fraction
@@ -63,10 +64,10 @@ class CameraResult:
 
 
 def _failed(session: Session, side: str, why: str, aperture: ApertureTrack | None = None, stats=None) -> CameraResult:
-    n = len(session.cameras[side].timestamps)
+    n = len(session.stream(side).timestamps)
     if aperture is None:
         aperture = ApertureTrack(np.full(n, np.nan), np.zeros(n, bool), np.zeros(n))
-    return CameraResult(side, session.cameras[side].timestamps, np.full((n, 4, 4), np.nan), aperture, why, stats or {})
+    return CameraResult(side, session.stream(side).timestamps, np.full((n, 4, 4), np.nan), aperture, why, stats or {})
 
 
 def _observe_to_queue(root, side, config: SlamConfig, queue):
@@ -103,7 +104,7 @@ def observe_all(session: Session, sides: list[str], config: SlamConfig, workers:
 def _maps(session, observations: dict[str, CameraObservations], config: SlamConfig):
     """One joint map for every camera it poses well, one each for the others (those then share
     the world frame only through the tag). Returns [(reconstruction, side → {keyframe → image id})]."""
-    cams = {s: (o.tracks, session.cameras[s].calibration) for s, o in observations.items()}
+    cams = {s: (o.tracks, session.stream(s).calibration) for s, o in observations.items()}
 
     def mapped(rec, image_ids: dict, share: float) -> bool:
         fraction = registered_fraction(rec, image_ids)
@@ -114,7 +115,7 @@ def _maps(session, observations: dict[str, CameraObservations], config: SlamConf
     joined = [s for s in cams if mapped(reconstruction, ids.get(s, {}), share)]
     maps = [(reconstruction, {s: ids[s] for s in joined})] if joined else []
     for s in cams:
-        if s not in joined and len(cams) > 1:
+        if s not in joined and len(cams) > 1 and s != "mapping":  # the mapping video serves the joint map only
             alone, alone_ids = build_map({s: cams[s]}, config.mapping)
             if mapped(alone, alone_ids.get(s, {}), 0.0):
                 maps.append((alone, alone_ids))
@@ -141,7 +142,7 @@ def _world_frame(session: Session, cameras: dict, separate_maps: bool) -> WorldF
                            world.size)
     inertial = {}
     for s, (loc, _) in cameras.items():
-        stream = session.cameras[s]
+        stream = session.stream(s)
         if stream.imu is not None:
             fit = align_imu(stream.timestamps, loc.T_map_cam, stream.imu, pose7_to_matrix(np.array(stream.calibration.T_cam_imu)))
             if fit is not None:
@@ -176,14 +177,14 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
         if isinstance(o, str):
             results[s] = _failed(session, s, o)
             continue
-        calib = session.cameras[s].calibration
+        calib = session.stream(s).calibration
         aperture = aperture_track(o.fingers, calib.finger_tags, calib.finger_tag_spacing_closed)
         stats = {"frames": o.frames, "keyframes": len(o.tracks.keyframes), "world_tag_frames": int(o.world_seen.sum()),
                  "aperture_detection_rate": float(aperture.measured.mean()) if o.frames else 0.0,
                  "timings": dict(o.timings)}
-        if o.frames != len(session.cameras[s].timestamps):
+        if o.frames != len(session.stream(s).timestamps):
             results[s] = _failed(session, s, f"the video decodes to {o.frames} frames but its timestamps list "
-                                 f"{len(session.cameras[s].timestamps)}", aperture, stats)
+                                 f"{len(session.stream(s).timestamps)}", aperture, stats)
         else:
             usable[s] = (o, aperture, stats)
     if not usable:
@@ -194,14 +195,15 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
     mapped = {s for _, ids in maps for s in ids}
     for s in usable:
         if s not in mapped:
-            results[s] = _failed(session, s, "the keyframe map could not be built (too little texture or parallax "
-                                 "to track)", usable[s][1], usable[s][2])
+            why = ("its keyframes did not join the demo cameras' map" if s == "mapping" else
+                   "the keyframe map could not be built (too little texture or parallax to track)")
+            results[s] = _failed(session, s, why, usable[s][1], usable[s][2])
     joint = len(maps) == 1 and len(mapped) == len(usable) > 1
     for reconstruction, ids in maps:
         sides = list(ids)
         start = time.perf_counter()
         with ThreadPoolExecutor(len(sides)) as pool:  # pycolmap releases the GIL
-            located = dict(zip(sides, pool.map(lambda s: localise(usable[s][0].tracks, session.cameras[s].calibration,
+            located = dict(zip(sides, pool.map(lambda s: localise(usable[s][0].tracks, session.stream(s).calibration,
                                                                   reconstruction, ids[s], config.mapping), sides)))
         localise_s = time.perf_counter() - start
         start = time.perf_counter()
@@ -227,7 +229,7 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
                 results[s] = _failed(session, s, why, aperture, stats)
                 continue
             T_world_cam = apply_similarity(scale, R, t, loc.T_map_cam)
-            posed = _plausible(T_world_cam, session.cameras[s].timestamps, config.max_speed)
+            posed = _plausible(T_world_cam, session.stream(s).timestamps, config.max_speed)
             T_world_cam[~posed] = np.nan
             stats.update({"frames_posed": int(posed.sum()), "scale_source": frame.source})
             if tag is not None:
@@ -238,7 +240,7 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
             else:
                 stats["scale_uncertainty"] = min(f.scale_uncertainty for f in inertial.values())
             points = (scale * np.asarray(loc.points3d, float).reshape(-1, 3) @ R.T + t).astype(np.float32)
-            results[s] = CameraResult(s, session.cameras[s].timestamps, T_world_cam, aperture, None, stats, points,
+            results[s] = CameraResult(s, session.stream(s).timestamps, T_world_cam, aperture, None, stats, points,
                                       loc.inliers, o.world_seen)
     return results
 
@@ -272,7 +274,7 @@ def _states(t_valid: np.ndarray, grid: np.ndarray, fps: float, max_gap: int) -> 
 
 def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = SlamConfig(), workers: int = 2,
              verbose: bool = False, overwrite: bool = False) -> dict:
-    """Process a session; writes left.tum, right.tum, grippers.csv, <side>_frames.csv and report.json
+    """Process a session; writes <side>.tum per camera, grippers.csv, <side>_frames.csv and report.json
     into `out` (new, empty or an earlier slam output: umi2robot.outputs). The same session and
     config give the same bytes."""
     start = time.perf_counter()
@@ -280,18 +282,20 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
     out = claim_output(out, "slam", overwrite=overwrite)
     colmap_logging(verbose)
     sides = [s for s in SIDES if s in session.cameras]
-    results = locate(session, observe_all(session, sides, config, workers), config)
+    streams = sides + (["mapping"] if session.mapping is not None else [])
+    results = locate(session, observe_all(session, streams, config, workers), config)
+    mapping = results.pop("mapping", None)
     clock = session.meta.annotation_clock
-    other = [s for s in sides if s != clock][0]
-    # Clock alignment: the other camera's clock onto the session (annotation) clock.
+    # Clock alignment: the other camera's clock (a one-gripper session has none) onto the session clock.
     offsets = {clock: 0.0}
     sync_peak = None
-    a, b = results[clock], results[other]
-    if a.failure is None and b.failure is None:
-        tcp = {s: results[s].T_world_cam @ pose7_to_matrix(np.array(session.cameras[s].calibration.T_cam_tcp)) for s in sides}
-        offsets[other], sync_peak = clock_offset(a.timestamps, tcp[clock][:, :3, 3], b.timestamps, tcp[other][:, :3, 3])
-    else:
+    for other in (s for s in sides if s != clock):
+        a, b = results[clock], results[other]
         offsets[other] = 0.0
+        if a.failure is None and b.failure is None:
+            tcp = {s: results[s].T_world_cam @ pose7_to_matrix(np.array(session.cameras[s].calibration.T_cam_tcp))
+                   for s in sides}
+            offsets[other], sync_peak = clock_offset(a.timestamps, tcp[clock][:, :3, 3], b.timestamps, tcp[other][:, :3, 3])
     session_times = {s: results[s].timestamps + offsets[s] for s in sides}
     grid = common_grid([session_times[s][0] for s in sides], [session_times[s][-1] for s in sides], config.fps)
     hands, per_side = {}, {}
@@ -331,8 +335,14 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
         "session_dir": str(Path(session_dir).resolve()),
         "grid": {"fps": config.fps, "frames": len(grid), "clock": f"{clock} camera"},
         "time_offset_s": {s: offsets[s] for s in sides},
-        "time_sync": {"method": "cross-correlation of the two hands' speed profiles", "peak": sync_peak},
+        "time_sync": {"method": "cross-correlation of the two hands' speed profiles" if len(sides) > 1
+                      else "none (one camera)", "peak": sync_peak},
         "grippers": {},
+        "mapping_video": None if mapping is None else {
+            "video": str(session.mapping.video), "recorded_with": f"{session.mapping.side} camera",
+            "used": mapping.failure is None, "failure": mapping.failure,
+            **{k: mapping.stats[k] for k in ("frames", "keyframes", "world_tag_frames", "keyframes_in_map", "map")
+               if k in mapping.stats}},
         "seconds": time.perf_counter() - start,
         "config": json.loads(json.dumps(asdict(config))),
     }
@@ -343,6 +353,6 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
                                  "video_frames": int(len(r.timestamps)), "grid_states": counts,
                                  "posed_fraction": float(np.isfinite(r.T_world_cam).all(axis=(1, 2)).mean()), **r.stats,
                                  "events": gripper_events(grid, hands[s].state, session_times[s], r.inliers,
-                                                          r.world_seen, r.aperture.measured)}
+                                                          r.world_seen, r.aperture.measured) + imu_events(r.stats)}
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
     return report

@@ -221,6 +221,27 @@ def test_duplicate_session_ids_are_refused_not_overwritten(sessions, tmp_path):
     assert [p.name for p in (out / "meta" / "reports").iterdir()] == ["synth-default-0.json"]
 
 
+def test_one_gripper_sessions_make_their_own_dataset(sessions, tmp_path):
+    """A one-gripper session has its camera and hand only; a batch that mixes it with bimanual ones
+    converts the first kind and refuses the other in one sentence (one dataset, one set of features)."""
+    from umi2robot.synth.generate import SynthConfig, synthesize
+
+    good, _ = sessions
+    one = synthesize(tmp_path / "right-only", SynthConfig(seed=4, seconds=4.0, resolution=96, sides=("right",)))
+    out = tmp_path / "ds"
+    result = convert_batch([one, good[0]], out, OPTIONS, workers=1)
+    assert list(result.failed) == [str(good[0])]
+    assert "records the left and right gripper(s) but" in result.failed[str(good[0])] and "another dataset" in result.failed[str(good[0])]
+    ds = LeRobotV3(out)
+    features = ds.info["features"]
+    assert "observation.images.right_wrist" in features and "observation.images.left_wrist" not in features
+    assert "umi.right.tcp_pose" in features and "umi.left.tcp_pose" not in features
+    names = features["action"]["names"]
+    mask = ds.episode(0)["action_mask"]
+    left = [i for i, n in enumerate(names) if n.startswith("left_")]
+    assert not mask[:, left].any() and mask[:, [i for i in range(len(names)) if i not in left]].all()
+
+
 def test_one_writer_per_dataset_and_a_killed_writer_leaves_no_lock(sessions, tmp_path):
     from umi2robot.outputs import OutputError
 

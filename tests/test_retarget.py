@@ -139,3 +139,28 @@ def test_the_solver_leaves_no_temporary_file_behind(monkeypatch, tmp_path):
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # a temp dir of its own: nothing else writes there
     WholeBodyIK(load_embodiment("x2w"), SolverConfig(self_collisions=True))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_one_gripper_recording_moves_one_arm_and_masks_the_other(tmp_path):
+    """UMI's single-arm data: the right hand's trajectory is tracked, the left arm holds its home
+    pose, and every dimension that arm's values fill is masked (home is a command, not a measurement)."""
+    out = synthesize(tmp_path / "one", SynthConfig(seed=1, seconds=5.0, sides=("right",)), render=False)
+    trajectory = load_trajectory(out / "ground_truth")
+    assert trajectory.sides == ("right",)
+    emb = load_embodiment("x2w")
+    result = Retargeter(emb).run(trajectory)
+    report = result.report
+    assert list(report["hands"]) == ["right"] and report["inter_gripper"] is None
+    assert report["hands"]["right"]["position_error_mm"]["p95"] < 2.0 and report["reach_rate_both"] > 0.97
+    left = [emb.joints.index(j) for j in report["held_at_home"]]
+    assert {emb.joints[i] for i in left} == set(emb.spec.groups["left_arm"]) | {"left_gripper"}
+    np.testing.assert_allclose(result.joints[:, left], np.tile(emb.home_vector()[left], (len(result.t), 1)), atol=1e-9)
+    right = emb.joints.index("right_elbow")
+    assert np.ptp(result.joints[:, right]) > 0.05  # the recorded arm does move
+    masked_action = {n for n, m in zip(emb.action.names, result.episode.action_mask) if not m}
+    assert masked_action == {f"{emb.joints[i]}.pos" for i in left}
+    masked_state = {n for n, m in zip(emb.state.names, result.episode.state_mask) if not m}
+    assert {f"{emb.joints[i]}.{k}" for i in left for k in ("pos", "vel", "effort")} | {"left_ee.qw"} <= masked_state
+    assert not any(n.startswith("right_") and n in masked_state for n in emb.state.names)
+    write_result(result, tmp_path / "rt")
+    assert not (tmp_path / "rt" / "left_target.tum").exists() and "left_elbow" in (tmp_path / "rt" / "summary.txt").read_text()

@@ -62,16 +62,29 @@ def test_truncated_video_and_wrong_resolution(session_copy):
     assert any("mask is 320x320, the camera is 960x320" in p for p in problems)
 
 
-def test_missing_camera_and_schema_errors(session_copy):
+def test_one_camera_sessions_and_schema_errors(session_copy):
     meta = yaml.safe_load((session_copy / "session.yaml").read_text())
-    meta["cameras"] = [c for c in meta["cameras"] if c["side"] == "left"]
+    meta["cameras"] = [c for c in meta["cameras"] if c["side"] == "right"]
     meta["camera_count"] = 1
     (session_copy / "session.yaml").write_text(yaml.safe_dump(meta))
     problems = validate_session(session_copy)
     assert any("camera_count: Extra inputs are not permitted" in p for p in problems)
     meta.pop("camera_count")
     (session_copy / "session.yaml").write_text(yaml.safe_dump(meta))
-    assert validate_session(session_copy) == [f"{session_copy / 'session.yaml'}: no right camera listed (a bimanual session needs both)"]
+    # a one-gripper session is valid, but its annotations must be on the clock of the camera it has
+    assert validate_session(session_copy) == [f"{session_copy / 'session.yaml'}: annotation_clock is the left camera, "
+                                              "which the session does not list (a one-gripper session's clock is its camera's)"]
+    meta["annotation_clock"] = "right"
+    (session_copy / "session.yaml").write_text(yaml.safe_dump(meta))
+    ann = yaml.safe_load((session_copy / "annotations.yaml").read_text())
+    offset = float(np.loadtxt(session_copy / "cameras/right/frames.csv", delimiter=",", skiprows=1)[0, 1]
+              - np.loadtxt(session_copy / "cameras/left/frames.csv", delimiter=",", skiprows=1)[0, 1])
+    for level in ("items", "steps"):
+        for seg in ann[level]:
+            seg["start"], seg["end"] = seg["start"] + offset, seg["end"] + offset
+    (session_copy / "annotations.yaml").write_text(yaml.safe_dump(ann))
+    assert validate_session(session_copy) == []
+    assert list(load_session(session_copy).cameras) == ["right"]
 
 
 def test_annotations_outside_the_recording(session_copy):
@@ -171,3 +184,22 @@ def test_frame_index_must_count_up(session_copy):
     rows[3] = "7," + rows[3].split(",")[1]
     frames.write_text("\n".join(rows) + "\n")
     _one_problem(session_copy, "right/frames.csv", "frame_index must count 0, 1, 2", "row 4 has 7, expected 2")
+
+
+def test_a_mapping_video_needs_its_camera_calibrated(session_copy):
+    meta = yaml.safe_load((session_copy / "session.yaml").read_text())
+    meta["mapping"] = {"video": "cameras/left/video.mp4", "timestamps": "cameras/left/frames.csv", "camera": "left"}
+    (session_copy / "session.yaml").write_text(yaml.safe_dump(meta))
+    session = load_session(session_copy)
+    assert session.mapping.side == "left" and session.stream("mapping").calibration == session.cameras["left"].calibration
+    meta["mapping"]["timestamps"] = "mapping/frames.csv"
+    calib = yaml.safe_load((session_copy / "calibration.yaml").read_text())
+    calib["cameras"].pop("left")
+    meta["cameras"] = [c for c in meta["cameras"] if c["side"] == "right"]
+    meta["annotation_clock"] = "right"
+    (session_copy / "session.yaml").write_text(yaml.safe_dump(meta))
+    (session_copy / "calibration.yaml").write_text(yaml.safe_dump(calib))
+    (session_copy / "annotations.yaml").unlink()
+    problems = validate_session(session_copy)
+    assert any("no calibration for the left camera, which session.yaml says recorded the mapping video" in p for p in problems)
+    assert any(p.endswith("mapping/frames.csv: frame timestamps file is missing") for p in problems), problems

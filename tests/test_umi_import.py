@@ -46,8 +46,8 @@ def imported(tmp_path_factory):
     root = tmp_path_factory.mktemp("umi")
     raw = root / "raw"
     cli = [sys.executable, "-m", "umi2robot.cli"]
-    made = subprocess.run(cli + ["synth", str(raw), "--gopro", "--seconds", "4", "--resolution", "480", "--seed", "2"],
-                          capture_output=True, text=True, timeout=300)
+    made = subprocess.run(cli + ["synth", str(raw), "--gopro", "--seconds", "4", "--resolution", "480", "--seed", "2",
+                                 "--mapping", "4"], capture_output=True, text=True, timeout=300)
     assert made.returncode == 0, made.stderr
     run = subprocess.run(cli + ["import-umi", str(raw), "--out", str(root / "sessions")], capture_output=True, text=True,
                          timeout=300)
@@ -70,6 +70,10 @@ def test_a_recording_folder_imports_into_a_valid_session(imported):
         assert abs(calib.finger_tag_spacing_closed - spacing) < 0.0005  # measured from the calibration video
         assert calib.finger_tags.ids == ((0, 1) if side == "left" else (6, 7))  # UMI: gripper g owns 6g, 6g + 1
         assert (session_dir / "cameras" / side / "video.mp4").stat().st_ino == (raw / f"GX01000{1 + (side == 'right')}.MP4").stat().st_ino
+        kept = session_dir / "cameras" / side / "gripper_calibration.mp4"  # what the aperture range came from
+        assert kept.stat().st_ino == (raw / f"gripper_calibration/GX02000{1 + (side == 'right')}.MP4").stat().st_ino
+    # the mapping video (the left camera's, by its serial) is linked in with that camera's calibration
+    assert session.mapping.side == "left" and session.mapping.video.stat().st_ino == (raw / "mapping/GX030001.MP4").stat().st_ino
     # the right camera's clock is the timecodes' offset: the truth says what is left of it
     right = session.cameras["right"].timestamps
     assert abs(truth["clock_offsets"]["right"]["camera_minus_session"]) <= 1 / 60
@@ -91,6 +95,9 @@ def test_slam_on_the_imported_session_meets_the_native_bounds(imported, tmp_path
     shutil.copytree(raw / "ground_truth", session / "ground_truth")  # for the evaluation only
     report = run_slam(session, tmp_path / "slam")
     assert all(g["failure"] is None for g in report["grippers"].values())
+    mapping = report["mapping_video"]  # its keyframes joined the demo cameras' map
+    assert mapping["used"] and mapping["map"] == "joint" and mapping["keyframes_in_map"] > 0.8, mapping
+    assert mapping["frames"] == 240 and mapping["world_tag_frames"] > 100  # 4 s at 59.94 fps, all decoded
     result = evaluate(session, tmp_path / "slam")
     for side, g in result["grippers"].items():  # the bounds of the native 480 px test (test_slam.py)
         assert g["ate_abs_rmse_mm"] < 15.0 and g["ate_se3_rmse_mm"] < 8.0, (side, g)
@@ -212,3 +219,74 @@ def test_a_square_view_keeps_every_ray(imported, tmp_path):
     assert run.returncode == 0, run.stderr
     session = load_session(next((tmp_path / "s").glob("umi-*")))  # validated: video size and frame count match
     assert session.cameras["left"].calibration.width == 240 and session.cameras["left"].mask().shape == (240, 240)
+
+
+def test_a_one_gripper_recording_converts_to_one_arm_episodes(tmp_path):
+    """UMI's single-arm setup: one camera, so one-camera sessions; slam, retarget and convert take
+    them, the TCP agrees with the ground truth, and the other arm's dimensions are masked."""
+    from umi2robot.dataset import LeRobotV3
+    from umi2robot.geometry import read_tum
+
+    raw = tmp_path / "raw"
+    cli = [sys.executable, "-m", "umi2robot.cli"]
+    made = subprocess.run(cli + ["synth", str(raw), "--gopro", "--grippers", "right", "--seconds", "3", "--resolution",
+                                 "320", "--seed", "4", "--mapping", "0"], capture_output=True, text=True, timeout=300)
+    assert made.returncode == 0, made.stderr
+    run = subprocess.run(cli + ["convert", str(raw), "--out", str(tmp_path / "ds"), "--codec", "h264", "--resolution", "64"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert "GX010002.MP4 →" in run.stdout and "right: camera C33" in run.stdout
+    ds = LeRobotV3(tmp_path / "ds")
+    assert ds.video_keys == ["observation.images.right_wrist"]
+    episode = ds.episode(0)
+    names = ds.features["action"]["names"]
+    assert all(m == (not n.startswith("left_")) for n, m in zip(names, episode["action_mask"][0]))
+    start = ds.episodes[0]["umi2robot/session_start_s"]
+    t, pose7 = read_tum(raw / "ground_truth" / "right_tcp.tum")
+    truth = np.stack([np.interp(start + episode["timestamp"], t, pose7[:, i]) for i in range(3)], axis=1)
+    error = np.linalg.norm(episode["umi.right.tcp_pose"][:, :3] - truth, axis=1)
+    assert np.sqrt(np.mean(error ** 2)) < 0.015  # the 320 px bound of the native tests
+
+
+@pytest.mark.skipif(not (FIXTURES / "gopro").exists(), reason="GoPro fixtures not found")
+def test_slam_on_a_real_gopro_clip_says_what_it_could_not_do(tmp_path):
+    """GoPro's own sample clip (a walk outdoors: no tags, no gripper, a GoPro Max, one camera): it
+    imports as a one-camera session once intrinsics for its 848x480 mode are given, and slam
+    finishes on the IMU-only path, saying what it could not measure. The intrinsics below are an
+    assumption for the test (a ~100° lens), not a calibration of that camera."""
+    import json
+    import shutil
+
+    raw, calibration = tmp_path / "raw", tmp_path / "calibration"
+    raw.mkdir(), calibration.mkdir()
+    (raw / "GX010001.MP4").symlink_to(FIXTURES / "gopro" / "max-heromode.mp4")
+    for name in ("aruco_config.yaml", "gopro9_maxlens_imu.yaml", "gopro_intrinsics_2_7k.json"):
+        shutil.copy(FIXTURES / "umi" / name, calibration / name)
+    (calibration / "mask.json").write_text(json.dumps({"resolution": [480, 848]}))  # no gripper in view
+    cameras = tmp_path / "cameras.yaml"
+    cameras.write_text("C3353424500199: {side: right, gripper: 1, finger_tag_spacing_closed: 0.035}\n")
+    cli = [sys.executable, "-m", "umi2robot.cli"]
+    command = cli + ["import-umi", str(raw), "--out", str(tmp_path / "sessions"), "--cameras", str(cameras),
+                     "--calibration", str(calibration)]
+    refused = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 1 and "848x480 but the intrinsics" in refused.stderr and "Traceback" not in refused.stderr
+    (calibration / "gopro_intrinsics_2_7k.json").write_text(json.dumps({
+        "image_width": 848, "image_height": 480, "intrinsic_type": "FISHEYE",
+        "intrinsics": {"focal_length": 330.0, "aspect_ratio": 1.0, "principal_pt_x": 423.5, "principal_pt_y": 239.5,
+                       **{f"radial_distortion_{k}": 0.0 for k in range(1, 5)}}}))
+    imported = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    assert imported.returncode == 0, imported.stderr
+    session = next((tmp_path / "sessions").glob("umi-20191118T154435-*"))  # timecode 15:44:35:10, creation date
+    slam = subprocess.run(cli + ["slam", str(session), "--out", str(tmp_path / "slam")], capture_output=True, text=True,
+                          timeout=300)
+    assert slam.returncode == 0, slam.stderr
+    report = json.loads((tmp_path / "slam" / "report.json").read_text())
+    right = report["grippers"]["right"]
+    assert right["failure"] is None and right["video_frames"] == 315 and report["time_sync"]["method"] == "none (one camera)"
+    assert right["scale_source"].startswith("IMU") and right["world_tag_frames"] == 0
+    events = " | ".join(right["events"])
+    assert "world tag never seen" in events and "finger tags never seen: no aperture measured" in events
+    assert "T_cam_imu or the intrinsics are likely not this camera's" in events  # a HERO9 calibration on a Max
+    assert "right_aperture" in (tmp_path / "slam" / "grippers.csv").read_text().splitlines()[0]
+    apertures = np.loadtxt(tmp_path / "slam" / "grippers.csv", delimiter=",", skiprows=1, usecols=2)
+    assert np.isnan(apertures).all()  # never measured, never made up

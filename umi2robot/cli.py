@@ -75,15 +75,18 @@ def synth(
     seed: int = typer.Option(0, help="Random seed: same seed, same files."),
     seconds: float = typer.Option(10.0, help="Session length in seconds."),
     resolution: int = typer.Option(960, help="Square image size in pixels (960 is the real UMI crop)."),
-    preset: str = typer.Option("default", help="Scene/motion preset: default, fast (motion blur), textureless, tag_occluded, gripper_calibration."),
+    preset: str = typer.Option("default", help="Scene/motion preset: default, fast (motion blur), textureless, tag_occluded, gripper_calibration, mapping (a slow sweep of the scene)."),
     imu: bool = typer.Option(True, "--imu/--no-imu", help="Write the 200 Hz IMU streams."),
     world_tag: bool = typer.Option(True, "--world-tag/--no-world-tag", help="Put the 160 mm world tag on the table."),
     workers: int = typer.Option(2, help="Processes (one camera each at most)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace another umi2robot output in OUT_DIR (never a folder umi2robot did not write)."),
     gopro: bool = typer.Option(False, "--gopro", help="Write it as a UMI recording folder (GoPro MP4s with GPMF IMU and timecodes, "
                                                        "gripper-calibration videos, UMI-style calibration files, cameras.yaml) for import-umi."),
+    grippers: str = typer.Option("both", "--grippers", help="both, or left / right: a one-gripper recording (one camera)."),
+    mapping: Optional[float] = typer.Option(None, "--mapping", help="Seconds of a mapping video (a slow sweep of the same scene "
+                                                                    "by the first camera) to add; 0: none. Default: 8 with --gopro, else 0."),
 ) -> None:
-    """Render a synthetic bimanual UMI session with exact ground truth (in OUT_DIR/ground_truth)."""
+    """Render a synthetic UMI session (bimanual, or one gripper) with exact ground truth (in OUT_DIR/ground_truth)."""
     import time
 
     from umi2robot.outputs import OutputError
@@ -91,8 +94,11 @@ def synth(
     from umi2robot.synth.gopro_folder import synthesize_gopro
 
     try:
+        if grippers not in ("both", "left", "right"):
+            raise ValueError(f"--grippers {grippers!r}: use both, left or right")
         config = SynthConfig(seed=seed, seconds=seconds, resolution=resolution, preset=preset, imu=imu,
-                             world_tag=world_tag)
+                             world_tag=world_tag, sides=("left", "right") if grippers == "both" else (grippers,),
+                             mapping_seconds=(8.0 if gopro else 0.0) if mapping is None else mapping)
     except ValueError as e:
         _fail(str(e))
     start = time.perf_counter()
@@ -165,14 +171,14 @@ def _import_raw(raw_dir: Path, out: Path, cameras: Optional[Path] = None, calibr
                             f"{clip.start_uncertainty_s:.0f} s (slam still aligns the clocks from the motion)",
                             fg=typer.colors.YELLOW, err=True)
     if not plan.demos:
-        _fail(f"{raw_dir}: no demo was recorded by both cameras")
+        _fail(f"{raw_dir}: no demo was recorded by both cameras" if len(plan.cameras) > 1 else f"{raw_dir}: no demo video")
     mask = calibration / "mask.png" if (calibration / "mask.png").exists() else None
     try:
         sessions = write_sessions(plan, calib, closed, out, mask, segments, resolution)
     except (UmiImportError, CalibrationFilesError, OutputError, ValueError) as e:
         _fail(str(e))
     for pair, folder in zip(plan.demos, sessions):
-        typer.echo(f"{pair['left'].path.name} + {pair['right'].path.name} → {folder}")
+        typer.echo(" + ".join(clip.path.name for clip in pair.values()) + f" → {folder}")
     return sessions
 
 
@@ -225,8 +231,9 @@ def slam(
                        f"scale from {g['scale_source']} "
                        f"(±{100 * g['scale_uncertainty']:.2f} %), reprojection {g['reprojection_error_px']:.2f} px, "
                        f"aperture seen in {100 * g['aperture_detection_rate']:.0f} % of frames")
-    typer.echo(f"clock offsets {json.dumps(report['time_offset_s'])}; {report['seconds']:.1f} s; wrote {out}/left.tum, "
-               f"right.tum, grippers.csv, report.json")
+    tums = ", ".join(f"{side}.tum" for side in report["grippers"])
+    typer.echo(f"clock offsets {json.dumps(report['time_offset_s'])}; {report['seconds']:.1f} s; wrote {out}/{tums}, "
+               "grippers.csv, report.json")
     if any(g["failure"] for g in report["grippers"].values()):
         raise typer.Exit(code=2)
 

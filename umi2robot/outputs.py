@@ -108,8 +108,10 @@ def claim_output(folder: str | Path, kind: str, overwrite: bool = False, fresh: 
 
 
 def link_or_copy(src: str | Path, dst: str | Path) -> None:
-    """dst as a hard link to src (no bytes copied), a copy where the filesystem cannot link."""
-    dst = Path(dst)
+    """dst as a hard link to src (no bytes copied), a copy where the filesystem cannot link. A
+    symbolic link is followed: Linux's link() would link the symlink itself, which then leads
+    outside the folder it was put in."""
+    src, dst = Path(src).resolve(), Path(dst)
     dst.parent.mkdir(parents=True, exist_ok=True)
     try:
         os.link(src, dst)

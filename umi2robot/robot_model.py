@@ -69,6 +69,19 @@ def frame_poses(robot: RobotModel, q: np.ndarray, frames: list[str]) -> dict[str
     return {f: data.oMf[robot.model.getFrameId(f)].homogeneous.copy() for f in frames}
 
 
+def arm_joints(robot: RobotModel, side: str) -> list[str]:
+    """The joints that move only this side's TCP (its kinematic chain less what the other side's
+    shares, e.g. the waist), and its gripper: what holds still when that hand was not recorded."""
+    model, spec = robot.model, robot.embodiment.spec
+
+    def chain(s: str) -> set[int]:
+        return set(model.supports[model.frames[model.getFrameId(spec.tcp_frames[s])].parentJoint])
+
+    others = set().union(*(chain(s) for s in spec.tcp_frames if s != side))
+    own = chain(side) - others
+    return [j for j in robot.embodiment.joints if model.getJointId(j) in own or j == spec.grippers[side].joint]
+
+
 def min_distances(robot: RobotModel, joints: np.ndarray) -> np.ndarray:
     """Smallest distance (m) over the curated collision pairs for each row of joint positions (N, J)."""
     import pinocchio as pin

@@ -60,11 +60,20 @@ class CameraEntry(_Strict):
     imu: str | None = None  # CSV: timestamp,ax,ay,az,gx,gy,gz (m/s^2, rad/s, IMU frame)
 
 
+class MappingEntry(_Strict):
+    """A slow video of the scene (UMI's mapping video), recorded with one of the wrist cameras."""
+
+    video: str
+    timestamps: str  # CSV: frame_index,timestamp (seconds, its own clock: slam only needs the order)
+    camera: Literal["left", "right"]  # whose calibration (intrinsics, mask) it was recorded with
+
+
 class SessionMeta(_Strict):
     format_version: Literal[1] = 1
     session_id: str = Field(min_length=1, max_length=200)
     cameras: list[CameraEntry] = Field(min_length=1, max_length=2)
     annotation_clock: Literal["left", "right"] = "left"  # annotation times are in this camera's clock
+    mapping: MappingEntry | None = None
     synthetic: bool = False
 
 
@@ -177,10 +186,17 @@ class Session:
     calibration: Calibration
     annotations: Annotations
     cameras: dict[str, CameraStream]  # by side
+    mapping: CameraStream | None = None  # side: the camera it was recorded with; name "mapping"
 
     @property
     def id(self) -> str:
         return self.meta.session_id
+
+    def stream(self, name: str) -> CameraStream:
+        """A wrist camera by side, or the mapping video by "mapping"."""
+        if name == "mapping" and self.mapping is not None:
+            return self.mapping
+        return self.cameras[name]
 
 
 def session_file(root: Path, relative: str, what: str, problems: list[str], max_bytes: int | None = None,
@@ -263,13 +279,15 @@ def _read_csv(root: Path, relative: str, columns: int, what: str, problems: list
 
 
 def _check_camera(root: Path, entry: CameraEntry, calib: CameraCalibration | None, check_video: bool,
-                  problems: list[str]) -> CameraStream | None:
+                  problems: list[str], label: str | None = None) -> CameraStream | None:
+    """label: how messages name the stream (default: the side's camera)."""
     from umi2robot.video import VideoError, probe_video
 
     problems_before = len(problems)
-    frames = _read_csv(root, entry.timestamps, 2, "frame timestamps", problems, f"{entry.side} camera's timestamps")
-    imu = _read_csv(root, entry.imu, 7, "IMU", problems, f"{entry.side} camera's imu") if entry.imu else None
-    video = session_file(root, entry.video, f"{entry.side} video", problems, key=f"{entry.side} camera's video")
+    what = label or f"{entry.side} camera's"
+    frames = _read_csv(root, entry.timestamps, 2, "frame timestamps", problems, f"{what} timestamps")
+    imu = _read_csv(root, entry.imu, 7, "IMU", problems, f"{what} imu") if entry.imu else None
+    video = session_file(root, entry.video, f"{label or entry.side} video", problems, key=f"{what} video")
     if video is not None and check_video:
         try:
             info = probe_video(video)
@@ -310,8 +328,9 @@ def _inspect(root: Path, check_video: bool) -> tuple[list[str], Session | None]:
         for side in SIDES:
             if sides.count(side) > 1:
                 problems.append(f"{root / 'session.yaml'}: two cameras claim the {side} side")
-        for side in set(SIDES) - set(sides):
-            problems.append(f"{root / 'session.yaml'}: no {side} camera listed (a bimanual session needs both)")
+        if meta.annotation_clock not in sides:
+            problems.append(f"{root / 'session.yaml'}: annotation_clock is the {meta.annotation_clock} camera, which "
+                            f"the session does not list (a one-gripper session's clock is its camera's)")
         for entry in meta.cameras:
             calib = calibration.cameras.get(entry.side) if calibration else None
             if calibration is not None and calib is None:
@@ -319,6 +338,15 @@ def _inspect(root: Path, check_video: bool) -> tuple[list[str], Session | None]:
             stream = _check_camera(root, entry, calib, check_video, problems)
             if stream is not None:
                 cameras[entry.side] = stream
+        mapping = None
+        if meta.mapping is not None:
+            entry = CameraEntry(name="mapping", side=meta.mapping.camera, video=meta.mapping.video,
+                                timestamps=meta.mapping.timestamps)
+            calib = calibration.cameras.get(entry.side) if calibration else None
+            if calibration is not None and calib is None:
+                problems.append(f"{root / 'calibration.yaml'}: no calibration for the {entry.side} camera, which "
+                                "session.yaml says recorded the mapping video")
+            mapping = _check_camera(root, entry, calib, check_video, problems, "mapping")
         clock = cameras.get(meta.annotation_clock)
         if clock is not None and annotations is not None:
             t0, t1 = clock.timestamps[0], clock.timestamps[-1]
@@ -329,14 +357,17 @@ def _inspect(root: Path, check_video: bool) -> tuple[list[str], Session | None]:
                                         f"[{seg.start}, {seg.end}] lies outside the video's time range [{t0:.2f}, {t1:.2f}]")
     if problems:
         return problems, None
-    return [], Session(root, meta, calibration, annotations, cameras)
+    return [], Session(root, meta, calibration, annotations, cameras, mapping)
 
 
-def read_session_id(root: str | Path) -> str | None:
-    """The session_id of the session at `root`, or None when session.yaml cannot be read as one."""
-    problems: list[str] = []
-    meta = _read_yaml(Path(root) / "session.yaml", SessionMeta, problems)
-    return meta.session_id if meta is not None else None
+def read_session_meta(root: str | Path) -> SessionMeta | None:
+    """The session.yaml of the session at `root` (nothing else read), or None when it cannot be read as one."""
+    return _read_yaml(Path(root) / "session.yaml", SessionMeta, [])
+
+
+def session_sides(meta: SessionMeta) -> tuple[str, ...]:
+    """The recorded grippers, in SIDES order: both, or one for a one-gripper recording."""
+    return tuple(s for s in SIDES if s in {c.side for c in meta.cameras})
 
 
 def validate_session(root: str | Path, check_video: bool = True) -> list[str]:

@@ -8,6 +8,8 @@ A trajectory folder holds, on one common time grid (the session clock):
     grippers.csv            every grid timestamp, then per side: state (tracked / interpolated /
                             lost), aperture (m), aperture confidence (0..1)
 
+A one-gripper recording has one hand: one TUM file, and grippers.csv has that side's columns only.
+
 A synthetic session's `ground_truth/` folder (left_tcp.tum, left_aperture.csv, ...) is read too,
 after resampling both hands onto one 30 Hz grid.
 """
@@ -45,10 +47,14 @@ class HandTrack:
 @dataclass
 class BimanualTrajectory:
     t: np.ndarray  # (N,) seconds, session clock, fixed step 1/FPS
-    hands: dict[str, HandTrack]
+    hands: dict[str, HandTrack]  # both sides, or the one side of a one-gripper recording
 
     def __len__(self) -> int:
         return len(self.t)
+
+    @property
+    def sides(self) -> tuple[str, ...]:
+        return tuple(s for s in SIDES if s in self.hands)
 
     def save(self, folder: str | Path) -> None:
         folder = Path(folder)
@@ -57,10 +63,10 @@ class BimanualTrajectory:
             write_tum(folder / f"{side}.tum", self.t[hand.valid], hand.T_world_tcp[hand.valid])
         with open(folder / "grippers.csv", "w", newline="") as f:
             writer = csv.writer(f)
-            writer.writerow(["timestamp"] + [f"{s}_{c}" for s in SIDES for c in ("state", "aperture", "aperture_confidence")])
+            writer.writerow(["timestamp"] + [f"{s}_{c}" for s in self.sides for c in ("state", "aperture", "aperture_confidence")])
             for k, t in enumerate(self.t):
                 row = [f"{t:.6f}"]
-                for s in SIDES:
+                for s in self.sides:
                     h = self.hands[s]
                     row += [h.state[k], f"{h.aperture[k]:.6f}", f"{h.aperture_confidence[k]:.3f}"]
                 writer.writerow(row)
@@ -93,14 +99,14 @@ def common_grid(starts: list[float], ends: list[float], fps: float = FPS) -> np.
 
 
 def from_ground_truth(folder: str | Path, fps: float = FPS) -> BimanualTrajectory:
-    """Read a synthetic session's ground truth and resample both hands onto one grid."""
+    """Read a synthetic session's ground truth and resample its hands onto one grid."""
     folder = Path(folder)
     raw = {}
-    for side in SIDES:
+    for side in (s for s in SIDES if (folder / f"{s}_tcp.tum").exists()):
         t, pose7 = read_tum(folder / f"{side}_tcp.tum")
         aperture = np.loadtxt(folder / f"{side}_aperture.csv", delimiter=",", skiprows=1, ndmin=2)
         raw[side] = (t, pose7_to_matrix(pose7), aperture)
-    grid = common_grid([raw[s][0][0] for s in SIDES], [raw[s][0][-1] for s in SIDES], fps)
+    grid = common_grid([r[0][0] for r in raw.values()], [r[0][-1] for r in raw.values()], fps)
     hands = {}
     for side, (t, T, aperture) in raw.items():
         poses, inside = resample_poses(t, T, grid)
@@ -113,17 +119,23 @@ def from_ground_truth(folder: str | Path, fps: float = FPS) -> BimanualTrajector
 def load_trajectory(folder: str | Path) -> BimanualTrajectory:
     """A trajectory folder (slam output) or a synthetic ground-truth folder; clear errors otherwise."""
     folder = Path(folder)
-    if (folder / "left_tcp.tum").exists():
+    if any((folder / f"{s}_tcp.tum").exists() for s in SIDES):
         return from_ground_truth(folder)
-    missing = [n for n in ("left.tum", "right.tum", "grippers.csv") if not (folder / n).exists()]
-    if missing:
-        raise FileNotFoundError(f"{folder}: not a trajectory folder (missing {', '.join(missing)}); "
+    if not (folder / "grippers.csv").exists():
+        raise FileNotFoundError(f"{folder}: not a trajectory folder (no grippers.csv); "
                                 "give slam output or a synthetic session's ground_truth folder")
     hands = {}
     with open(folder / "grippers.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
+        reader = csv.DictReader(f)
+        rows = list(reader)
+        sides = [s for s in SIDES if f"{s}_state" in (reader.fieldnames or [])]
+    missing = [f"{s}.tum" for s in sides if not (folder / f"{s}.tum").exists()]
+    if not sides or missing:
+        raise FileNotFoundError(f"{folder}: not a trajectory folder (" + (f"missing {', '.join(missing)}" if missing
+                                else "grippers.csv names no gripper") + "); give slam output or a synthetic "
+                                "session's ground_truth folder")
     grid = np.array([float(r["timestamp"]) for r in rows])
-    for side in SIDES:
+    for side in sides:
         t, pose7 = read_tum(folder / f"{side}.tum")
         k = np.clip(np.searchsorted(grid, t - 1e-4), 0, max(len(grid) - 1, 0))
         if len(t) and (not len(grid) or np.abs(grid[k] - t).max() > 1e-4):

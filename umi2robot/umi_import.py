@@ -6,8 +6,9 @@
     sessions = write_sessions(plan, calibration, closed_spacing, out)
 
 Roles by name (UMI's layout): a file under a folder or with a name containing `mapping` is the
-mapping video, `gripper_calibration` (or `calibration`) the gripper-calibration videos, the rest
-demos. Sides and gripper indices come from `cameras.yaml` (serial → {side, gripper}) or from the
+mapping video (linked into every session of the camera that recorded it, for slam's joint map),
+`gripper_calibration` (or `calibration`) the gripper-calibration videos (each kept beside its
+camera's demos), the rest demos. One camera in all makes one-camera (one-gripper) sessions. Sides and gripper indices come from `cameras.yaml` (serial → {side, gripper}) or from the
 finger tags each camera sees (`cameras_from_tags`). Demos of
 the two cameras are paired by overlapping absolute time (timecode + creation date). A session's
 clock is its left camera's: 0 at the left camera's first frame; the right camera's timestamps are
@@ -52,8 +53,11 @@ class ImportPlan:
     cameras: dict[str, Camera]  # by side
     demos: list[dict[str, GoProClip]]  # side → clip, one per session
     calibration_videos: dict[str, GoProClip]  # side → gripper-calibration video
-    mapping: Path | None
+    mapping: GoProClip | None  # the scene's mapping video, by a camera of `cameras`
     problems: list[str] = field(default_factory=list)  # demos left out, one sentence each
+
+    def cameras_side(self, clip: GoProClip) -> str | None:
+        return next((c.side for c in self.cameras.values() if c.serial == clip.serial), None)
 
 
 def role(path: Path, root: Path) -> str:
@@ -150,10 +154,16 @@ def plan_import(recordings: list[Recording], by_serial: dict[str, Camera], sourc
     demos: dict[str, list[GoProClip]] = {s: [] for s in SIDES}
     for rec in recordings:
         clip = rec.clip
-        if rec.role == "mapping":
-            plan.mapping = clip.path
-            continue
         camera = by_serial.get(clip.serial or "")
+        if rec.role == "mapping":
+            if camera is None:
+                plan.problems.append(f"{clip.path}: the mapping video's camera ({clip.serial or 'no serial in the file'}) "
+                                     f"is not in {source}, so its calibration is unknown; slam runs without it")
+            elif plan.mapping is not None:
+                plan.problems.append(f"{clip.path}: a second mapping video ({plan.mapping.path.name} is used); left out")
+            else:
+                plan.mapping = clip
+            continue
         if camera is None:
             plan.problems.append(f"{clip.path}: camera serial {clip.serial or '(none in the file)'} is not in "
                                  f"{source}, so its side is unknown; the file was left out")
@@ -164,8 +174,10 @@ def plan_import(recordings: list[Recording], by_serial: dict[str, Camera], sourc
             plan.problems.append(f"{clip.path}: neither a timecode nor a creation time, so it cannot be paired; left out")
         else:
             demos[camera.side].append(clip)
-    if len(plan.cameras) < 2:
-        raise UmiImportError(f"{source}: one camera only; one-gripper recordings are not imported yet")
+    if len(plan.cameras) == 1:  # a one-gripper recording (UMI's single-arm setup): each demo alone
+        (side,) = plan.cameras
+        plan.demos = [{side: clip} for clip in sorted(demos[side], key=lambda c: c.start)]
+        return plan
     used = set()
     for left in sorted(demos["left"], key=lambda c: c.start):
         candidates = [(r, _overlap(left, r)) for r in demos["right"] if r.path not in used]
@@ -217,9 +229,14 @@ def read_annotations(path: Path) -> list[dict]:
     return segments
 
 
+def clock_side(pair: dict[str, GoProClip]) -> str:
+    """The camera whose clock a session uses: the left one, or the only one."""
+    return "left" if "left" in pair else next(iter(pair))
+
+
 def _session_annotations(segments: list[dict], pair: dict[str, GoProClip]) -> dict:
-    """The segments that fall in this session, on its clock (0 at the left camera's first frame)."""
-    origin = pair["left"].start
+    """The segments that fall in this session, on its clock (0 at its clock camera's first frame)."""
+    origin = pair[clock_side(pair)].start
     length = max((c.start - origin).total_seconds() + c.duration_s for c in pair.values())
     out = {"items": [], "steps": []}
     for seg in segments:
@@ -292,6 +309,14 @@ def camera_calibration(calib: UmiCalibration, camera: Camera, clip: GoProClip, c
             "imu_noise": dict(calib.imu_noise)}
 
 
+def _place_video(clip: GoProClip, view: SquareView | None, dst: Path) -> None:
+    """The video into the session: linked as it is, or re-encoded as its square view."""
+    if view is None:
+        link_or_copy(clip.path, dst)
+    else:
+        _write_square(clip, view, dst)
+
+
 def _write_square(clip: GoProClip, view: SquareView, dst: Path) -> None:
     from umi2robot.video import VideoWriter, read_frames
 
@@ -313,24 +338,22 @@ def write_sessions(plan: ImportPlan, calib: UmiCalibration, closed_spacing: dict
     out = claim_output(out, "import-umi")
     written = []
     for pair in plan.demos:
-        origin = pair["left"].start
-        name = f"umi-{origin:%Y%m%dT%H%M%S}-{pair['left'].path.stem}-{pair['right'].path.stem}"
+        clock = clock_side(pair)
+        origin = pair[clock].start
+        name = f"umi-{origin:%Y%m%dT%H%M%S}-" + "-".join(pair[s].path.stem for s in SIDES if s in pair)
         folder = claim_output(out / name, "import-umi", fresh=True)
-        meta = {"format_version": 1, "session_id": name, "cameras": [], "annotation_clock": "left"}
+        meta = {"format_version": 1, "session_id": name, "cameras": [], "annotation_clock": clock}
         calibration = {"world_tag": {"dictionary": calib.tag_dictionary, "id": UMI_MAPPING_TAG_ID,
                                      "size": calib.tag_size(UMI_MAPPING_TAG_ID)}, "cameras": {}}
-        report = {"source": {}, "clock": "0 at the left camera's first frame",
-                  "mapping_video": str(plan.mapping) if plan.mapping else None,  # not used by slam yet
-                  "mapping_video_used": False}
-        for side in SIDES:
+        report = {"source": {}, "clock": f"0 at the {clock} camera's first frame", "mapping_video": None}
+        for side in (s for s in SIDES if s in pair):
             clip, camera = pair[side], plan.cameras[side]
             cam_dir = folder / "cameras" / side
             cam_dir.mkdir(parents=True)
             view = SquareView(clip.width, clip.height, resolution) if resolution else None
-            if view is None:
-                link_or_copy(clip.path, cam_dir / "video.mp4")
-            else:
-                _write_square(clip, view, cam_dir / "video.mp4")
+            _place_video(clip, view, cam_dir / "video.mp4")
+            if side in plan.calibration_videos:  # kept beside the demo: what the aperture range came from
+                link_or_copy(plan.calibration_videos[side].path, cam_dir / "gripper_calibration.mp4")
             offset = (clip.start - origin).total_seconds()
             write_csv(cam_dir / "frames.csv", "frame_index,timestamp",
                        np.column_stack([np.arange(len(clip.frame_times)), clip.frame_times + offset]), ["%d", "%.9f"])
@@ -352,8 +375,18 @@ def write_sessions(plan: ImportPlan, calib: UmiCalibration, closed_spacing: dict
             report["source"][side] = {
                 "video": str(clip.path), "serial": camera.serial, "model": clip.model, "start": clip.start.isoformat(),
                 "timecode": clip.timecode, "start_uncertainty_s": clip.start_uncertainty_s,
-                "offset_from_left_s": offset, "imu_axis_order_in_file": imu.source_order,
+                f"offset_from_{clock}_s": offset, "imu_axis_order_in_file": imu.source_order,
                 "finger_tag_spacing_closed_from": closed_spacing[side][1]}
+        mapping_side = plan.cameras_side(plan.mapping) if plan.mapping is not None else None
+        if mapping_side is not None and mapping_side in pair:
+            clip = plan.mapping
+            (folder / "mapping").mkdir()
+            view = SquareView(clip.width, clip.height, resolution) if resolution else None
+            _place_video(clip, view, folder / "mapping/video.mp4")
+            write_csv(folder / "mapping/frames.csv", "frame_index,timestamp",
+                      np.column_stack([np.arange(len(clip.frame_times)), clip.frame_times]), ["%d", "%.9f"])
+            meta["mapping"] = {"video": "mapping/video.mp4", "timestamps": "mapping/frames.csv", "camera": mapping_side}
+            report["mapping_video"] = {"video": str(clip.path), "camera": mapping_side, "serial": clip.serial}
         (folder / "session.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
         if annotations:
             (folder / "annotations.yaml").write_text(yaml.safe_dump(_session_annotations(annotations, pair), sort_keys=False))

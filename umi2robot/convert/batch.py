@@ -56,19 +56,28 @@ def _earlier_identity(shard: Path) -> dict | None:
         return None
 
 
-def duplicate_ids(sessions: list[Path]) -> dict[int, str]:
-    """index → why that session is refused: its session_id was already used by an earlier one."""
-    from umi2robot.session import read_session_id
+def refused_sessions(sessions: list[Path]) -> dict[int, str]:
+    """index → why that session is refused before any work: its session_id was already used by an
+    earlier one, or it recorded other grippers than the first session (one dataset has one set of
+    camera and hand features: convert one-gripper and bimanual sessions into separate datasets)."""
+    from umi2robot.session import read_session_meta, session_sides
 
     first: dict[str, Path] = {}
+    grippers: tuple[tuple[str, ...], Path] | None = None
     refused = {}
     for i, s in enumerate(sessions):
-        sid = read_session_id(s)
-        if sid is None:
+        meta = read_session_meta(s)
+        if meta is None:
             continue  # unreadable: the job says why
+        sid, sides = meta.session_id, session_sides(meta)
+        grippers = grippers or (sides, Path(s))
         if sid in first:
             refused[i] = (f"{s}: session_id {sid!r} is also the id of {first[sid]}; ids must be unique in a batch "
                           "(each names its episodes and its report)")
+        elif sides != grippers[0]:
+            refused[i] = (f"{s}: records the {' and '.join(sides)} gripper(s) but {grippers[1]} the "
+                          f"{' and '.join(grippers[0])}; one dataset holds one set of grippers, so convert these "
+                          "into another dataset")
         else:
             first[sid] = Path(s)
     return refused
@@ -111,7 +120,7 @@ def convert_batch(sessions: list[Path], out: Path, options: ConvertOptions, exec
 
 def _plan(sessions, keys, work: Path, options: ConvertOptions, result: BatchResult, on_event):
     """The jobs to run, (key, session, shard, identity) each, and every session's identity by key."""
-    refused = duplicate_ids(sessions)
+    refused = refused_sessions(sessions)
     pipeline = pipeline_identity(options)
     todo, identities = [], {}
     for i, (key, session) in enumerate(zip(keys, sessions)):
@@ -139,7 +148,7 @@ def _write_dataset(shards: list[Path], out: Path, work: Path, options: ConvertOp
 
     if not shards:
         return
-    features = umi_features(load_embodiment(options.robot))
+    features = umi_features(load_embodiment(options.robot), tuple(result.converted[0].get("grippers", ("left", "right"))))
     target = out if dataset_format == "v3" else work / "v3"
     result.info = assemble(shards, target, features, kind="convert" if dataset_format == "v3" else "convert-v3",
                            extra_meta={"converted_by": "umi2robot convert", "options": options.fingerprint(),

@@ -14,7 +14,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from umi2robot.trajectory import INTERPOLATED, SIDES
+from umi2robot.trajectory import INTERPOLATED
 
 STAGES = ("validate", "slam", "retarget", "write")
 IDENTITY_FILE = "identity.json"  # in a shard: what it was made from
@@ -81,7 +81,7 @@ def _trajectory(session, session_dir: Path, work: Path, options: ConvertOptions)
         if not (truth_dir / "truth.yaml").exists():
             raise SessionFailed(f"{session_dir}: --from-ground-truth needs a synthetic session's ground_truth/ folder")
         truth = yaml.safe_load((truth_dir / "truth.yaml").read_text())
-        offsets = {s: -float(truth["clock_offsets"][s]["camera_minus_session"]) for s in SIDES}
+        offsets = {s: -float(o["camera_minus_session"]) for s, o in truth["clock_offsets"].items()}
         return from_ground_truth(truth_dir), offsets, None
     from slam.pipeline import run_slam
 
@@ -132,9 +132,10 @@ def convert_session(session_dir: str | Path, shard_dir: str | Path, options: Con
     usable = result.valid & feasible
     cuts, dropped = cut_episodes(trajectory.t, usable, session.annotations.items, options.default_task, options.min_frames)
     steps = np.array(step_labels(trajectory.t, session.annotations.steps), dtype=object)
-    features = umi_features(embodiment)
+    sides = trajectory.sides
+    features = umi_features(embodiment, sides)
     writer = ShardWriter(shard_dir, features, codec=options.codec, resolution=options.resolution or None)
-    pickers = {s: FramePicker(session.cameras[s].video, session.cameras[s].timestamps + offsets[s]) for s in SIDES}
+    pickers = {s: FramePicker(session.cameras[s].video, session.cameras[s].timestamps + offsets[s]) for s in sides}
     ep = result.episode
     try:
         for cut in cuts:
@@ -144,7 +145,7 @@ def convert_session(session_dir: str | Path, shard_dir: str | Path, options: Con
                        "action_mask": np.tile(ep.action_mask, (n, 1)), "observation.state_mask": np.tile(ep.state_mask, (n, 1)),
                        "annotation.step": steps[k], "source": ["umi"] * n,
                        "retarget.base_pose": matrix_to_pose7(result.T_world_base[k])}
-            for s in SIDES:
+            for s in sides:
                 hand = trajectory.hands[s]
                 aperture = np.interp(np.arange(len(hand.aperture)), np.flatnonzero(np.isfinite(hand.aperture)),
                                      hand.aperture[np.isfinite(hand.aperture)]) if np.isfinite(hand.aperture).any() \
@@ -153,13 +154,13 @@ def convert_session(session_dir: str | Path, shard_dir: str | Path, options: Con
                 columns[f"umi.{s}.aperture"] = aperture[k]
                 columns[f"umi.{s}.aperture_confidence"] = hand.aperture_confidence[k]
                 columns[f"umi.{s}.interpolated"] = hand.state[k] == INTERPOLATED
-            videos = {f"observation.images.{s}_wrist": pickers[s].frames(trajectory.t[k]) for s in SIDES}
+            videos = {f"observation.images.{s}_wrist": pickers[s].frames(trajectory.t[k]) for s in sides}
             writer.add_episode(cut.task, columns, videos,
                                extra={"session": session.id, "source": "umi", "session_start_s": float(trajectory.t[cut.start]),
                                       "session_end_s": float(trajectory.t[cut.end - 1])})
         timing["write"] = time.perf_counter() - t0
         timing["total"] = time.perf_counter() - start
-        summary = {"session": session.id, "path": str(session_dir), "frames": int(len(trajectory)),
+        summary = {"session": session.id, "path": str(session_dir), "grippers": list(sides), "frames": int(len(trajectory)),
                    "seconds": float(trajectory.t[-1] - trajectory.t[0]), "episodes": len(cuts),
                    "episode_frames": int(sum(len(c) for c in cuts)), "dropped": [asdict(d) for d in dropped],
                    "feasible_fraction": result.report["feasible_fraction"], "valid_fraction": float(result.valid.mean()),

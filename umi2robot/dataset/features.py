@@ -1,7 +1,7 @@
 """Feature specs of our datasets, as LeRobot's info.json declares them.
 
-One spec per embodiment and source family: `umi_features` (retargeted UMI sessions: two wrist
-cameras, the UMI-native TCP poses and apertures kept) and `robot_features` (teleoperation and DAgger
+One spec per embodiment and source family: `umi_features` (retargeted UMI sessions: a wrist
+camera per recorded gripper, the UMI-native TCP poses and apertures kept) and `robot_features` (teleoperation and DAgger
 data: head camera too, `is_intervention`). Both carry the action/state masks: a dimension a source
 cannot supply is False in the mask, never a silent zero.
 """
@@ -49,15 +49,16 @@ def _common(emb: Embodiment) -> dict[str, dict]:
     }
 
 
-def umi_features(emb: Embodiment) -> FeatureSet:
+def umi_features(emb: Embodiment, sides: tuple[str, ...] = ("left", "right")) -> FeatureSet:
+    """sides: the grippers recorded (one for a one-gripper recording: that camera and hand only)."""
     data = _common(emb)
-    for side in ("left", "right"):
+    for side in sides:
         data[f"umi.{side}.tcp_pose"] = {"dtype": "float32", "shape": [7], "names": POSE_NAMES}
         data[f"umi.{side}.aperture"] = {"dtype": "float32", "shape": [1], "names": None}
         data[f"umi.{side}.aperture_confidence"] = {"dtype": "float32", "shape": [1], "names": None}
         data[f"umi.{side}.interpolated"] = {"dtype": "bool", "shape": [1], "names": None}
     data["retarget.base_pose"] = {"dtype": "float32", "shape": [7], "names": POSE_NAMES}  # robot base in the UMI world
-    return FeatureSet(data, [f"observation.images.{c}" for c in ("left_wrist", "right_wrist")], emb.name)
+    return FeatureSet(data, [f"observation.images.{s}_wrist" for s in sides], emb.name)
 
 
 def robot_features(emb: Embodiment) -> FeatureSet:

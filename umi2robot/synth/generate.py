@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -20,16 +20,16 @@ from scipy.spatial.transform import Rotation
 
 from umi2robot.fisheye import Fisheye
 from umi2robot.geometry import invert, pose7_to_matrix, write_tum
-from umi2robot.outputs import claim_output
+from umi2robot.outputs import claim_output, remove_own
 from umi2robot.processes import exit_with_parent
 from umi2robot.session import write_csv
 from umi2robot.synth import textures
 from umi2robot.synth.imu import ImuNoise, add_noise, true_imu
-from umi2robot.synth.motion import SIDES, fold_motion, gripper_calibration_motion
+from umi2robot.synth.motion import SIDES, fold_motion, gripper_calibration_motion, mapping_motion
 from umi2robot.synth.render import FisheyeRenderer
 from umi2robot.synth.scene import TAG_LAYER, GripperGeometry, build_scene, finger_quads, gripper_body, scene_mask
 
-PRESETS = ("default", "fast", "textureless", "tag_occluded", "gripper_calibration")
+PRESETS = ("default", "fast", "textureless", "tag_occluded", "gripper_calibration", "mapping")
 T_CAM_TCP = (0.0, 0.086, 0.21965, 0.0, 0.0, 0.0, 1.0)  # UMI's camera → TCP offset
 T_CAM_IMU = (0.012, -0.008, -0.015, 0.0, 0.0, 0.7071067811865476, 0.7071067811865476)
 THETA_MAX = np.deg2rad(86.0)  # the lens' image circle
@@ -47,10 +47,15 @@ class SynthConfig:
     world_tag_spec: dict = field(default_factory=lambda: {"dictionary": "DICT_4X4_50", "id": 0, "size": 0.16})
     finger_tag_ids: dict = field(default_factory=lambda: {"left": (1, 2), "right": (3, 4)})
     finger_tag_size: float = 0.016
+    sides: tuple[str, ...] = SIDES  # the grippers recorded: both, or one (a one-gripper recording)
+    mapping_seconds: float = 0.0  # > 0: the session also has a mapping video (a slow sweep of the same scene)
 
     def __post_init__(self):
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
+        if not self.sides or len(set(self.sides)) != len(self.sides) or set(self.sides) - set(SIDES):
+            raise ValueError(f"sides must be left, right or both, not {list(self.sides)}")
+        object.__setattr__(self, "sides", tuple(s for s in SIDES if s in self.sides))  # always in SIDES order
         if self.seconds <= 0 or self.resolution < 64:
             raise ValueError("seconds must be positive and resolution at least 64 px")
 
@@ -81,6 +86,8 @@ def _frame_times(config: SynthConfig, side: str) -> np.ndarray:
 def _motion(config: SynthConfig):
     if config.preset == "gripper_calibration":
         return gripper_calibration_motion(np.random.default_rng([config.seed, 3]), config.seconds)
+    if config.preset == "mapping":
+        return mapping_motion(np.random.default_rng([config.seed, 3]), config.seconds, config.sides[0])
     speed = 1.8 if config.preset == "fast" else 1.0
     board = (0.35 * config.seconds, 0.7 * config.seconds) if config.preset == "textureless" else None
     return fold_motion(np.random.default_rng([config.seed, 3]), config.seconds, speed, board)
@@ -98,7 +105,7 @@ def camera_poses(motion, side: str, t: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def _calibration(config: SynthConfig, camera: Fisheye, geometry: GripperGeometry) -> dict:
     cams = {}
-    for side in SIDES:
+    for side in config.sides:
         cams[side] = {
             "model": "OPENCV_FISHEYE", "width": camera.width, "height": camera.height,
             "params": [float(p) for p in camera.params],
@@ -180,12 +187,13 @@ def _write_metadata_and_truth(out: Path, config: SynthConfig) -> None:
     geometry = GripperGeometry()
     motion = _motion(config)
     clocks = _clocks(config)
-    session_offset = clocks["left"]["offset"]  # session clock = left camera clock
+    clock = config.sides[0]  # session clock = the left camera's (the only camera's, with one gripper)
+    session_offset = clocks[clock]["offset"]
     gt = out / "ground_truth"
     cams_meta = []
     noise = ImuNoise()
     T_cam_imu = pose7_to_matrix(np.array(T_CAM_IMU))
-    for side in SIDES:
+    for side in config.sides:
         cam_dir = out / "cameras" / side
         times = _frame_times(config, side)
         own = times + clocks[side]["offset"]
@@ -220,7 +228,7 @@ def _write_metadata_and_truth(out: Path, config: SynthConfig) -> None:
             entry["imu"] = f"cameras/{side}/imu.csv"
         cams_meta.append(entry)
     meta = {"format_version": 1, "session_id": f"synth-{config.preset}-{config.seed}", "cameras": cams_meta,
-            "annotation_clock": "left", "synthetic": True}
+            "annotation_clock": clock, "synthetic": True}
     calibration = _calibration(config, camera, geometry)
 
     (out / "session.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
@@ -233,9 +241,9 @@ def _write_metadata_and_truth(out: Path, config: SynthConfig) -> None:
                                                          sort_keys=False))
     truth_meta = {
         "note": "Ground truth of a synthetic session. No pipeline stage reads this folder.",
-        "time": "all timestamps here are in the session clock (the left camera's clock)",
+        "time": f"all timestamps here are in the session clock (the {clock} camera's clock)",
         "clock_offsets": {s: {"camera_minus_true": clocks[s]["offset"],
-                              "camera_minus_session": clocks[s]["offset"] - session_offset} for s in SIDES},
+                              "camera_minus_session": clocks[s]["offset"] - session_offset} for s in config.sides},
         "world_tag_pose": [0, 0, 0, 0, 0, 0, 1],  # the world frame is the tag frame
         "imu_noise": asdict(noise) if config.imu else None,
         "config": json.loads(json.dumps(asdict(config))),
@@ -252,21 +260,46 @@ def synthesize(out: str | Path, config: SynthConfig = SynthConfig(), workers: in
 
     render=False writes the metadata and ground truth only (no videos): enough for retargeting."""
     out = claim_output(out, "synth", overwrite=overwrite, fresh=True)
-    for side in SIDES:
+    for side in config.sides:
         (out / "cameras" / side).mkdir(parents=True)
     (out / "ground_truth").mkdir()
     _write_metadata_and_truth(out, config)
     if not render:
         return out
-    total = sum(len(_frame_times(config, s)) for s in SIDES)
+    _render_all(out, config, workers, progress)
+    if config.mapping_seconds > 0:
+        _add_mapping_video(out, config, workers, progress)
+    return out
+
+
+def mapping_config(config: SynthConfig) -> SynthConfig:
+    """The session's mapping video: the same scene (seed), swept slowly by its first camera."""
+    return replace(config, preset="mapping", seconds=config.mapping_seconds, sides=config.sides[:1], imu=False,
+                   mapping_seconds=0.0)
+
+
+def _add_mapping_video(out: Path, config: SynthConfig, workers: int, progress: bool) -> None:
+    side = config.sides[0]
+    sweep = synthesize(out / ".mapping", mapping_config(config), workers, progress)
+    (out / "mapping").mkdir()
+    for name in ("video.mp4", "frames.csv"):
+        (sweep / "cameras" / side / name).rename(out / "mapping" / name)
+    remove_own(sweep)
+    meta = yaml.safe_load((out / "session.yaml").read_text())
+    meta["mapping"] = {"video": "mapping/video.mp4", "timestamps": "mapping/frames.csv", "camera": side}
+    (out / "session.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+
+
+def _render_all(out: Path, config: SynthConfig, workers: int, progress: bool) -> None:
+    total = sum(len(_frame_times(config, s)) for s in config.sides)
     ctx = mp.get_context("spawn")  # fork would inherit a parent's busy OpenCV thread pool and hang
     counter = ctx.Value("i", 0)
     if workers <= 1:
         jobs = []
-        for side in SIDES:
+        for side in config.sides:
             _render_camera(out, config, side, counter)
     else:
-        jobs = [ctx.Process(target=_render_in_child, args=(out, config, side, counter)) for side in SIDES]
+        jobs = [ctx.Process(target=_render_in_child, args=(out, config, side, counter)) for side in config.sides]
         for job in jobs:
             job.start()
     if progress and jobs:
@@ -282,4 +315,3 @@ def synthesize(out: str | Path, config: SynthConfig = SynthConfig(), workers: in
         job.join()
         if job.exitcode != 0:
             raise RuntimeError(f"rendering a camera of {out} failed (exit code {job.exitcode})")
-    return out

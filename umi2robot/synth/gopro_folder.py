@@ -3,6 +3,8 @@ UMI's hardware leaves one, with its ground truth beside it.
 
     OUT/GX01<nnnn>.MP4                         one demo per camera (GPMF IMU, timecode, serial)
     OUT/gripper_calibration/GX02<nnnn>.MP4     per camera: fingers closed and opened in front of it
+    OUT/mapping/GX03<nnnn>.MP4                 with config.mapping_seconds > 0: the first camera's slow
+                                               sweep of the same scene (UMI's mapping video)
     OUT/calibration/                           UMI's forms: gopro_intrinsics_2_7k.json, aruco_config.yaml,
                                                gopro9_maxlens_imu.yaml, and mask.png (our synthetic gripper)
     OUT/cameras.yaml                           serial → side and gripper index
@@ -29,7 +31,7 @@ import yaml
 from umi2robot.geometry import invert, pose7_to_matrix, read_tum, write_tum
 from umi2robot.outputs import claim_output, remove_own
 from umi2robot.session import write_csv
-from umi2robot.synth.generate import T_CAM_IMU, SynthConfig, synthesize
+from umi2robot.synth.generate import T_CAM_IMU, SynthConfig, mapping_config, synthesize
 from umi2robot.synth.gopro_files import write_gopro_mp4
 from umi2robot.synth.imu import ImuNoise
 from umi2robot.synth.motion import SIDES
@@ -56,8 +58,8 @@ def _imu_on_video_clock(session: Path, side: str, first_frame: float, duration: 
     return np.column_stack([t] + [np.interp(t, own, rows[:, k]) for k in range(1, 7)])
 
 
-def _write_calibration_files(folder: Path, session: Path, fps: Fraction) -> None:
-    calib = yaml.safe_load((session / "calibration.yaml").read_text())["cameras"]["left"]
+def _write_calibration_files(folder: Path, session: Path, fps: Fraction, side: str) -> None:
+    calib = yaml.safe_load((session / "calibration.yaml").read_text())["cameras"][side]
     fx, fy, cx, cy, *k = calib["params"]
     (folder / "gopro_intrinsics_2_7k.json").write_text(json.dumps({
         "image_width": calib["width"], "image_height": calib["height"], "intrinsic_type": "FISHEYE", "fps": float(fps),
@@ -75,7 +77,7 @@ def _write_calibration_files(folder: Path, session: Path, fps: Fraction) -> None
                                                    "gyro_random_walk", "rate")}}))
 
 
-def _shift_truth(src: Path, dst: Path, shift: float, camera_minus_session_right: float) -> None:
+def _shift_truth(src: Path, dst: Path, shift: float, camera_minus_session: dict[str, float], clock: str) -> None:
     """Ground truth onto the imported session's clock (t - shift)."""
     dst.mkdir()
     for path in sorted(src.iterdir()):
@@ -88,9 +90,8 @@ def _shift_truth(src: Path, dst: Path, shift: float, camera_minus_session_right:
             rows[:, 0] -= shift
             write_csv(dst / path.name, header, rows, "%.9g")
     truth = yaml.safe_load((src / "truth.yaml").read_text())
-    truth["time"] = "all timestamps here are on the imported session's clock (the left camera's first frame at 0)"
-    truth["clock_offsets"] = {"left": {"camera_minus_session": 0.0},
-                              "right": {"camera_minus_session": float(camera_minus_session_right)}}
+    truth["time"] = f"all timestamps here are on the imported session's clock (the {clock} camera's first frame at 0)"
+    truth["clock_offsets"] = {s: {"camera_minus_session": float(v)} for s, v in camera_minus_session.items()}
     (dst / "truth.yaml").write_text(yaml.safe_dump(truth, sort_keys=False))
     shutil.copy2(src / "calibration.yaml", dst / "calibration.yaml")
 
@@ -102,8 +103,9 @@ def synthesize_gopro(out: str | Path, config: SynthConfig = SynthConfig(), worke
     out = claim_output(out, "synth-gopro", overwrite=overwrite, fresh=True)
     work = claim_output(out / ".render", "synth-gopro-work")
     config = replace(config, **UMI_TAGS, fps=float(fps))
-    demo = synthesize(work / "demo", config, workers=workers, progress=progress)
-    calibration = synthesize(work / "calibration", replace(config, preset="gripper_calibration",
+    sides, clock = config.sides, config.sides[0]
+    demo = synthesize(work / "demo", replace(config, mapping_seconds=0.0), workers=workers, progress=progress)
+    calibration = synthesize(work / "calibration", replace(config, preset="gripper_calibration", mapping_seconds=0.0,
                                                            seconds=CALIBRATION_SECONDS, imu=False, seed=config.seed + 1),
                              workers=workers, progress=progress)
     raw = out
@@ -111,12 +113,13 @@ def synthesize_gopro(out: str | Path, config: SynthConfig = SynthConfig(), worke
     (out / "calibration").mkdir()
     truth = yaml.safe_load((demo / "ground_truth/truth.yaml").read_text())
     first = {s: float(np.loadtxt(demo / f"cameras/{s}/frames.csv", delimiter=",", skiprows=1, max_rows=1)[1])
-             for s in SIDES}
+             for s in sides}
     # true time of each camera's first frame = its own clock minus its offset from true time
-    true_first = {s: first[s] - truth["clock_offsets"][s]["camera_minus_true"] for s in SIDES}
+    true_first = {s: first[s] - truth["clock_offsets"][s]["camera_minus_true"] for s in sides}
     cameras = {}
-    for index, side in enumerate(SIDES):
-        delay = true_first[side] - true_first["left"]
+    for side in sides:
+        index = SIDES.index(side)
+        delay = true_first[side] - true_first[clock]
         frames = sum(1 for _ in open(demo / f"cameras/{side}/frames.csv")) - 1
         imu = _imu_on_video_clock(demo, side, first[side], frames / float(fps))
         write_gopro_mp4(raw / f"GX01{index + 1:04d}.MP4", read_frames(demo / f"cameras/{side}/video.mp4"), fps,
@@ -125,12 +128,20 @@ def synthesize_gopro(out: str | Path, config: SynthConfig = SynthConfig(), worke
                         read_frames(calibration / f"cameras/{side}/video.mp4"), fps, BASE - timedelta(minutes=5),
                         _serial(config, side))
         cameras[_serial(config, side)] = {"side": side, "gripper": GRIPPER[side]}
+    if config.mapping_seconds > 0:
+        sweep = synthesize(work / "mapping", mapping_config(config), workers=workers, progress=progress)
+        (raw / "mapping").mkdir()
+        write_gopro_mp4(raw / "mapping" / f"GX03{SIDES.index(clock) + 1:04d}.MP4",
+                        read_frames(sweep / f"cameras/{clock}/video.mp4"), fps, BASE - timedelta(minutes=2),
+                        _serial(config, clock))
     (out / "cameras.yaml").write_text(yaml.safe_dump(cameras, sort_keys=False))
-    _write_calibration_files(out / "calibration", demo, fps)
-    delay = true_first["right"] - true_first["left"]
+    _write_calibration_files(out / "calibration", demo, fps, clock)
     rate = round(float(fps))
-    timecode_delay = round(delay * rate) / rate  # what the two timecodes say, to a frame
-    _shift_truth(demo / "ground_truth", out / "ground_truth", first["left"], timecode_delay - delay)
+    residual = {}  # what the timecodes (to a frame) leave between each camera's clock and the session's
+    for side in sides:
+        delay = true_first[side] - true_first[clock]
+        residual[side] = round(delay * rate) / rate - delay
+    _shift_truth(demo / "ground_truth", out / "ground_truth", first[clock], residual, clock)
     if keep_session is not None:
         remove_own(keep_session)
         demo.rename(keep_session)

@@ -161,3 +161,24 @@ def gripper_calibration_motion(rng: np.random.Generator, seconds: float, max_ape
     motion = Motion({s: HandTrajectory(b.keys[s], np.zeros((0, 4))) for s in SIDES})
     motion.duration = seconds
     return motion
+
+
+def mapping_motion(rng: np.random.Generator, seconds: float, side: str = "left") -> Motion:
+    """UMI's mapping video: one gripper carried slowly along an arc in front of the table, its camera
+    looking at the table tag from 0.45–0.6 m; the other hand rests. Slow (≤ 0.25 m/s) so the map
+    has parallax without blur."""
+    b = _Builder(rng, 1.0)
+    sweeps = max(1, int(seconds // 4))
+    phis = np.linspace(-np.pi / 2 - 0.8, -np.pi / 2 + 0.8, 5)
+    path = np.concatenate([phis if k % 2 == 0 else phis[::-1] for k in range(sweeps)])
+    step = (seconds - 1.0) / len(path)
+    b.pause(0.5)
+    for i, phi in enumerate(path):
+        radius, height = 0.32 + 0.06 * np.sin(i), 0.36 + 0.05 * np.cos(1.7 * i)
+        position = np.array([radius * np.cos(phi), radius * np.sin(phi), height]) + rng.normal(0, 0.01, 3)
+        look = orientation(phi + np.pi / 2, np.arctan2(radius, height), rng.normal(0, 0.1))  # at the tag
+        b.move({side: (position, look, 0.08)}, step)
+    b.pause(max(0.5, seconds - b.t + 0.5))
+    motion = Motion({s: HandTrajectory(b.keys[s], np.zeros((0, 4))) for s in SIDES})
+    motion.duration = seconds
+    return motion
