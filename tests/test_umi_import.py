@@ -67,6 +67,7 @@ def test_a_recording_folder_imports_into_a_valid_session(imported):
     spacing = truth["gripper"]["closed_spacing"]
     for side in ("left", "right"):
         calib = session.cameras[side].calibration
+        assert (calib.width, calib.height) == (640, 480)  # GoPro's 4:3, videos not re-encoded
         assert abs(calib.finger_tag_spacing_closed - spacing) < 0.0005  # measured from the calibration video
         assert calib.finger_tags.ids == ((0, 1) if side == "left" else (6, 7))  # UMI: gripper g owns 6g, 6g + 1
         assert (session_dir / "cameras" / side / "video.mp4").stat().st_ino == (raw / f"GX01000{1 + (side == 'right')}.MP4").stat().st_ino

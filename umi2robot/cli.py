@@ -74,7 +74,7 @@ def synth(
     out_dir: Path = typer.Argument(..., help="Folder to write the session into: new, empty, or an earlier synthetic session (replaced)."),
     seed: int = typer.Option(0, help="Random seed: same seed, same files."),
     seconds: float = typer.Option(10.0, help="Session length in seconds."),
-    resolution: int = typer.Option(960, help="Square image size in pixels (960 is the real UMI crop)."),
+    resolution: int = typer.Option(960, help="Image height in pixels (960 is the real UMI crop); square, or 4:3 with --gopro."),
     preset: str = typer.Option("default", help="Scene/motion preset: default, fast (motion blur), textureless, tag_occluded, gripper_calibration, mapping (a slow sweep of the scene)."),
     imu: bool = typer.Option(True, "--imu/--no-imu", help="Write the 200 Hz IMU streams."),
     world_tag: bool = typer.Option(True, "--world-tag/--no-world-tag", help="Put the 160 mm world tag on the table."),
@@ -106,7 +106,8 @@ def synth(
         (synthesize_gopro if gopro else synthesize)(out_dir, config, workers=workers, progress=True, overwrite=overwrite)
     except OutputError as e:
         _fail(str(e))
-    typer.echo(f"wrote {out_dir} ({seconds:g} s, {resolution}x{resolution}, preset {preset}) "
+    width = 2 * round(resolution * 2 / 3) if gopro else resolution
+    typer.echo(f"wrote {out_dir} ({seconds:g} s, {width}x{resolution}, preset {preset}) "
                f"in {time.perf_counter() - start:.1f} s")
 
 

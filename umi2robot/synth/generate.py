@@ -39,7 +39,8 @@ THETA_MAX = np.deg2rad(86.0)  # the lens' image circle
 class SynthConfig:
     seed: int = 0
     seconds: float = 10.0
-    resolution: int = 960
+    resolution: int = 960  # image height (px)
+    width: int = 0  # image width (px); 0: square. The lens circle spans the height either way
     preset: str = "default"
     imu: bool = True
     world_tag: bool = True
@@ -58,15 +59,18 @@ class SynthConfig:
         object.__setattr__(self, "sides", tuple(s for s in SIDES if s in self.sides))  # always in SIDES order
         if self.seconds <= 0 or self.resolution < 64:
             raise ValueError("seconds must be positive and resolution at least 64 px")
+        if self.width and not self.resolution <= self.width <= 4 * self.resolution:
+            raise ValueError(f"width {self.width} must be 0 (square) or from the height ({self.resolution}) to 4x it")
 
 
-def fisheye_for(resolution: int) -> Fisheye:
-    """A ~172 degree fisheye filling a square image (a GoPro-like lens, scaled to `resolution`)."""
+def fisheye_for(resolution: int, width: int = 0) -> Fisheye:
+    """A ~172 degree fisheye whose image circle spans an image `resolution` px high (a GoPro-like
+    lens), centred in an image `width` px wide (0: square; GoPro's 4:3 leaves black on both sides)."""
+    width = width or resolution
     k = (0.02, -0.01, 0.002, 0.0)
-    probe = Fisheye(resolution, resolution, (1.0, 1.0, 0.0, 0.0, *k))
+    probe = Fisheye(width, resolution, (1.0, 1.0, 0.0, 0.0, *k))
     f = (resolution / 2 - 4) / float(probe.distort(np.array(THETA_MAX)))
-    c = (resolution - 1) / 2
-    return Fisheye(resolution, resolution, (f, f, c, c, *k))
+    return Fisheye(width, resolution, (f, f, (width - 1) / 2, (resolution - 1) / 2, *k))
 
 
 def _clocks(config: SynthConfig) -> dict[str, dict[str, float]]:
@@ -130,7 +134,7 @@ class CameraRenderer:
     def __init__(self, config: SynthConfig, side: str):
         cv2.setNumThreads(1)
         self.config, self.side = config, side
-        self.camera = fisheye_for(config.resolution)
+        self.camera = fisheye_for(config.resolution, config.width)
         self.geometry = GripperGeometry()
         quads = build_scene(np.random.default_rng([config.seed, 1]), config.world_tag_spec, config.preset,
                             config.seconds)
@@ -183,7 +187,7 @@ def _render_camera(out: Path, config: SynthConfig, side: str, counter=None) -> N
 
 
 def _write_metadata_and_truth(out: Path, config: SynthConfig) -> None:
-    camera = fisheye_for(config.resolution)
+    camera = fisheye_for(config.resolution, config.width)
     geometry = GripperGeometry()
     motion = _motion(config)
     clocks = _clocks(config)

@@ -98,11 +98,13 @@ def _shift_truth(src: Path, dst: Path, shift: float, camera_minus_session: dict[
 
 def synthesize_gopro(out: str | Path, config: SynthConfig = SynthConfig(), workers: int = 2, progress: bool = False,
                      overwrite: bool = False, fps: Fraction = GOPRO_FPS, keep_session: Path | None = None) -> Path:
-    """The cameras run at `fps` (UMI records at 59.94), whatever `config.fps` says. keep_session: where
+    """The cameras run at `fps` (UMI records at 59.94), whatever `config.fps` says, and their frames
+    are 4:3 (`config.resolution` high) unless `config.width` says otherwise. keep_session: where
     to keep the synthetic session the files were made from (a benchmark's baseline), else it goes."""
     out = claim_output(out, "synth-gopro", overwrite=overwrite, fresh=True)
     work = claim_output(out / ".render", "synth-gopro-work")
-    config = replace(config, **UMI_TAGS, fps=float(fps))
+    # GoPro's 2.7K mode is 4:3 (2704x2028): the same lens circle, black margins left and right
+    config = replace(config, **UMI_TAGS, fps=float(fps), width=config.width or 2 * round(config.resolution * 2 / 3))
     sides, clock = config.sides, config.sides[0]
     demo = synthesize(work / "demo", replace(config, mapping_seconds=0.0), workers=workers, progress=progress)
     calibration = synthesize(work / "calibration", replace(config, preset="gripper_calibration", mapping_seconds=0.0,
