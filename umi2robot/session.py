@@ -1,7 +1,8 @@
 """The on-disk UMI session format: loader and validator (layout documented in docs/session_format.md).
 
     SESSION/
-      session.yaml        id, cameras (name, side, video, timestamps, optional imu), annotation clock
+      session.yaml        id, cameras (two, or one for a one-gripper recording: name, side, video,
+                          timestamps, optional imu), annotation clock, optional mapping video
       calibration.yaml    world tag; per side: OPENCV_FISHEYE intrinsics, T_cam_tcp, T_cam_imu,
                           finger tags, gripper mask image
       annotations.yaml    items (e.g. "fold the red shirt") and fine-grained steps, with time ranges
