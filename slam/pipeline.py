@@ -61,6 +61,7 @@ class CameraResult:
     map_points: np.ndarray | None = None  # (M, 3) sparse map points in the world frame, for viewing
     inliers: np.ndarray | None = None  # (N,) PnP inliers per frame
     world_seen: np.ndarray | None = None  # (N,) frames that saw the world tag
+    events: list[str] = field(default_factory=list)  # what happened to its map, in sentences
 
 
 def _failed(session: Session, side: str, why: str, aperture: ApertureTrack | None = None, stats=None) -> CameraResult:
@@ -240,8 +241,11 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
             else:
                 stats["scale_uncertainty"] = min(f.scale_uncertainty for f in inertial.values())
             points = (scale * np.asarray(loc.points3d, float).reshape(-1, 3) @ R.T + t).astype(np.float32)
+            split = [] if joint or len(usable) == 1 else [
+                "map split: this camera's keyframes did not join one map with the other streams' (too few shared "
+                "views), so it shares the world frame with them only through the world tag"]
             results[s] = CameraResult(s, session.stream(s).timestamps, T_world_cam, aperture, None, stats, points,
-                                      loc.inliers, o.world_seen)
+                                      loc.inliers, o.world_seen, split)
     return results
 
 
@@ -286,16 +290,31 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
     results = locate(session, observe_all(session, streams, config, workers), config)
     mapping = results.pop("mapping", None)
     clock = session.meta.annotation_clock
-    # Clock alignment: the other camera's clock (a one-gripper session has none) onto the session clock.
-    offsets = {clock: 0.0}
-    sync_peak = None
+    # Clock alignment: the other camera's clock (a one-gripper session has none) onto the session clock,
+    # from the session's given offset where it has one (timecodes), refined by the hands' motion.
+    offsets, sync, clock_events = {clock: 0.0}, {"method": "none (one camera)"}, {s: [] for s in sides}
     for other in (s for s in sides if s != clock):
-        a, b = results[clock], results[other]
-        offsets[other] = 0.0
-        if a.failure is None and b.failure is None:
+        entry = session.camera_entry(other)
+        prior = entry.clock_offset if entry.clock_uncertainty is not None else None
+        offsets[other] = entry.clock_offset
+        sync = {"method": "given" if prior is not None else "none (a camera failed)", "given_offset_s": prior,
+                "given_uncertainty_s": entry.clock_uncertainty}
+        if results[clock].failure is None and results[other].failure is None:
             tcp = {s: results[s].T_world_cam @ pose7_to_matrix(np.array(session.cameras[s].calibration.T_cam_tcp))
                    for s in sides}
-            offsets[other], sync_peak = clock_offset(a.timestamps, tcp[clock][:, :3, 3], b.timestamps, tcp[other][:, :3, 3])
+            estimate = clock_offset(results[clock].timestamps, tcp[clock][:, :3, 3], results[other].timestamps,
+                                    tcp[other][:, :3, 3], prior=prior, prior_uncertainty=entry.clock_uncertainty)
+            offsets[other] = estimate.offset
+            sync.update({"method": {"correlation": "cross-correlation of the two hands' speed profiles",
+                                    "refined": "the given offset, refined by the hands' speed correlation within 3 sigma",
+                                    "given": "the given offset (the speed correlation found no clear peak near it)"}
+                         [estimate.source], "peak": estimate.peak, "runner_up": estimate.runner_up,
+                         "ambiguous": estimate.ambiguous})
+            if prior is None and estimate.ambiguous:
+                clock_events[other].append(
+                    f"clock offset not trustworthy: the hands' speeds correlate at {estimate.peak:.2f} and "
+                    f"{estimate.runner_up:.2f} elsewhere (the hands may not move together); give this camera's "
+                    "clock_offset and clock_uncertainty in session.yaml (timecodes)")
     session_times = {s: results[s].timestamps + offsets[s] for s in sides}
     grid = common_grid([session_times[s][0] for s in sides], [session_times[s][-1] for s in sides], config.fps)
     hands, per_side = {}, {}
@@ -335,8 +354,7 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
         "session_dir": str(Path(session_dir).resolve()),
         "grid": {"fps": config.fps, "frames": len(grid), "clock": f"{clock} camera"},
         "time_offset_s": {s: offsets[s] for s in sides},
-        "time_sync": {"method": "cross-correlation of the two hands' speed profiles" if len(sides) > 1
-                      else "none (one camera)", "peak": sync_peak},
+        "time_sync": sync,
         "grippers": {},
         "mapping_video": None if mapping is None else {
             "video": str(session.mapping.video), "recorded_with": f"{session.mapping.side} camera",
@@ -353,6 +371,7 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
                                  "video_frames": int(len(r.timestamps)), "grid_states": counts,
                                  "posed_fraction": float(np.isfinite(r.T_world_cam).all(axis=(1, 2)).mean()), **r.stats,
                                  "events": gripper_events(grid, hands[s].state, session_times[s], r.inliers,
-                                                          r.world_seen, r.aperture.measured) + imu_events(r.stats)}
+                                                          r.world_seen, r.aperture.measured) + imu_events(r.stats)
+                                 + r.events + clock_events[s]}
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
     return report

@@ -1,12 +1,27 @@
 """The offset between two cameras' clocks, from the two hands' speed profiles.
 
-Bimanual demonstrations move both hands together (reach, lift, fold, release), so the speed
-profiles of the two TCPs, each on its own camera's clock, correlate best at the clock offset.
+Bimanual demonstrations often move both hands together (reach, lift, fold, release), so the speed
+profiles of the two TCPs, each on its own camera's clock, correlate best at the clock offset. When
+the hands take turns, or one steadies while the other works, they do not: another lag correlates
+about as well, and the estimate says it is ambiguous instead of guessing. A session that knows its
+offset (timecodes) gives it with its uncertainty; the correlation then only refines it inside that
+window, and keeps it where the window holds no clear peak.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+
+@dataclass(frozen=True)
+class ClockEstimate:
+    offset: float  # s to add to clock b to express it on clock a
+    peak: float  # normalised correlation at the chosen lag
+    runner_up: float  # best normalised correlation ≥ `separation` away from it (0 when none)
+    source: str  # what the offset is: "correlation", "refined" (a given offset, refined) or "given"
+    ambiguous: bool  # another lag correlates nearly as well (or the peak is weak): not to be trusted
 
 
 def speed_profile(t: np.ndarray, positions: np.ndarray, rate: float) -> tuple[float, np.ndarray]:
@@ -20,8 +35,12 @@ def speed_profile(t: np.ndarray, positions: np.ndarray, rate: float) -> tuple[fl
     return float(grid[0]), np.convolve(speed, kernel / kernel.sum(), mode="same")
 
 
-def clock_offset(t_a, pos_a, t_b, pos_b, rate: float = 100.0) -> tuple[float, float]:
-    """Offset (s) to add to clock b to express it on clock a, and the normalised correlation peak."""
+def clock_offset(t_a, pos_a, t_b, pos_b, rate: float = 100.0, prior: float | None = None,
+                 prior_uncertainty: float | None = None, separation: float = 0.5, min_peak: float = 0.5,
+                 max_runner_up: float = 0.85) -> ClockEstimate:
+    """The offset of clock b onto clock a. With a prior (an offset known to ± prior_uncertainty) only
+    lags within 3 of its sigmas (and at least 2 samples) are searched. Ambiguous: the peak is below
+    `min_peak`, or a lag `separation` s away reaches `max_runner_up` of it; a prior is then kept."""
     start_a, va = speed_profile(t_a, pos_a, rate)
     start_b, vb = speed_profile(t_b, pos_b, rate)
     va, vb = va - va.mean(), vb - vb.mean()
@@ -30,13 +49,28 @@ def clock_offset(t_a, pos_a, t_b, pos_b, rate: float = 100.0) -> tuple[float, fl
     corr = np.fft.irfft(np.fft.rfft(va, size) * np.conj(np.fft.rfft(vb, size)), size)
     lags = np.concatenate([np.arange(0, len(va)), np.arange(-len(vb) + 1, 0)])
     corr = np.concatenate([corr[: len(va)], corr[size - len(vb) + 1:]])
-    k = int(np.argmax(corr))
+    corr = corr / (np.linalg.norm(va) * np.linalg.norm(vb) + 1e-12)
+    offsets = start_a - start_b + lags / rate  # va[i] ≈ vb[i - lag]
+    allowed = np.ones(len(corr), bool)
+    if prior is not None:
+        window = max(3 * (prior_uncertainty or 0.0), 2 / rate)
+        allowed = np.abs(offsets - prior) <= window
+        if not allowed.any():
+            return ClockEstimate(prior, 0.0, 0.0, "given", True)
+    k = int(np.flatnonzero(allowed)[np.argmax(corr[allowed])])
     shift = float(lags[k])
-    if 0 < k < len(corr) - 1:  # parabolic refinement of the peak
+    if 0 < k < len(corr) - 1 and abs(lags[k + 1] - lags[k - 1]) == 2:  # parabolic refinement of the peak
         y0, y1, y2 = corr[k - 1], corr[k], corr[k + 1]
         denom = y0 - 2 * y1 + y2
-        if denom != 0 and abs(lags[k + 1] - lags[k - 1]) == 2:
+        if denom != 0:
             shift += 0.5 * (y0 - y2) / denom
-    peak = float(corr[k] / (np.linalg.norm(va) * np.linalg.norm(vb) + 1e-12))
-    # va[i] ≈ vb[i - shift]: a-time start_a + i/rate  ↔  b-time start_b + (i - shift)/rate
-    return start_a - start_b + shift / rate, peak
+    peak = float(corr[k])
+    far = allowed & (np.abs(offsets - offsets[k]) >= separation)
+    runner_up = float(max(corr[far].max(), 0.0)) if far.any() else 0.0
+    ambiguous = peak < min_peak or runner_up >= max_runner_up * peak
+    offset = start_a - start_b + shift / rate
+    if prior is None:
+        return ClockEstimate(offset, peak, runner_up, "correlation", ambiguous)
+    if ambiguous:
+        return ClockEstimate(prior, peak, runner_up, "given", True)
+    return ClockEstimate(offset, peak, runner_up, "refined", False)

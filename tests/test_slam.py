@@ -78,12 +78,31 @@ def test_a_covered_camera_is_marked_lost_not_guessed(slam_session, tmp_path):
 
     t_tum, _ = read_tum(tmp_path / "out/left.tum")
     assert len(t_tum) == trajectory.hands["left"].valid.sum() < len(trajectory)
+    # left.tracked.tum: only what was measured, so a TUM-only tool scores no interpolated pose
+    t_tracked, _ = read_tum(tmp_path / "out/left.tracked.tum")
+    np.testing.assert_allclose(t_tracked, trajectory.t[trajectory.hands["left"].valid
+                                                       & (trajectory.hands["left"].state == TRACKED)], atol=1e-6)
     assert any(e.startswith(("lost", "interpolated")) for e in left["events"])
     assert any(e.startswith("finger tags not seen") for e in left["events"])
     result = evaluate(covered, tmp_path / "out")
     assert result["grippers"]["left"]["frames_evaluated"] > 30
     assert result["grippers"]["left"]["ate_abs_rmse_mm"] < 15.0  # the same bound as the uncovered session
     assert result["inter_gripper_rmse_mm"] < 15.0
+
+
+def test_a_split_map_is_said(slam_session, tmp_path):
+    """Cameras that end up in maps of their own (here: no links between the two cameras) share the
+    world frame only through the tag: each says so, and the tag still puts them in one frame."""
+    from slam.evaluate import evaluate
+    from slam.mapping import MappingConfig
+    from slam.pipeline import SlamConfig
+
+    session, _, _ = slam_session
+    report = run_slam(session, tmp_path / "out", SlamConfig(mapping=MappingConfig(cross_pairs=0)))
+    for side, g in report["grippers"].items():
+        assert g["failure"] is None and g["map"] == "own"
+        assert any(e.startswith("map split: this camera's keyframes did not join") for e in g["events"]), g["events"]
+    assert evaluate(session, tmp_path / "out")["inter_gripper_rmse_mm"] < 15.0
 
 
 def test_output_feeds_retargeting(slam_session):
@@ -162,16 +181,34 @@ def test_events_say_what_happened_to_a_gripper():
                           aperture | True) == []
 
 
-def test_clock_offset_from_speed_profiles():
+def _bumpy_track(times, centres, shift=0.0):
+    bumps = sum(np.exp(-((times - c - shift) / 0.3) ** 2) for c in centres)
+    return np.stack([np.cumsum(bumps) / 30, np.zeros_like(times), np.zeros_like(times)], axis=1)
+
+
+def test_clock_offset_from_speed_profiles_and_when_not_to_trust_it():
     rng = np.random.default_rng(0)
     t = np.arange(0, 20, 1 / 30)
-    bumps = sum(np.exp(-((t - c) / 0.3) ** 2) for c in rng.uniform(1, 19, 12))
-    pos = np.stack([np.cumsum(bumps) / 30, np.zeros_like(t), np.zeros_like(t)], axis=1)
+    centres = rng.uniform(1, 19, 12)
+    pos = _bumpy_track(t, centres)
     offset_true = 37.123
     t_b = t - offset_true + 0.011  # camera b: another clock, and frames not aligned with a's
-    pos_b = np.stack([np.interp(t_b + offset_true, t, pos[:, 0]), np.zeros_like(t), np.zeros_like(t)], axis=1)
-    offset, peak = clock_offset(t, pos, t_b, pos_b)
-    assert abs(offset - offset_true) < 5e-3 and peak > 0.9  # a sixth of a frame
+    together = _bumpy_track(t_b + offset_true, centres)
+    free = clock_offset(t, pos, t_b, together)
+    assert abs(free.offset - offset_true) < 5e-3 and free.peak > 0.9 and not free.ambiguous  # a sixth of a frame
+    # a given offset 50 ms off (timecodes, ± 50 ms) is refined onto the motion's peak
+    refined = clock_offset(t, pos, t_b, together, prior=offset_true + 0.05, prior_uncertainty=0.05)
+    assert refined.source == "refined" and abs(refined.offset - free.offset) < 1e-9
+    # one hand steadying: nothing to correlate, and the estimate says so; a given offset is kept
+    still = np.stack([1e-4 * rng.normal(size=len(t)), np.zeros_like(t), np.zeros_like(t)], axis=1)
+    assert clock_offset(t, pos, t_b, still).ambiguous
+    kept = clock_offset(t, pos, t_b, still, prior=offset_true + 0.05, prior_uncertainty=0.05)
+    assert kept.source == "given" and kept.offset == offset_true + 0.05
+    # hands taking turns (each moves 1.2 s after the other): the free estimate is confidently wrong by
+    # the turn, which speed alone cannot tell; a given offset is not replaced by it
+    turns = _bumpy_track(t_b + offset_true, centres, shift=1.2)
+    assert abs(clock_offset(t, pos, t_b, turns).offset - (offset_true - 1.2)) < 0.01
+    assert clock_offset(t, pos, t_b, turns, prior=offset_true, prior_uncertainty=0.02).offset == offset_true
 
 
 def test_tag_alignment_recovers_the_similarity():

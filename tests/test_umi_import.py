@@ -104,6 +104,10 @@ def test_slam_on_the_imported_session_meets_the_native_bounds(imported, tmp_path
         assert g["ate_abs_rmse_mm"] < 15.0 and g["ate_se3_rmse_mm"] < 8.0, (side, g)
         assert g["rotation_rmse_deg"] < 2.0 and g["aperture_rmse_mm"] < 2.0, (side, g)
     assert result["time_offset_error_ms"] < 30.0
+    # the timecodes' offset is given (± a frame of each camera) and only refined by the motion within it
+    sync = report["time_sync"]
+    assert sync["given_offset_s"] == 0.0 and abs(sync["given_uncertainty_s"] - np.hypot(1 / 59.94, 1 / 59.94)) < 1e-6
+    assert sync["method"].startswith("the given offset") and abs(report["time_offset_s"]["right"]) <= 3 * sync["given_uncertainty_s"]
 
 
 def test_problems_are_one_sentence_each(imported, tmp_path):

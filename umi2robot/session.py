@@ -59,6 +59,11 @@ class CameraEntry(_Strict):
     video: str
     timestamps: str  # CSV: frame_index,timestamp (seconds, this camera's clock)
     imu: str | None = None  # CSV: timestamp,ax,ay,az,gx,gy,gz (m/s^2, rad/s, IMU frame)
+    # The clock, where it is known (e.g. from timecodes): this camera's time + clock_offset is the
+    # annotation clock camera's time, to ± clock_uncertainty (1 sigma). Without an uncertainty slam
+    # estimates the offset from the motion; with one it only refines it inside that window.
+    clock_offset: float = Field(0.0, ge=-86400, le=86400)
+    clock_uncertainty: float | None = Field(None, gt=0, le=60)
 
 
 class MappingEntry(_Strict):
@@ -192,6 +197,9 @@ class Session:
     @property
     def id(self) -> str:
         return self.meta.session_id
+
+    def camera_entry(self, side: str) -> CameraEntry:
+        return next(c for c in self.meta.cameras if c.side == side)
 
     def stream(self, name: str) -> CameraStream:
         """A wrist camera by side, or the mapping video by "mapping"."""
@@ -329,6 +337,10 @@ def _inspect(root: Path, check_video: bool) -> tuple[list[str], Session | None]:
         for side in SIDES:
             if sides.count(side) > 1:
                 problems.append(f"{root / 'session.yaml'}: two cameras claim the {side} side")
+        for entry in meta.cameras:
+            if entry.side == meta.annotation_clock and (entry.clock_offset != 0 or entry.clock_uncertainty is not None):
+                problems.append(f"{root / 'session.yaml'}: the {entry.side} camera is the annotation clock, so its "
+                                "clock_offset must be 0 and it has no clock_uncertainty (the others are given against it)")
         if meta.annotation_clock not in sides:
             problems.append(f"{root / 'session.yaml'}: annotation_clock is the {meta.annotation_clock} camera, which "
                             f"the session does not list (a one-gripper session's clock is its camera's)")

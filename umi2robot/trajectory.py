@@ -5,6 +5,7 @@ A trajectory folder holds, on one common time grid (the session clock):
     left.tum, right.tum     TCP poses in the world frame (TUM: t tx ty tz qx qy qz qw), only
                             the grid frames that have one (a lost frame has no line, so an
                             evaluator that reads the TUM file alone never sees a made-up pose)
+    left.tracked.tum, ...   the same, tracked frames only (no pose interpolated across a gap)
     grippers.csv            every grid timestamp, then per side: state (tracked / interpolated /
                             lost), aperture (m), aperture confidence (0..1)
 
@@ -61,6 +62,8 @@ class BimanualTrajectory:
         folder.mkdir(parents=True, exist_ok=True)
         for side, hand in self.hands.items():
             write_tum(folder / f"{side}.tum", self.t[hand.valid], hand.T_world_tcp[hand.valid])
+            tracked = hand.valid & (hand.state == TRACKED)  # for TUM-only tools: measured poses, none interpolated
+            write_tum(folder / f"{side}.tracked.tum", self.t[tracked], hand.T_world_tcp[tracked])
         with open(folder / "grippers.csv", "w", newline="") as f:
             writer = csv.writer(f)
             writer.writerow(["timestamp"] + [f"{s}_{c}" for s in self.sides for c in ("state", "aperture", "aperture_confidence")])

@@ -8,13 +8,14 @@
 Roles by name (UMI's layout): a file under a folder or with a name containing `mapping` is the
 mapping video (linked into every session of the camera that recorded it, for slam's joint map),
 `gripper_calibration` (or `calibration`) the gripper-calibration videos (each kept beside its
-camera's demos), the rest demos. One camera in all makes one-camera (one-gripper) sessions. Sides and gripper indices come from `cameras.yaml` (serial → {side, gripper}) or from the
-finger tags each camera sees (`cameras_from_tags`). Demos of
-the two cameras are paired by overlapping absolute time (timecode + creation date). A session's
-clock is its left camera's: 0 at the left camera's first frame; the right camera's timestamps are
-offset by what the timecodes say (to a frame; to ~1 s where a camera has no timecode, which
-the session's import.json says). Videos are hard-linked (or copied) into the session, never
-re-encoded.
+camera's demos), the rest demos. One camera in all makes one-camera (one-gripper) sessions. Sides
+and gripper indices come from `cameras.yaml` (serial → {side, gripper}) or from the finger tags
+each camera sees (`cameras_from_tags`). Demos of the two cameras are paired by overlapping absolute
+time (timecode + creation date). A session's clock is its left camera's: 0 at the left camera's
+first frame; the right camera's timestamps are offset by what the timecodes say (to a frame; to
+~1 s where a camera has no timecode), and its `clock_uncertainty` in session.yaml says how well,
+so slam only refines the offset within it. Videos are hard-linked (or copied) into the session,
+never re-encoded.
 """
 
 from __future__ import annotations
@@ -370,8 +371,11 @@ def write_sessions(plan: ImportPlan, calib: UmiCalibration, closed_spacing: dict
                 mask = view.image(mask, cv2.INTER_NEAREST)
             cv2.imwrite(str(cam_dir / "mask.png"), mask)
             calibration["cameras"][side] = camera_calibration(calib, camera, clip, closed_spacing[side][0], view)
-            meta["cameras"].append({"name": camera.serial, "side": side, "video": f"cameras/{side}/video.mp4",
-                                    "timestamps": f"cameras/{side}/frames.csv", "imu": f"cameras/{side}/imu.csv"})
+            entry = {"name": camera.serial, "side": side, "video": f"cameras/{side}/video.mp4",
+                     "timestamps": f"cameras/{side}/frames.csv", "imu": f"cameras/{side}/imu.csv"}
+            if side != clock:  # its times are already on the session clock, as well as the two starts are known
+                entry["clock_uncertainty"] = float(np.hypot(clip.start_uncertainty_s, pair[clock].start_uncertainty_s))
+            meta["cameras"].append(entry)
             report["source"][side] = {
                 "video": str(clip.path), "serial": camera.serial, "model": clip.model, "start": clip.start.isoformat(),
                 "timecode": clip.timecode, "start_uncertainty_s": clip.start_uncertainty_s,
