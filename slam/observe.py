@@ -24,6 +24,7 @@ class CameraObservations:
     fingers: list[dict[int, TagObservation]]  # per frame: finger tag id → observation
     world_seen: np.ndarray  # (N,) bool: frames that saw the world tag
     world_corners: dict[int, np.ndarray]  # an even spread of them: frame → (4, 2) edge-refined corner pixels
+    change: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) grey-level change from the frame before
     timings: dict = field(default_factory=dict)
 
     @property
@@ -55,9 +56,16 @@ def observe_camera(session: Session, side: str, config: FrontendConfig = Fronten
     frontend = KLTFrontend(stream.mask(), config)
     detector = make_detector(calib.finger_tags.dictionary)
     fingers, world_obs, crops = [], {}, {}
+    change, previous, visible = [np.inf], None, None
     start = time.perf_counter()
     for k, gray in enumerate(read_frames(stream.video, gray=True)):
         frontend.process(gray)
+        small = cv2.resize(gray, (gray.shape[1] // 4, gray.shape[0] // 4), interpolation=cv2.INTER_AREA)
+        if previous is None:
+            visible = cv2.resize(stream.mask(), small.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0
+        else:
+            change.append(float(cv2.absdiff(small, previous)[visible].mean()))
+        previous = small
         seen = {o.id: o for o in detect_tags(gray, camera, sizes, detector)}
         if world is not None and world.id in seen:
             world_obs[k] = seen.pop(world.id)
@@ -73,4 +81,4 @@ def observe_camera(session: Session, side: str, config: FrontendConfig = Fronten
     timings["tag_refinement_s"] = time.perf_counter() - start
     seen = np.zeros(len(fingers), bool)
     seen[list(world_obs)] = True
-    return CameraObservations(side, frontend.tracks, fingers, seen, refined, timings)
+    return CameraObservations(side, frontend.tracks, fingers, seen, refined, np.array(change[:len(fingers)]), timings)

@@ -26,6 +26,7 @@ import numpy as np
 
 from slam.aperture import ApertureTrack, aperture_track
 from slam.events import gripper_events, imu_events
+from slam.frozen import repeated_frames
 from slam.frontend import FrontendConfig
 from slam.inertial import align_imu
 from slam.mapping import MappingConfig, build_map, colmap_logging, localise, registered_fraction
@@ -36,7 +37,8 @@ from umi2robot.geometry import apply_similarity, matrix_to_pose7, pose7_to_matri
 from umi2robot.outputs import claim_output
 from umi2robot.processes import exit_with_parent
 from umi2robot.session import Session, load_session
-from umi2robot.trajectory import INTERPOLATED, LOST, SIDES, TRACKED, BimanualTrajectory, HandTrack, common_grid, resample_poses
+from umi2robot.trajectory import (INTERPOLATED, LOST, SIDES, TRACKED, BimanualTrajectory, HandTrack, common_grid,
+                                  resample_poses, runs)
 
 
 @dataclass(frozen=True)
@@ -61,7 +63,7 @@ class CameraResult:
     map_points: np.ndarray | None = None  # (M, 3) sparse map points in the world frame, for viewing
     inliers: np.ndarray | None = None  # (N,) PnP inliers per frame
     world_seen: np.ndarray | None = None  # (N,) frames that saw the world tag
-    events: list[str] = field(default_factory=list)  # what happened to its map, in sentences
+    events: list[str] = field(default_factory=list)  # what happened to its map and its frames, in sentences
 
 
 def _failed(session: Session, side: str, why: str, aperture: ApertureTrack | None = None, stats=None) -> CameraResult:
@@ -230,9 +232,12 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
                 results[s] = _failed(session, s, why, aperture, stats)
                 continue
             T_world_cam = apply_similarity(scale, R, t, loc.T_map_cam)
+            frozen = _frozen(session.stream(s), o.change)
+            T_world_cam[frozen] = np.nan  # the past shown at the wrong time: no pose beats a wrong one
             posed = _plausible(T_world_cam, session.stream(s).timestamps, config.max_speed)
             T_world_cam[~posed] = np.nan
-            stats.update({"frames_posed": int(posed.sum()), "scale_source": frame.source})
+            stats.update({"frames_posed": int(posed.sum()), "frozen_frames": int(frozen.sum()),
+                          "scale_source": frame.source})
             if tag is not None:
                 stats.update({"scale_uncertainty": tag.scale_uncertainty, "world_tag_views": tag.views,
                               "world_tag_corner_residual_mm": tag.corner_residual * 1000})
@@ -244,9 +249,20 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
             split = [] if joint or len(usable) == 1 else [
                 "map split: this camera's keyframes did not join one map with the other streams' (too few shared "
                 "views), so it shares the world frame with them only through the world tag"]
+            times = session.stream(s).timestamps
+            split += [f"frozen video (each frame repeats the one before; not posed): {times[a]:.2f}-{times[b - 1]:.2f} s "
+                      f"({b - a} frames)" for a, b in runs(frozen)]
             results[s] = CameraResult(s, session.stream(s).timestamps, T_world_cam, aperture, None, stats, points,
                                       loc.inliers, o.world_seen, split)
     return results
+
+
+def _frozen(stream, change: np.ndarray) -> np.ndarray:
+    """Frames that repeat the one before them while the camera moved (slam.frozen)."""
+    gyro = None
+    if stream.imu is not None:
+        gyro = np.interp(stream.timestamps, stream.imu[:, 0], np.linalg.norm(stream.imu[:, 4:7], axis=1))
+    return repeated_frames(change, gyro)
 
 
 def _plausible(T_world_cam: np.ndarray, t: np.ndarray, max_speed: float) -> np.ndarray:

@@ -90,6 +90,37 @@ def test_a_covered_camera_is_marked_lost_not_guessed(slam_session, tmp_path):
     assert result["inter_gripper_rmse_mm"] < 15.0
 
 
+def test_frozen_frames_are_found_and_not_posed(slam_session, tmp_path):
+    """15 frames of the left video repeat the one before them (preset frozen_frames) while the hand
+    moves: they are found, left unposed and said, and no tracked frame is far off; a normal video has
+    none (its held-still moments look alike but the IMU and the next frame say they are real)."""
+    import yaml
+
+    from slam.evaluate import evaluate
+
+    _, _, normal = slam_session
+    assert all(g["frozen_frames"] == 0 for g in normal["grippers"].values())
+    session = synthesize(tmp_path / "frozen", SynthConfig(seed=2, seconds=4.0, resolution=480, preset="frozen_frames"))
+    report = run_slam(session, tmp_path / "out")
+    left = report["grippers"]["left"]
+    assert left["frozen_frames"] == 15 and report["grippers"]["right"]["frozen_frames"] == 0
+    assert any(e.startswith("frozen video (each frame repeats the one before; not posed)") for e in left["events"])
+    start, stop = yaml.safe_load((session / "ground_truth/truth.yaml").read_text())["frozen_frames"]["left"]
+    own = np.loadtxt(session / "cameras/left/frames.csv", delimiter=",", skiprows=1)[:, 1]
+    trajectory = load_trajectory(tmp_path / "out")
+    inside = (trajectory.t > own[start]) & (trajectory.t < own[stop - 1])
+    assert inside.sum() >= 12 and not (trajectory.hands["left"].state[inside] == TRACKED).any()
+    from umi2robot.geometry import read_tum
+
+    t_truth, truth = read_tum(session / "ground_truth/left_tcp.tum")
+    hand = trajectory.hands["left"]
+    tracked = hand.state == TRACKED
+    error = np.linalg.norm(hand.T_world_tcp[tracked, :3, 3] - np.stack(
+        [np.interp(trajectory.t[tracked], t_truth, truth[:, i]) for i in range(3)], axis=1), axis=1)
+    assert error.max() < 0.010  # the issue's bound: no frame marked tracked more than 10 mm off
+    assert evaluate(session, tmp_path / "out")["grippers"]["left"]["ate_abs_rmse_mm"] < 15.0
+
+
 def test_a_split_map_is_said(slam_session, tmp_path):
     """Cameras that end up in maps of their own (here: no links between the two cameras) share the
     world frame only through the tag: each says so, and the tag still puts them in one frame."""

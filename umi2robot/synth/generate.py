@@ -29,7 +29,8 @@ from umi2robot.synth.motion import SIDES, fold_motion, gripper_calibration_motio
 from umi2robot.synth.render import FisheyeRenderer
 from umi2robot.synth.scene import TAG_LAYER, GripperGeometry, build_scene, finger_quads, gripper_body, scene_mask
 
-PRESETS = ("default", "fast", "textureless", "tag_occluded", "gripper_calibration", "mapping")
+PRESETS = ("default", "fast", "textureless", "tag_occluded", "gripper_calibration", "mapping", "frozen_frames")
+FROZEN_FRAMES = 15  # frozen_frames: this many frames of the left video repeat the one before them
 T_CAM_TCP = (0.0, 0.086, 0.21965, 0.0, 0.0, 0.0, 1.0)  # UMI's camera → TCP offset
 T_CAM_IMU = (0.012, -0.008, -0.015, 0.0, 0.0, 0.7071067811865476, 0.7071067811865476)
 THETA_MAX = np.deg2rad(86.0)  # the lens' image circle
@@ -166,6 +167,15 @@ class CameraRenderer:
         return cv2.add(img, self.noise_bank[k % 3], dtype=cv2.CV_8U)
 
 
+def frozen_frames(config: SynthConfig, side: str, frames: int) -> range:
+    """The frames of a video that repeat the one before them (a capture glitch; preset frozen_frames:
+    the left camera, from 45 % of the recording, while the hands move)."""
+    if config.preset != "frozen_frames" or side != "left":
+        return range(0)
+    start = max(1, int(0.45 * frames))
+    return range(start, min(frames, start + FROZEN_FRAMES))
+
+
 def _render_in_child(out: Path, config: SynthConfig, side: str, counter) -> None:
     exit_with_parent()
     _render_camera(out, config, side, counter)
@@ -176,9 +186,12 @@ def _render_camera(out: Path, config: SynthConfig, side: str, counter=None) -> N
     from umi2robot.video import VideoWriter
 
     cam = CameraRenderer(config, side)
+    frozen = frozen_frames(config, side, len(cam.times))
     with VideoWriter(out / "cameras" / side / "video.mp4", fps=30, codec="h264", crf=18) as writer:
         for k in range(len(cam.times)):
-            writer.write(cam.frame(k))
+            if k not in frozen or k == frozen.start:
+                image = cam.frame(k - 1 if k in frozen else k)  # a frozen stretch repeats the frame before it
+            writer.write(image)
             if counter is not None:
                 with counter.get_lock():
                     counter.value += 1
@@ -249,6 +262,8 @@ def _write_metadata_and_truth(out: Path, config: SynthConfig) -> None:
         "clock_offsets": {s: {"camera_minus_true": clocks[s]["offset"],
                               "camera_minus_session": clocks[s]["offset"] - session_offset} for s in config.sides},
         "world_tag_pose": [0, 0, 0, 0, 0, 0, 1],  # the world frame is the tag frame
+        "frozen_frames": {s: [r.start, r.stop] for s in config.sides
+                          if (r := frozen_frames(config, s, len(_frame_times(config, s))))},
         "imu_noise": asdict(noise) if config.imu else None,
         "config": json.loads(json.dumps(asdict(config))),
         "gripper": asdict(geometry),
