@@ -49,12 +49,23 @@ def gripper_events(grid: np.ndarray, states: np.ndarray, times: np.ndarray, inli
     return out
 
 
-def imu_events(stats: dict, max_bias: float = 1.0) -> list[str]:
-    """A visual-inertial fit that needs an implausible accelerometer bias fits a wrong model: the
-    camera-IMU transform or the intrinsics are not this camera's (MEMS biases stay well under 1 m/s²)."""
+def imu_events(stats: dict, max_bias: float = 1.0, max_disagreement: float = 0.01, sigmas: float = 1.5) -> list[str]:
+    """Calibration checks from the IMU. A visual-inertial fit that needs an implausible accelerometer
+    bias fits a wrong model (MEMS biases stay well under 1 m/s²). The IMU's scale and the world tag's
+    disagreeing by more than 1 % and 1.5 sigma means the map is metric in neither: intrinsics of
+    another unit give 1.4-2.5 % on our renderer (0.8 % focal, 4 px principal point), a correct
+    calibration under 0.5 %."""
+    out = []
     bias = stats.get("imu_accel_bias")
-    if bias is None or np.linalg.norm(bias) <= max_bias:
-        return []
-    return [f"the IMU fit needs an accelerometer bias of {np.linalg.norm(bias):.1f} m/s² (a real one is under "
-            f"{max_bias:g}): T_cam_imu or the intrinsics are likely not this camera's, so the IMU's scale "
-            f"(±{100 * stats.get('imu_scale_uncertainty', float('nan')):.0f} %) and gravity are not to be trusted"]
+    if bias is not None and np.linalg.norm(bias) > max_bias:
+        out.append(f"the IMU fit needs an accelerometer bias of {np.linalg.norm(bias):.1f} m/s² (a real one is under "
+                   f"{max_bias:g}): T_cam_imu or the intrinsics are likely not this camera's, so the IMU's scale "
+                   f"(±{100 * stats.get('imu_scale_uncertainty', float('nan')):.0f} %) and gravity are not to be trusted")
+    agreement = stats.get("scale_agreement_imu_vs_tag")
+    if agreement is not None:
+        sigma = float(np.hypot(stats.get("imu_scale_uncertainty", 0.0), stats.get("scale_uncertainty", 0.0)))
+        if abs(agreement) > max(max_disagreement, sigmas * sigma):
+            out.append(f"the IMU and the world tag disagree on scale by {100 * agreement:+.1f} % (± {100 * sigma:.1f} %): "
+                       "this camera's intrinsics (or T_cam_imu, or the tag's size) are likely off; positions may be "
+                       "several mm wrong and the aperture too")
+    return out

@@ -121,6 +121,23 @@ def test_frozen_frames_are_found_and_not_posed(slam_session, tmp_path):
     assert evaluate(session, tmp_path / "out")["grippers"]["left"]["ate_abs_rmse_mm"] < 15.0
 
 
+def test_intrinsics_of_another_unit_are_said(slam_session, tmp_path):
+    """calibration.yaml with another unit's intrinsics (focal +0.8 %, principal point off by a few px,
+    k1 +0.004; preset miscalibrated): reprojection error hardly moves, but the IMU and the world tag
+    no longer agree on scale, and the report says the calibration is likely off. A correct one does not."""
+    import yaml
+
+    _, _, normal = slam_session
+    assert not any("disagree on scale" in e for g in normal["grippers"].values() for e in g["events"])
+    session = synthesize(tmp_path / "mis", SynthConfig(seed=1, seconds=6.0, resolution=480, preset="miscalibrated"))
+    given = yaml.safe_load((session / "calibration.yaml").read_text())["cameras"]["left"]["params"]
+    true = yaml.safe_load((session / "ground_truth/calibration.yaml").read_text())["cameras"]["left"]["params"]
+    assert given[0] == pytest.approx(true[0] * 1.008) and given[4] == pytest.approx(true[4] + 0.004)
+    report = run_slam(session, tmp_path / "out")
+    said = [e for g in report["grippers"].values() for e in g["events"] if "disagree on scale" in e]
+    assert said and all("intrinsics (or T_cam_imu, or the tag's size) are likely off" in e for e in said)
+
+
 def test_a_split_map_is_said(slam_session, tmp_path):
     """Cameras that end up in maps of their own (here: no links between the two cameras) share the
     world frame only through the tag: each says so, and the tag still puts them in one frame."""

@@ -29,7 +29,11 @@ from umi2robot.synth.motion import SIDES, fold_motion, gripper_calibration_motio
 from umi2robot.synth.render import FisheyeRenderer
 from umi2robot.synth.scene import TAG_LAYER, GripperGeometry, build_scene, finger_quads, gripper_body, scene_mask
 
-PRESETS = ("default", "fast", "textureless", "tag_occluded", "gripper_calibration", "mapping", "frozen_frames")
+PRESETS = ("default", "fast", "textureless", "tag_occluded", "gripper_calibration", "mapping", "frozen_frames",
+           "miscalibrated")
+# miscalibrated: calibration.yaml holds another unit's intrinsics (the renderer uses the true ones,
+# kept in ground_truth/calibration.yaml): focal +0.8 %, principal point (+4, -3) px at 960 px, k1 +0.004
+MISCALIBRATION = {"focal": 0.008, "principal_point_px_at_960": (4.0, -3.0), "k1": 0.004}
 FROZEN_FRAMES = 15  # frozen_frames: this many frames of the left video repeat the one before them
 T_CAM_TCP = (0.0, 0.086, 0.21965, 0.0, 0.0, 0.0, 1.0)  # UMI's camera → TCP offset
 T_CAM_IMU = (0.012, -0.008, -0.015, 0.0, 0.0, 0.7071067811865476, 0.7071067811865476)
@@ -247,9 +251,16 @@ def _write_metadata_and_truth(out: Path, config: SynthConfig) -> None:
     meta = {"format_version": 1, "session_id": f"synth-{config.preset}-{config.seed}", "cameras": cams_meta,
             "annotation_clock": clock, "synthetic": True}
     calibration = _calibration(config, camera, geometry)
+    given = json.loads(json.dumps(calibration))
+    if config.preset == "miscalibrated":
+        for cam in given["cameras"].values():
+            fx, fy, cx, cy, k1, *k = cam["params"]
+            dx, dy = (d * config.resolution / 960 for d in MISCALIBRATION["principal_point_px_at_960"])
+            f = 1 + MISCALIBRATION["focal"]
+            cam["params"] = [fx * f, fy * f, cx + dx, cy + dy, k1 + MISCALIBRATION["k1"], *k]
 
     (out / "session.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
-    (out / "calibration.yaml").write_text(yaml.safe_dump(calibration, sort_keys=False))
+    (out / "calibration.yaml").write_text(yaml.safe_dump(given, sort_keys=False))
     def clip(segments):
         return [{"start": round(float(s + session_offset), 4),
                  "end": round(float(min(e, config.seconds) + session_offset), 4), "text": x}
