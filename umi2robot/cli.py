@@ -278,7 +278,7 @@ def _retarget(traj_dir: Path, robot: str, out: Path, self_collisions: bool = Tru
 
 @app.command()
 def convert(
-    sessions: list[Path] = typer.Argument(..., help="Session folders (see docs/session_format.md), or UMI recording folders of GoPro MP4s (imported first, into OUT.work/imported)."),
+    sessions: list[Path] = typer.Argument(..., help="Session folders (see docs/session_format.md), or UMI recording folders of GoPro MP4s (imported first, into OUT.work/imported), or one UMI replay buffer (dataset.zarr.zip)."),
     out: Path = typer.Option(..., "--out", help="Dataset folder (LeRobot); its work folder is OUT.work."),
     robot: str = typer.Option("x2w", "--robot", help="Shipped robot (x2w, dualarm) or an embodiment YAML."),
     workers: int = typer.Option(2, help="Sessions converted at the same time."),
@@ -292,8 +292,12 @@ def convert(
     min_frames: int = typer.Option(24, help="Episode pieces shorter than this are dropped."),
     task: str = typer.Option("bimanual manipulation", help="Task text for sessions without annotated items."),
     verbose: bool = typer.Option(False, "--verbose", help="Show COLMAP's own log lines."),
+    umi_side: str = typer.Option("right", "--umi-side", help="UMI replay buffer of one gripper: the arm it drives (left or right)."),
+    umi_fps: float = typer.Option(60000 / 1001, "--umi-fps", help="UMI replay buffer: the rate its rows were recorded at "
+                                                                   "(it stores no times; UMI's GoPros: 59.94)."),
 ) -> None:
-    """Convert many UMI sessions (or UMI recording folders of GoPro files) into one LeRobot dataset; re-run to resume."""
+    """Convert many UMI sessions (or UMI recording folders of GoPro files, or one of UMI's replay buffers,
+    dataset.zarr.zip) into one LeRobot dataset; re-run to resume."""
     from umi2robot.convert.batch import work_dir
     from umi2robot.convert.cli_view import run_convert
     from umi2robot.outputs import OutputError, claim_output
@@ -304,6 +308,14 @@ def convert(
         _fail(f"--format {dataset_format!r}: use v3 or v2.1")
     if codec not in ("av1", "h264"):
         _fail(f"--codec {codec!r}: use av1 or h264")
+    from umi2robot.convert.replay_buffer import is_replay_buffer
+
+    if any(is_replay_buffer(p) for p in sessions):
+        if len(sessions) > 1:
+            _fail("give a UMI replay buffer on its own: one buffer makes one dataset")
+        _convert_replay_buffer(sessions[0], out, robot, dataset_format, resolution, codec, min_frames, task, umi_side,
+                               umi_fps)
+        return
     expanded = []
     for path in sessions:  # a recording folder (GoPro files, no session.yaml) is imported first
         if not (path / "session.yaml").exists() and path.is_dir() and any(path.glob("*.[mM][pP]4")):
@@ -319,6 +331,32 @@ def convert(
                        dataset_format=dataset_format, resolution=resolution, codec=codec,
                        from_ground_truth=from_ground_truth, min_frames=min_frames, task=task, verbose=verbose)
     raise typer.Exit(code=code)
+
+
+def _convert_replay_buffer(path: Path, out: Path, robot: str, dataset_format: str, resolution: int, codec: str,
+                           min_frames: int, task: str, side: str, fps: float) -> None:
+    from umi2robot.convert.job import ConvertOptions
+    from umi2robot.convert.replay_buffer import UmiZarrError, convert_replay_buffer
+    from umi2robot.embodiment import EmbodimentError
+    from umi2robot.outputs import OutputError
+
+    options = ConvertOptions(robot=robot, codec=codec, resolution=resolution, min_frames=min_frames, default_task=task)
+
+    def said(key: str, kind: str, detail: str) -> None:
+        if kind in ("done", "skipped", "failed"):
+            typer.echo(f"  {key}: {kind}" + (f" ({detail})" if detail else ""), err=kind == "failed")
+
+    try:
+        result = convert_replay_buffer(path, out, options, side, fps, dataset_format, said)
+    except (UmiZarrError, OutputError, EmbodimentError) as e:
+        _fail(str(e))
+    if result.info is None:
+        _fail(f"{path}: no episode gave a usable piece; nothing written")
+    episodes = sum(c["episodes"] for c in result.converted)
+    typer.echo(f"wrote {out}: {episodes} episodes from {len(result.converted)} UMI episodes of {path.name} "
+               f"({len(result.skipped)} resumed, {len(result.failed)} failed)")
+    if result.failed:
+        raise typer.Exit(code=2)
 
 
 @app.command("synth-robot")

@@ -97,10 +97,7 @@ def convert_session(session_dir: str | Path, shard_dir: str | Path, options: Con
     """`identity` (umi2robot.convert.identity) is stored in the shard: a later run reuses the shard
     only for the same files, settings and versions."""
     from retarget.pipeline import Retargeter
-    from umi2robot.dataset import ShardWriter, umi_features
     from umi2robot.embodiment import load_embodiment
-    from umi2robot.episodes import cut_episodes, step_labels
-    from umi2robot.geometry import matrix_to_pose7
     from umi2robot.session import SessionError, load_session
 
     session_dir, shard_dir = Path(session_dir), Path(shard_dir)
@@ -125,17 +122,35 @@ def convert_session(session_dir: str | Path, shard_dir: str | Path, options: Con
     result = Retargeter(embodiment, retarget_config(options)).run(trajectory)
     timing["retarget"] = time.perf_counter() - t0
     on_stage("write")
+    pickers = {s: FramePicker(session.cameras[s].video, session.cameras[s].timestamps + offsets[s])
+               for s in trajectory.sides}
+    summary = write_shard(shard_dir, trajectory, result, session.annotations.items, session.annotations.steps,
+                          lambda side, times: pickers[side].frames(times), options, session.id, str(session_dir),
+                          timing, start, {"slam": slam_report,
+                                          "trajectory_source": "ground truth" if options.from_ground_truth else "slam"},
+                          identity)
+    return summary
+
+
+def write_shard(shard_dir: Path, trajectory, result, items, steps, frames, options: ConvertOptions, session_id: str,
+                source: str, timing: dict, start: float, report_extra: dict, identity: dict | None = None) -> dict:
+    """Cut a retargeted trajectory into episodes (annotated items, split at lost and infeasible
+    stretches) and write them as one shard. frames(side, times) yields that wrist camera's images at
+    the given session times, in order. Returns the shard's summary."""
+    from umi2robot.dataset import ShardWriter, umi_features
+    from umi2robot.episodes import cut_episodes, step_labels
+    from umi2robot.geometry import matrix_to_pose7
+
     t0 = time.perf_counter()
     feasible = np.ones(len(result.t), bool)
     for s in result.report["infeasible_stretches"]:
         feasible[s["start_frame"]:s["end_frame"]] = False
     usable = result.valid & feasible
-    cuts, dropped = cut_episodes(trajectory.t, usable, session.annotations.items, options.default_task, options.min_frames)
-    steps = np.array(step_labels(trajectory.t, session.annotations.steps), dtype=object)
+    cuts, dropped = cut_episodes(trajectory.t, usable, items, options.default_task, options.min_frames)
+    labels = np.array(step_labels(trajectory.t, steps), dtype=object)
     sides = trajectory.sides
-    features = umi_features(embodiment, sides)
+    features = umi_features(result.embodiment, sides)
     writer = ShardWriter(shard_dir, features, codec=options.codec, resolution=options.resolution or None)
-    pickers = {s: FramePicker(session.cameras[s].video, session.cameras[s].timestamps + offsets[s]) for s in sides}
     ep = result.episode
     try:
         for cut in cuts:
@@ -143,7 +158,7 @@ def convert_session(session_dir: str | Path, shard_dir: str | Path, options: Con
             n = len(cut)
             columns = {"action": ep.action[k], "observation.state": ep.state[k],
                        "action_mask": np.tile(ep.action_mask, (n, 1)), "observation.state_mask": np.tile(ep.state_mask, (n, 1)),
-                       "annotation.step": steps[k], "source": ["umi"] * n,
+                       "annotation.step": labels[k], "source": ["umi"] * n,
                        "retarget.base_pose": matrix_to_pose7(result.T_world_base[k])}
             for s in sides:
                 hand = trajectory.hands[s]
@@ -154,20 +169,19 @@ def convert_session(session_dir: str | Path, shard_dir: str | Path, options: Con
                 columns[f"umi.{s}.aperture"] = aperture[k]
                 columns[f"umi.{s}.aperture_confidence"] = hand.aperture_confidence[k]
                 columns[f"umi.{s}.interpolated"] = hand.state[k] == INTERPOLATED
-            videos = {f"observation.images.{s}_wrist": pickers[s].frames(trajectory.t[k]) for s in sides}
+            videos = {f"observation.images.{s}_wrist": frames(s, trajectory.t[k]) for s in sides}
             writer.add_episode(cut.task, columns, videos,
-                               extra={"session": session.id, "source": "umi", "session_start_s": float(trajectory.t[cut.start]),
+                               extra={"session": session_id, "source": "umi", "session_start_s": float(trajectory.t[cut.start]),
                                       "session_end_s": float(trajectory.t[cut.end - 1])})
         timing["write"] = time.perf_counter() - t0
         timing["total"] = time.perf_counter() - start
-        summary = {"session": session.id, "path": str(session_dir), "grippers": list(sides), "frames": int(len(trajectory)),
+        summary = {"session": session_id, "path": source, "grippers": list(sides), "frames": int(len(trajectory)),
                    "seconds": float(trajectory.t[-1] - trajectory.t[0]), "episodes": len(cuts),
                    "episode_frames": int(sum(len(c) for c in cuts)), "dropped": [asdict(d) for d in dropped],
                    "feasible_fraction": result.report["feasible_fraction"], "valid_fraction": float(result.valid.mean()),
                    "reach_rate_both": result.report["reach_rate_both"], "timing_s": timing}
-        report = {**summary, "episodes": [asdict(c) for c in cuts], "retarget": result.report, "slam": slam_report,
-                  "trajectory_source": "ground truth" if options.from_ground_truth else "slam"}
-        writer.add_file(f"reports/{_safe(session.id)}.json", json.dumps(report, indent=1, default=float))
+        report = {**summary, "episodes": [asdict(c) for c in cuts], "retarget": result.report, **report_extra}
+        writer.add_file(f"reports/{_safe(session_id)}.json", json.dumps(report, indent=1, default=float))
         writer.add_file("summary.json", json.dumps(summary, default=float))
         if identity is not None:
             writer.add_file(IDENTITY_FILE, json.dumps(identity, sort_keys=True))

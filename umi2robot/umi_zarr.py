@@ -1,0 +1,149 @@
+"""UMI's processed datasets: the replay buffer (`dataset.zarr.zip`) that UMI's
+`07_generate_replay_buffer.py` writes and its diffusion policy trains on.
+
+    buffer = open_replay_buffer("dataset.zarr.zip")     # checks every key; UmiZarrError otherwise
+    for k in range(len(buffer.episodes)):
+        trajectory = buffer.trajectory(k)                # on our 30 Hz grid, world = UMI's table-tag frame
+        frames = buffer.frames(k, "right", trajectory.t) # the wrist camera's images at those times
+
+Layout (zarr v2, read with the zarr library; images decoded by imagecodecs' numcodecs codecs):
+`meta/episode_ends` (cumulative row counts) and `data/robot{i}_eef_pos` (N, 3, metres),
+`robot{i}_eef_rot_axis_angle` (N, 3, rotation vector), `robot{i}_gripper_width` (N, 1, metres),
+`robot{i}_demo_start_pose` / `_demo_end_pose` (N, 6), `camera{i}_rgb` (N, H, W, 3, uint8, JPEG-XL).
+UMI numbers grippers from right (0) to left (1), so robot0 is the right hand; a one-gripper
+buffer's robot0 is given the side the user picks. Its eef pose is the TCP (camera axes, UMI's TCP
+offset) in the table tag's frame (z up), which is our TCP convention and our world frame. The
+buffer keeps no timestamps: rows are video frames at the rate they were recorded (UMI's GoPros:
+59.94 fps), an assumption the caller can change.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from umi2robot.trajectory import FPS, TRACKED, BimanualTrajectory, HandTrack, common_grid, resample_poses
+
+UMI_FPS = 60000 / 1001
+SIDES_BY_ROBOT = ("right", "left")  # UMI's gripper order: right (0), left (1)
+POSE_KEYS = ("eef_pos", "eef_rot_axis_angle", "gripper_width")
+
+
+class UmiZarrError(ValueError):
+    """A replay buffer that cannot be read; one sentence naming the file and key."""
+
+
+def _open_group(path: Path):
+    import zarr
+    from imagecodecs.numcodecs import register_codecs
+
+    register_codecs(["imagecodecs_jpegxl"], verbose=False)  # UMI's images: JPEG-XL through imagecodecs' numcodecs codec
+    if not path.exists():
+        raise UmiZarrError(f"{path}: no such replay buffer")
+    try:
+        if path.is_file():
+            store = zarr.ZipStore(str(path), mode="r")
+        else:
+            store = zarr.DirectoryStore(str(path))
+        return zarr.open_group(store=store, mode="r"), store
+    except Exception as e:  # zarr raises many kinds for a file that is not a zarr store
+        raise UmiZarrError(f"{path}: not a zarr replay buffer ({type(e).__name__}: {e})") from None
+
+
+@dataclass
+class ReplayBuffer:
+    path: Path
+    group: object  # zarr.Group
+    episodes: list[tuple[int, int]]  # [start, end) rows
+    sides: dict[int, str]  # robot index → hand
+    cameras: dict[str, int]  # hand → camera index (UMI: camera i is robot i's wrist camera)
+    fps: float
+
+    def _data(self, key: str):
+        return self.group["data"][key]
+
+    def trajectory(self, k: int) -> BimanualTrajectory:
+        """Episode k on a 30 Hz grid from its first row, every hand's TCP in the table-tag frame."""
+        start, end = self.episodes[k]
+        t_rows = np.arange(end - start) / self.fps
+        grid = common_grid([0.0], [float(t_rows[-1])], FPS)
+        hands = {}
+        for robot, side in self.sides.items():
+            pos = np.asarray(self._data(f"robot{robot}_eef_pos")[start:end], float)
+            rotvec = np.asarray(self._data(f"robot{robot}_eef_rot_axis_angle")[start:end], float)
+            width = np.asarray(self._data(f"robot{robot}_gripper_width")[start:end], float).reshape(-1)
+            hands[side] = _hand(t_rows, pos, rotvec, width, grid, f"{self.path}: episode {k} robot{robot}")
+        return BimanualTrajectory(grid, {s: hands[s] for s in ("left", "right") if s in hands})
+
+    def frames(self, k: int, side: str, times: np.ndarray):
+        """The side's wrist-camera images nearest each time (s from the episode's first row),
+        decoded once each, in order."""
+        start, end = self.episodes[k]
+        images = self._data(f"camera{self.cameras[side]}_rgb")
+        rows = np.clip(np.rint(np.asarray(times) * self.fps).astype(int), 0, end - start - 1)
+        last, image = -1, None
+        for row in rows:
+            if row != last:
+                try:
+                    image = np.asarray(images[start + row])
+                except Exception as e:  # a corrupt chunk: the codec's own error, named
+                    raise UmiZarrError(f"{self.path}: data/camera{self.cameras[side]}_rgb row {start + row} does not "
+                                       f"decode ({type(e).__name__}: {e})") from None
+                last = row
+            yield image
+
+
+def _hand(t_rows, pos, rotvec, width, grid, where: str) -> HandTrack:
+    from scipy.spatial.transform import Rotation
+
+    if not (np.isfinite(pos).all() and np.isfinite(rotvec).all() and np.isfinite(width).all()):
+        raise UmiZarrError(f"{where}: NaN or infinite poses or gripper widths")
+    T = np.zeros((len(pos), 4, 4))
+    T[:, :3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
+    T[:, :3, 3] = pos
+    T[:, 3, 3] = 1
+    poses, inside = resample_poses(t_rows, T, grid) if len(t_rows) > 1 else (np.repeat(T, len(grid), 0), np.ones(1, bool))
+    aperture = np.interp(grid, t_rows, width)
+    # UMI's pipeline kept only well-tracked demos (≤ 10 lost frames) and interpolated those: all tracked
+    return HandTrack(poses, aperture, np.full(len(grid), TRACKED, dtype=object), np.ones(len(grid)))
+
+
+def open_replay_buffer(path: str | Path, one_arm_side: str = "right", fps: float = UMI_FPS) -> ReplayBuffer:
+    """Open and check a replay buffer: every key each robot and camera needs, with one row per
+    frame, and episode_ends that count the rows. Problems raise UmiZarrError (nothing is written)."""
+    path = Path(path)
+    group, _ = _open_group(path)
+    if "data" not in group or "meta" not in group or "episode_ends" not in group["meta"]:
+        raise UmiZarrError(f"{path}: not UMI's replay buffer layout (needs data/ and meta/episode_ends)")
+    data = group["data"]
+    robots = sorted(int(k[5:].split("_")[0]) for k in data.array_keys() if k.startswith("robot") and k.endswith("_eef_pos"))
+    if not robots or robots != list(range(len(robots))) or len(robots) > 2:
+        raise UmiZarrError(f"{path}: data/ needs robot0_eef_pos (and robot1_* for a bimanual buffer), found "
+                           f"{sorted(data.array_keys())}")
+    rows = data["robot0_eef_pos"].shape[0]
+    widths = {"eef_pos": 3, "eef_rot_axis_angle": 3, "gripper_width": 1}
+    for robot in robots:
+        for key in POSE_KEYS:
+            name = f"robot{robot}_{key}"
+            if name not in data:
+                raise UmiZarrError(f"{path}: data/{name} is missing")
+            shape = data[name].shape
+            if shape[0] != rows or int(np.prod(shape[1:])) != widths[key]:
+                raise UmiZarrError(f"{path}: data/{name} has shape {shape}, expected ({rows}, {widths[key]})")
+        camera = f"camera{robot}_rgb"
+        if camera not in data:
+            raise UmiZarrError(f"{path}: data/{camera} (robot{robot}'s wrist camera) is missing")
+        if data[camera].shape[0] != rows or len(data[camera].shape) != 4 or data[camera].shape[-1] != 3:
+            raise UmiZarrError(f"{path}: data/{camera} has shape {data[camera].shape}, expected ({rows}, H, W, 3)")
+    ends = np.asarray(group["meta"]["episode_ends"][:], dtype=np.int64).reshape(-1)
+    if len(ends) == 0 or np.any(np.diff(np.concatenate([[0], ends])) <= 0) or ends[-1] != rows:
+        raise UmiZarrError(f"{path}: meta/episode_ends must increase and end at the data's {rows} rows "
+                           f"(it ends at {ends[-1] if len(ends) else 'nothing'})")
+    if one_arm_side not in ("left", "right"):
+        raise UmiZarrError(f"one-arm side {one_arm_side!r}: use left or right")
+    sides = {0: one_arm_side} if len(robots) == 1 else dict(enumerate(SIDES_BY_ROBOT))
+    starts = np.concatenate([[0], ends[:-1]])
+    return ReplayBuffer(path, group, list(zip(starts.tolist(), ends.tolist())), sides,
+                        {side: robot for robot, side in sides.items()}, float(fps))
