@@ -161,3 +161,45 @@ def test_bad_buffers_are_one_sentence_and_write_nothing(truth_dir, tmp_path, cas
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 1 and said in run.stderr and "Traceback" not in run.stderr, run.stderr
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_export_writes_what_umi_reads_and_reads_back(truth_dir, tmp_path):
+    """A converted dataset's UMI episodes as UMI's replay buffer: UMI's keys and dtypes, poses equal
+    to float32 precision, images within JPEG-XL's loss; the buffer imports again."""
+    from umi2robot.dataset import LeRobotV3
+    from umi2robot.geometry import pose7_to_matrix
+    from umi2robot.umi_zarr import open_replay_buffer
+
+    path, _, _ = write_umi_buffer(tmp_path / "dataset.zarr.zip", truth_dir, episodes=1)
+    cli = [sys.executable, "-m", "umi2robot.cli"]
+    run = subprocess.run(cli + ["convert", str(path), "--out", str(tmp_path / "ds"), "--codec", "h264"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    exported = tmp_path / "ours.zarr.zip"
+    run = subprocess.run(cli + ["export-umi", str(tmp_path / "ds"), "--out", str(exported)], capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    data = zarr.open_group(zarr.ZipStore(str(exported), mode="r"), mode="r")["data"]
+    original = zarr.open_group(zarr.ZipStore(str(path), mode="r"), mode="r")["data"]
+    for key in original.array_keys():  # key for key, dtype for dtype, per-row shape for shape
+        assert data[key].dtype == original[key].dtype and data[key].shape[1:] == original[key].shape[1:], key
+    assert data["camera0_rgb"].compressor.codec_id == "imagecodecs_jpegxl"
+    ds = LeRobotV3(tmp_path / "ds")
+    episode = ds.episode(0)
+    back = open_replay_buffer(exported, fps=ds.fps)
+    trajectory = back.trajectory(0)
+    for side in ("left", "right"):
+        expected = pose7_to_matrix(np.asarray(episode[f"umi.{side}.tcp_pose"], float))
+        np.testing.assert_allclose(trajectory.hands[side].T_world_tcp[:, :3, 3], expected[:, :3, 3], atol=1e-6)
+        np.testing.assert_allclose(trajectory.hands[side].T_world_tcp[:, :3, :3], expected[:, :3, :3], atol=1e-5)
+    video = ds.video_frames("observation.images.right_wrist", 0)
+    images = np.stack(list(back.frames(0, "right", trajectory.t)))
+    assert np.abs(images.astype(int) - video.astype(int)).mean() < 2.0  # 224 px both: JPEG-XL's loss only
+    again = subprocess.run(cli + ["export-umi", str(tmp_path / "ds"), "--out", str(exported)], capture_output=True,
+                           text=True, timeout=300)
+    assert again.returncode == 1 and "give --overwrite" in again.stderr
+    (tmp_path / "theirs.zarr.zip").write_bytes(b"someone's file")
+    theirs = subprocess.run(cli + ["export-umi", str(tmp_path / "ds"), "--out", str(tmp_path / "theirs.zarr.zip"),
+                                   "--overwrite"], capture_output=True, text=True, timeout=300)
+    assert theirs.returncode == 1 and "was not written by umi2robot export-umi" in theirs.stderr
+    assert (tmp_path / "theirs.zarr.zip").read_bytes() == b"someone's file"

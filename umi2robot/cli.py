@@ -359,6 +359,27 @@ def _convert_replay_buffer(path: Path, out: Path, robot: str, dataset_format: st
         raise typer.Exit(code=2)
 
 
+@app.command("export-umi")
+def export_umi(
+    dataset: Path = typer.Argument(..., help="A dataset `convert` wrote from UMI sessions or a UMI replay buffer."),
+    out: Path = typer.Option(..., "--out", help="The replay buffer to write, e.g. dataset.zarr.zip."),
+    image_size: int = typer.Option(224, help="Square image size in the buffer (UMI's policies: 224)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an earlier export (never another file)."),
+) -> None:
+    """Write a converted dataset's UMI episodes as UMI's replay buffer (dataset.zarr.zip) for UMI's own policy code."""
+    from umi2robot.dataset.reader import DatasetError
+    from umi2robot.umi_zarr import UmiZarrError, export_dataset
+
+    if image_size < 16:
+        _fail(f"--image-size {image_size}: give at least 16 px")
+    try:
+        counts = export_dataset(dataset, out, image_size, overwrite)
+    except (UmiZarrError, DatasetError, FileNotFoundError) as e:
+        _fail(str(e))
+    typer.echo(f"wrote {out}: {counts['episodes']} episodes, {counts['rows']} rows at {counts['fps']} fps, "
+               f"{counts['robots']} gripper(s) (robot0 = right, as UMI numbers them)")
+
+
 @app.command("synth-robot")
 def synth_robot(
     out: Path = typer.Argument(..., help="Dataset folder to write (LeRobot v3.0): new, empty, or an earlier synth-robot dataset (replaced)."),

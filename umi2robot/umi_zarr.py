@@ -147,3 +147,101 @@ def open_replay_buffer(path: str | Path, one_arm_side: str = "right", fps: float
     starts = np.concatenate([[0], ends[:-1]])
     return ReplayBuffer(path, group, list(zip(starts.tolist(), ends.tolist())), sides,
                         {side: robot for robot, side in sides.items()}, float(fps))
+
+
+WRITTEN_BY = "umi2robot export-umi"  # in the buffer's root attributes: how a re-export knows the file is ours
+
+
+def write_replay_buffer(path: str | Path, episodes, image_size: int = 224, overwrite: bool = False) -> dict:
+    """UMI's replay buffer, key for key and dtype for dtype, from episodes: each a dict side →
+    (T_world_tcp (N, 4, 4), width (N,), images (N, H, W, 3) uint8). Images are resized to
+    image_size (the fisheye kept, as UMI does) and JPEG-XL compressed as UMI's script does
+    (level 99). A file there is replaced only if an earlier export wrote it. Returns counts."""
+    import cv2
+    import zarr
+    from imagecodecs.numcodecs import Jpegxl, register_codecs
+    from scipy.spatial.transform import Rotation
+
+    register_codecs(["imagecodecs_jpegxl"], verbose=False)
+    path = Path(path)
+    if path.exists():
+        try:
+            ours = zarr.open_group(zarr.ZipStore(str(path), mode="r"), mode="r").attrs.get("written_by") == WRITTEN_BY
+        except Exception:
+            ours = False
+        if not ours:
+            raise UmiZarrError(f"{path}: exists and was not written by umi2robot export-umi; it is left as it is")
+        if not overwrite:
+            raise UmiZarrError(f"{path}: an earlier export is there; give --overwrite to replace it")
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.unlink(missing_ok=True)
+    store = zarr.ZipStore(str(tmp), mode="w")
+    root = zarr.group(store=store)
+    root.attrs["written_by"] = WRITTEN_BY
+    data, ends, rows, robots = root.create_group("data"), [], 0, None
+    arrays: dict[str, object] = {}
+    try:
+        for episode in episodes:
+            sides = [s for s in SIDES_BY_ROBOT if s in episode]
+            if robots is None:
+                robots = sides
+            elif sides != robots:
+                raise UmiZarrError(f"{path}: every episode must have the same grippers ({robots}, then {sides})")
+            n = len(episode[sides[0]][0])
+            for robot, side in enumerate(sides):
+                T, width, images = episode[side]
+                pose6 = np.concatenate([T[0, :3, 3], Rotation.from_matrix(T[0, :3, :3]).as_rotvec()])
+                end6 = np.concatenate([T[-1, :3, 3], Rotation.from_matrix(T[-1, :3, :3]).as_rotvec()])
+                columns = {
+                    f"robot{robot}_eef_pos": T[:, :3, 3].astype(np.float32),
+                    f"robot{robot}_eef_rot_axis_angle": Rotation.from_matrix(T[:, :3, :3]).as_rotvec().astype(np.float32),
+                    f"robot{robot}_gripper_width": np.asarray(width, np.float32).reshape(n, 1),
+                    f"robot{robot}_demo_start_pose": np.tile(pose6, (n, 1)),
+                    f"robot{robot}_demo_end_pose": np.tile(end6, (n, 1)),
+                }
+                for key, values in columns.items():
+                    if key not in arrays:
+                        arrays[key] = data.zeros(key, shape=(0, values.shape[1]), chunks=(4096, values.shape[1]),
+                                                 dtype=values.dtype, compressor=None)
+                    arrays[key].append(values)
+                key = f"camera{robot}_rgb"
+                if key not in arrays:
+                    arrays[key] = data.zeros(key, shape=(0, image_size, image_size, 3),
+                                             chunks=(1, image_size, image_size, 3), dtype=np.uint8,
+                                             compressor=Jpegxl(level=99, numthreads=1))
+                small = np.stack([cv2.resize(img, (image_size, image_size), interpolation=cv2.INTER_AREA)
+                                  for img in images])
+                arrays[key].append(small)
+            rows += n
+            ends.append(rows)
+        if not ends:
+            raise UmiZarrError(f"{path}: no episode to export")
+        root.create_group("meta").array("episode_ends", np.array(ends, np.int64))
+    except BaseException:
+        store.close()
+        tmp.unlink(missing_ok=True)
+        raise
+    store.close()
+    tmp.replace(path)
+    return {"episodes": len(ends), "rows": rows, "robots": len(robots)}
+
+
+def export_dataset(dataset: str | Path, out: str | Path, image_size: int = 224, overwrite: bool = False) -> dict:
+    """A dataset `convert` wrote, its UMI-native columns (umi.<side>.tcp_pose, umi.<side>.aperture)
+    and wrist videos, as UMI's replay buffer at the dataset's frame rate."""
+    from umi2robot.dataset.reader import LeRobotV3
+    from umi2robot.geometry import pose7_to_matrix
+
+    ds = LeRobotV3(dataset)
+    sides = [s for s in SIDES_BY_ROBOT if f"umi.{s}.tcp_pose" in ds.features]
+    if not sides:
+        raise UmiZarrError(f"{dataset}: no umi.<side>.tcp_pose features: not a dataset converted from UMI data")
+
+    def episodes():
+        for k in range(len(ds.episodes)):
+            columns = ds.episode(k)
+            yield {s: (pose7_to_matrix(np.asarray(columns[f"umi.{s}.tcp_pose"], float)),
+                       np.asarray(columns[f"umi.{s}.aperture"], float),
+                       ds.video_frames(f"observation.images.{s}_wrist", k)) for s in sides}
+
+    return {**write_replay_buffer(out, episodes(), image_size, overwrite), "fps": ds.fps}
