@@ -295,6 +295,9 @@ def convert(
     umi_side: str = typer.Option("right", "--umi-side", help="UMI replay buffer of one gripper: the arm it drives (left or right)."),
     umi_fps: float = typer.Option(60000 / 1001, "--umi-fps", help="UMI replay buffer: the rate its rows were recorded at "
                                                                    "(it stores no times; UMI's GoPros: 59.94)."),
+    ee_spec: Optional[Path] = typer.Option(None, "--ee-spec", help="The path is a LeRobot dataset of end-effector poses: this "
+                                                                   "YAML names its position, rotation, width and image "
+                                                                   "features (see umi2robot/ee_dataset.py)."),
 ) -> None:
     """Convert many UMI sessions (or UMI recording folders of GoPro files, or one of UMI's replay buffers,
     dataset.zarr.zip) into one LeRobot dataset; re-run to resume."""
@@ -308,13 +311,13 @@ def convert(
         _fail(f"--format {dataset_format!r}: use v3 or v2.1")
     if codec not in ("av1", "h264"):
         _fail(f"--codec {codec!r}: use av1 or h264")
-    from umi2robot.convert.replay_buffer import is_replay_buffer
+    from umi2robot.convert.pose_source import is_replay_buffer
 
-    if any(is_replay_buffer(p) for p in sessions):
+    if ee_spec is not None or any(is_replay_buffer(p) for p in sessions):
         if len(sessions) > 1:
-            _fail("give a UMI replay buffer on its own: one buffer makes one dataset")
-        _convert_replay_buffer(sessions[0], out, robot, dataset_format, resolution, codec, min_frames, task, umi_side,
-                               umi_fps)
+            _fail("give a UMI replay buffer (or an end-effector dataset with --ee-spec) on its own: it makes one dataset")
+        _convert_pose_source(sessions[0], out, robot, dataset_format, resolution, codec, min_frames, task, umi_side,
+                             umi_fps, ee_spec)
         return
     expanded = []
     for path in sessions:  # a recording folder (GoPro files, no session.yaml) is imported first
@@ -333,12 +336,16 @@ def convert(
     raise typer.Exit(code=code)
 
 
-def _convert_replay_buffer(path: Path, out: Path, robot: str, dataset_format: str, resolution: int, codec: str,
-                           min_frames: int, task: str, side: str, fps: float) -> None:
+def _convert_pose_source(path: Path, out: Path, robot: str, dataset_format: str, resolution: int, codec: str,
+                         min_frames: int, task: str, side: str, fps: float, ee_spec: Optional[Path]) -> None:
+    """convert's path for poses measured elsewhere: a UMI replay buffer, or a LeRobot dataset of
+    end-effector poses named by --ee-spec."""
     from umi2robot.convert.job import ConvertOptions
-    from umi2robot.convert.replay_buffer import UmiZarrError, convert_replay_buffer
+    from umi2robot.convert.pose_source import convert_pose_source
+    from umi2robot.ee_dataset import EeDatasetError, open_ee_dataset
     from umi2robot.embodiment import EmbodimentError
     from umi2robot.outputs import OutputError
+    from umi2robot.umi_zarr import UmiZarrError, open_replay_buffer
 
     options = ConvertOptions(robot=robot, codec=codec, resolution=resolution, min_frames=min_frames, default_task=task)
 
@@ -347,13 +354,22 @@ def _convert_replay_buffer(path: Path, out: Path, robot: str, dataset_format: st
             typer.echo(f"  {key}: {kind}" + (f" ({detail})" if detail else ""), err=kind == "failed")
 
     try:
-        result = convert_replay_buffer(path, out, options, side, fps, dataset_format, said)
-    except (UmiZarrError, OutputError, EmbodimentError) as e:
+        if ee_spec is not None:
+            source = open_ee_dataset(path, ee_spec)
+            reading = {"ee_spec": source.spec.model_dump()}
+            describe = lambda k: f"{path} episode {k} (end-effector poses, {ee_spec.name})"  # noqa: E731
+        else:
+            source = open_replay_buffer(path, side, fps)
+            reading = {"one_arm_side": side, "fps": fps}
+            describe = lambda k: (f"UMI replay buffer {path.name}, episode {k} (rows {source.episodes[k][0]}-"  # noqa: E731
+                                  f"{source.episodes[k][1]}, taken as {fps:.3f} fps; robot0 = {source.sides[0]})")
+        result = convert_pose_source(source, out, options, reading, describe, dataset_format, said)
+    except (UmiZarrError, EeDatasetError, OutputError, EmbodimentError) as e:
         _fail(str(e))
     if result.info is None:
         _fail(f"{path}: no episode gave a usable piece; nothing written")
     episodes = sum(c["episodes"] for c in result.converted)
-    typer.echo(f"wrote {out}: {episodes} episodes from {len(result.converted)} UMI episodes of {path.name} "
+    typer.echo(f"wrote {out}: {episodes} episodes from {len(result.converted)} episodes of {path.name} "
                f"({len(result.skipped)} resumed, {len(result.failed)} failed)")
     if result.failed:
         raise typer.Exit(code=2)

@@ -61,6 +61,10 @@ class ReplayBuffer:
     cameras: dict[str, int]  # hand → camera index (UMI: camera i is robot i's wrist camera)
     fps: float
 
+    @property
+    def image_sides(self) -> list[str]:
+        return list(self.cameras)
+
     def _data(self, key: str):
         return self.group["data"][key]
 

@@ -142,13 +142,14 @@ def _plan(sessions, keys, work: Path, options: ConvertOptions, result: BatchResu
 
 
 def _write_dataset(shards: list[Path], out: Path, work: Path, options: ConvertOptions, dataset_format: str,
-                   result: BatchResult) -> None:
+                   result: BatchResult, cameras: bool = True) -> None:
     from umi2robot.dataset import assemble, umi_features
     from umi2robot.embodiment import load_embodiment
 
     if not shards:
         return
-    features = umi_features(load_embodiment(options.robot), tuple(result.converted[0].get("grippers", ("left", "right"))))
+    features = umi_features(load_embodiment(options.robot), tuple(result.converted[0].get("grippers", ("left", "right"))),
+                            cameras)
     target = out if dataset_format == "v3" else work / "v3"
     result.info = assemble(shards, target, features, kind="convert" if dataset_format == "v3" else "convert-v3",
                            extra_meta={"converted_by": "umi2robot convert", "options": options.fingerprint(),

@@ -136,7 +136,7 @@ def write_shard(shard_dir: Path, trajectory, result, items, steps, frames, optio
                 source: str, timing: dict, start: float, report_extra: dict, identity: dict | None = None) -> dict:
     """Cut a retargeted trajectory into episodes (annotated items, split at lost and infeasible
     stretches) and write them as one shard. frames(side, times) yields that wrist camera's images at
-    the given session times, in order. Returns the shard's summary."""
+    the given session times, in order (None: a source without images). Returns the shard's summary."""
     from umi2robot.dataset import ShardWriter, umi_features
     from umi2robot.episodes import cut_episodes, step_labels
     from umi2robot.geometry import matrix_to_pose7
@@ -149,7 +149,7 @@ def write_shard(shard_dir: Path, trajectory, result, items, steps, frames, optio
     cuts, dropped = cut_episodes(trajectory.t, usable, items, options.default_task, options.min_frames)
     labels = np.array(step_labels(trajectory.t, steps), dtype=object)
     sides = trajectory.sides
-    features = umi_features(result.embodiment, sides)
+    features = umi_features(result.embodiment, sides, cameras=frames is not None)
     writer = ShardWriter(shard_dir, features, codec=options.codec, resolution=options.resolution or None)
     ep = result.episode
     try:
@@ -169,7 +169,7 @@ def write_shard(shard_dir: Path, trajectory, result, items, steps, frames, optio
                 columns[f"umi.{s}.aperture"] = aperture[k]
                 columns[f"umi.{s}.aperture_confidence"] = hand.aperture_confidence[k]
                 columns[f"umi.{s}.interpolated"] = hand.state[k] == INTERPOLATED
-            videos = {f"observation.images.{s}_wrist": frames(s, trajectory.t[k]) for s in sides}
+            videos = {f"observation.images.{s}_wrist": frames(s, trajectory.t[k]) for s in sides} if frames else {}
             writer.add_episode(cut.task, columns, videos,
                                extra={"session": session_id, "source": "umi", "session_start_s": float(trajectory.t[cut.start]),
                                       "session_end_s": float(trajectory.t[cut.end - 1])})

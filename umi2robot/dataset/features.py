@@ -49,8 +49,9 @@ def _common(emb: Embodiment) -> dict[str, dict]:
     }
 
 
-def umi_features(emb: Embodiment, sides: tuple[str, ...] = ("left", "right")) -> FeatureSet:
-    """sides: the grippers recorded (one for a one-gripper recording: that camera and hand only)."""
+def umi_features(emb: Embodiment, sides: tuple[str, ...] = ("left", "right"), cameras: bool = True) -> FeatureSet:
+    """sides: the grippers recorded (one for a one-gripper recording: that camera and hand only);
+    cameras: False for pose-only data (a dataset of end-effector poses without images)."""
     data = _common(emb)
     for side in sides:
         data[f"umi.{side}.tcp_pose"] = {"dtype": "float32", "shape": [7], "names": POSE_NAMES}
@@ -58,7 +59,7 @@ def umi_features(emb: Embodiment, sides: tuple[str, ...] = ("left", "right")) ->
         data[f"umi.{side}.aperture_confidence"] = {"dtype": "float32", "shape": [1], "names": None}
         data[f"umi.{side}.interpolated"] = {"dtype": "bool", "shape": [1], "names": None}
     data["retarget.base_pose"] = {"dtype": "float32", "shape": [7], "names": POSE_NAMES}  # robot base in the UMI world
-    return FeatureSet(data, [f"observation.images.{s}_wrist" for s in sides], emb.name)
+    return FeatureSet(data, [f"observation.images.{s}_wrist" for s in sides] if cameras else [], emb.name)
 
 
 def robot_features(emb: Embodiment) -> FeatureSet:
