@@ -292,22 +292,12 @@ def _states(t_valid: np.ndarray, grid: np.ndarray, fps: float, max_gap: int) -> 
     return states
 
 
-def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = SlamConfig(), workers: int = 2,
-             verbose: bool = False, overwrite: bool = False) -> dict:
-    """Process a session; writes <side>.tum per camera, grippers.csv, <side>_frames.csv and report.json
-    into `out` (new, empty or an earlier slam output: umi2robot.outputs). The same session and
-    config give the same bytes."""
-    start = time.perf_counter()
-    session = load_session(session_dir)
-    out = claim_output(out, "slam", overwrite=overwrite)
-    colmap_logging(verbose)
+def align_clocks(session: Session, results: dict[str, CameraResult]) -> tuple[dict, dict, dict]:
+    """The other camera's clock (a one-gripper session has none) onto the session clock: from the
+    session's given offset where it has one (timecodes), refined by the hands' motion, else from the
+    motion alone. Returns (side → offset, report["time_sync"], side → events)."""
     sides = [s for s in SIDES if s in session.cameras]
-    streams = sides + (["mapping"] if session.mapping is not None else [])
-    results = locate(session, observe_all(session, streams, config, workers), config)
-    mapping = results.pop("mapping", None)
     clock = session.meta.annotation_clock
-    # Clock alignment: the other camera's clock (a one-gripper session has none) onto the session clock,
-    # from the session's given offset where it has one (timecodes), refined by the hands' motion.
     offsets, sync, clock_events = {clock: 0.0}, {"method": "none (one camera)"}, {s: [] for s in sides}
     for other in (s for s in sides if s != clock):
         entry = session.camera_entry(other)
@@ -331,6 +321,24 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
                     f"clock offset not trustworthy: the hands' speeds correlate at {estimate.peak:.2f} and "
                     f"{estimate.runner_up:.2f} elsewhere (the hands may not move together); give this camera's "
                     "clock_offset and clock_uncertainty in session.yaml (timecodes)")
+    return offsets, sync, clock_events
+
+
+def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = SlamConfig(), workers: int = 2,
+             verbose: bool = False, overwrite: bool = False) -> dict:
+    """Process a session; writes <side>.tum per camera, grippers.csv, <side>_frames.csv and report.json
+    into `out` (new, empty or an earlier slam output: umi2robot.outputs). The same session and
+    config give the same bytes."""
+    start = time.perf_counter()
+    session = load_session(session_dir)
+    out = claim_output(out, "slam", overwrite=overwrite)
+    colmap_logging(verbose)
+    sides = [s for s in SIDES if s in session.cameras]
+    streams = sides + (["mapping"] if session.mapping is not None else [])
+    results = locate(session, observe_all(session, streams, config, workers), config)
+    mapping = results.pop("mapping", None)
+    clock = session.meta.annotation_clock
+    offsets, sync, clock_events = align_clocks(session, results)
     session_times = {s: results[s].timestamps + offsets[s] for s in sides}
     grid = common_grid([session_times[s][0] for s in sides], [session_times[s][-1] for s in sides], config.fps)
     hands, per_side = {}, {}

@@ -37,10 +37,12 @@ def speed_profile(t: np.ndarray, positions: np.ndarray, rate: float) -> tuple[fl
 
 def clock_offset(t_a, pos_a, t_b, pos_b, rate: float = 100.0, prior: float | None = None,
                  prior_uncertainty: float | None = None, separation: float = 0.5, min_peak: float = 0.5,
-                 max_runner_up: float = 0.85) -> ClockEstimate:
+                 max_runner_up: float = 0.85, motion_time: float = 0.5) -> ClockEstimate:
     """The offset of clock b onto clock a. With a prior (an offset known to ± prior_uncertainty) only
-    lags within 3 of its sigmas (and at least 2 samples) are searched. Ambiguous: the peak is below
-    `min_peak`, or a lag `separation` s away reaches `max_runner_up` of it; a prior is then kept."""
+    lags within 3 of its sigmas (and at least 2 samples) are searched. Ambiguous: a lag `separation`
+    s away reaches `max_runner_up` of the peak, or the peak is below what unrelated motions reach by
+    chance over a clip this short: `min_peak`, or 2 / sqrt(n) for n = overlap / `motion_time`
+    independent stretches (0.82 for 3 s, 0.5 from 8 s on). A prior is then kept."""
     start_a, va = speed_profile(t_a, pos_a, rate)
     start_b, vb = speed_profile(t_b, pos_b, rate)
     va, vb = va - va.mean(), vb - vb.mean()
@@ -67,7 +69,9 @@ def clock_offset(t_a, pos_a, t_b, pos_b, rate: float = 100.0, prior: float | Non
     peak = float(corr[k])
     far = allowed & (np.abs(offsets - offsets[k]) >= separation)
     runner_up = float(max(corr[far].max(), 0.0)) if far.any() else 0.0
-    ambiguous = peak < min_peak or runner_up >= max_runner_up * peak
+    overlap = min(len(va), len(vb)) / rate
+    chance = max(min_peak, 2.0 / np.sqrt(max(overlap / motion_time, 1.0)))
+    ambiguous = bool(peak < chance or runner_up >= max_runner_up * peak)
     offset = start_a - start_b + shift / rate
     if prior is None:
         return ClockEstimate(offset, peak, runner_up, "correlation", ambiguous)

@@ -392,3 +392,44 @@ def test_slam_is_repeatable_byte_for_byte_and_quiet(slam_session, tmp_path):
     assert not glog, glog[:3]  # COLMAP's log only with --verbose
     for name in ("left.tum", "right.tum", "grippers.csv", "left_frames.csv", "right_frames.csv"):
         assert (again / name).read_bytes() == (out / name).read_bytes(), name
+
+
+def test_clock_alignment_says_when_the_motion_cannot_tell(tag_session, tmp_path):
+    """align_clocks on the true camera poses: the hands moving together give the true offset; the
+    right hand held still gives no clear peak, and the report says so unless the session gives its
+    offset (timecodes), which is then kept."""
+    import yaml
+
+    from slam.aperture import ApertureTrack
+    from slam.pipeline import CameraResult, align_clocks
+    from umi2robot.geometry import read_tum
+    from umi2robot.session import load_session
+
+    session_dir = tmp_path / "s"
+    shutil.copytree(tag_session, session_dir)
+    truth = yaml.safe_load((session_dir / "ground_truth/truth.yaml").read_text())
+    true_offset = -truth["clock_offsets"]["right"]["camera_minus_session"]
+
+    def results(session, still: bool):
+        out = {}
+        for side, stream in session.cameras.items():
+            _, pose7 = read_tum(session_dir / f"ground_truth/{side}_camera.tum")
+            T = pose7_to_matrix(pose7)
+            if still and side == "right":
+                T = np.repeat(T[:1], len(T), axis=0)
+                T[:, :3, 3] += np.random.default_rng(0).normal(0, 2e-5, (len(T), 3))
+            n = len(stream.timestamps)
+            out[side] = CameraResult(side, stream.timestamps, T, ApertureTrack(np.zeros(n), np.ones(n, bool), np.ones(n)))
+        return out
+
+    session = load_session(session_dir)
+    offsets, sync, events = align_clocks(session, results(session, still=False))
+    assert abs(offsets["right"] - true_offset) < 0.01 and not sync["ambiguous"] and events["right"] == []
+    offsets, sync, events = align_clocks(session, results(session, still=True))
+    assert sync["ambiguous"] and any(e.startswith("clock offset not trustworthy") for e in events["right"]), (sync, events)
+    meta = yaml.safe_load((session_dir / "session.yaml").read_text())
+    meta["cameras"][1].update(clock_offset=float(true_offset), clock_uncertainty=0.02)
+    (session_dir / "session.yaml").write_text(yaml.safe_dump(meta))
+    session = load_session(session_dir)
+    offsets, sync, events = align_clocks(session, results(session, still=True))
+    assert offsets["right"] == true_offset and sync["method"].startswith("the given offset (") and events["right"] == []
