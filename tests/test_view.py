@@ -121,3 +121,23 @@ def test_view_of_a_dataset_episode(tmp_path):
     np.testing.assert_allclose(2 * np.arccos(np.clip(np.abs(quats[:, 3]), 0, 1)), np.abs(states[:, elbow]), atol=1e-4)
     steps = [t for row in _column(chunks["/annotation/step"], "text") for t in (row if isinstance(row, list) else [row])]
     assert "reach" in steps
+
+
+def test_view_of_a_one_gripper_retargeting(tmp_path):
+    """A one-gripper recording's slam output and retargeting show the hand there is, none made up."""
+    from retarget.pipeline import Retargeter, write_result
+    from umi2robot.embodiment import load_embodiment
+    from umi2robot.synth.generate import SynthConfig, synthesize
+
+    session = synthesize(tmp_path / "s", SynthConfig(seed=2, seconds=3.0, sides=("right",)), render=False)
+    trajectory = from_ground_truth(session / "ground_truth")
+    trajectory.save(tmp_path / "slam")
+    out = write_result(Retargeter(load_embodiment("x2w")).run(trajectory), tmp_path / "retarget", tmp_path / "slam")
+    for source in (tmp_path / "slam", out):
+        rrd = tmp_path / f"{source.name}.rrd"
+        run = subprocess.run([sys.executable, "-m", "umi2robot.cli", "view", str(source), "--save", str(rrd)],
+                             capture_output=True, text=True, timeout=120, env=os.environ)
+        assert run.returncode == 0, run.stderr
+        chunks = _read(rrd)
+        assert "/world/tcp/right/target" in chunks and "/world/tcp/left/target" not in chunks
+        assert "/plots/tracking/right" in chunks and "/plots/tracking/left" not in chunks

@@ -60,7 +60,7 @@ def load_view(path: str | Path, episode: int = 0) -> ViewData:
         return _from_dataset(path, episode)
     if (path / "episode.parquet").exists() and (path / "meta.json").exists():
         return _from_retarget(path)
-    if (path / "grippers.csv").exists() and (path / "left.tum").exists():
+    if (path / "grippers.csv").exists() and any((path / f"{s}.tum").exists() for s in SIDES):
         return _from_slam(path)
     raise ViewError(f"{path}: not a retarget output (episode.parquet), a slam output (grippers.csv) or a LeRobot "
                     "dataset (meta/info.json)")
@@ -84,7 +84,7 @@ def _slam_part(view: ViewData, slam_dir: Path, t_abs: np.ndarray | None = None) 
         rows = list(csv.DictReader(f))
     t_slam = np.array([float(r["timestamp"]) for r in rows])
     pick = np.arange(len(t_slam)) if t_abs is None else np.clip(np.searchsorted(t_slam, t_abs - 1e-6), 0, len(t_slam) - 1)
-    for side in SIDES:
+    for side in (s for s in SIDES if rows and f"{s}_state" in rows[0]):  # one side for a one-gripper session
         view.aperture[side] = np.array([float(rows[k][f"{side}_aperture"]) for k in pick])
         view.tracking[side] = np.array([rows[k][f"{side}_state"] for k in pick], dtype=object)
         points = slam_dir / f"{side}_map_points.csv"
@@ -125,7 +125,7 @@ def _from_retarget(path: Path) -> ViewData:
     t_abs = read_tum(path / "base.tum")[0]
     view = ViewData(f"retargeting {path.name} onto {emb.name}", t_abs - t_abs[0], emb, _block(emb, state, "joint_position"),
                     _block(emb, state, "wheel_position"), _tum(path / "base.tum"))
-    for side in SIDES:
+    for side in meta.get("hands", SIDES):
         view.targets[side] = _tum(path / f"{side}_target.tum")
         view.reached[side] = _tum(path / f"{side}_reached.tum")
     trajectory_dir = meta.get("trajectory_dir")
@@ -139,7 +139,7 @@ def _from_slam(path: Path) -> ViewData:
 
     trajectory = load_trajectory(path)
     view = ViewData(f"slam output {path.name}", trajectory.t - trajectory.t[0])
-    for side in SIDES:
+    for side in trajectory.sides:
         view.targets[side] = trajectory.hands[side].T_world_tcp  # what a robot would be asked to reach; NaN: lost
     _slam_part(view, path)
     return view
