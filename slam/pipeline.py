@@ -252,7 +252,12 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
             times = session.stream(s).timestamps
             split += [f"frozen video (each frame repeats the one before; not posed): {times[a]:.2f}-{times[b - 1]:.2f} s "
                       f"({b - a} frames)" for a, b in runs(frozen)]
-            results[s] = CameraResult(s, session.stream(s).timestamps, T_world_cam, aperture, None, stats, points,
+            # a camera in the map whose frames PnP cannot pose (held still: its own views give no depth, and its
+            # tracks then have no map points) has no trajectory: a failure, not an empty success
+            why = None if posed.sum() >= 2 else (
+                f"only {int(posed.sum())} of its frames could be posed in the map (a camera held still sees no "
+                "parallax of its own, so its tracks get no map points)")
+            results[s] = CameraResult(s, session.stream(s).timestamps, T_world_cam, aperture, why, stats, points,
                                       loc.inliers, o.world_seen, split)
     return results
 

@@ -43,6 +43,8 @@ def clock_offset(t_a, pos_a, t_b, pos_b, rate: float = 100.0, prior: float | Non
     s away reaches `max_runner_up` of the peak, or the peak is below what unrelated motions reach by
     chance over a clip this short: `min_peak`, or 2 / sqrt(n) for n = overlap / `motion_time`
     independent stretches (0.82 for 3 s, 0.5 from 8 s on). A prior is then kept."""
+    if min(np.isfinite(pos_a).all(axis=1).sum(), np.isfinite(pos_b).all(axis=1).sum()) < 2:
+        return ClockEstimate(prior if prior is not None else 0.0, 0.0, 0.0, "given", True)  # nothing to correlate
     start_a, va = speed_profile(t_a, pos_a, rate)
     start_b, vb = speed_profile(t_b, pos_b, rate)
     va, vb = va - va.mean(), vb - vb.mean()

@@ -433,3 +433,29 @@ def test_clock_alignment_says_when_the_motion_cannot_tell(tag_session, tmp_path)
     session = load_session(session_dir)
     offsets, sync, events = align_clocks(session, results(session, still=True))
     assert offsets["right"] == true_offset and sync["method"].startswith("the given offset (") and events["right"] == []
+
+
+@pytest.mark.parametrize("preset", ["one_hand_still", "turns"])
+def test_hands_that_do_not_move_alike(preset, tmp_path):
+    """One hand steadying: its camera, held still, gets no trajectory from our map (no parallax of its
+    own) and the report says so instead of posing nothing silently. Hands taking turns: the motion
+    alone would be confidently wrong by a turn, so a session that knows its offset (timecodes, as
+    import-umi writes it) keeps it, refined, never further off than it was given."""
+    import yaml
+
+    from slam.evaluate import evaluate
+
+    session = synthesize(tmp_path / "s", SynthConfig(seed=4, seconds=6.0, resolution=320, preset=preset))
+    if preset == "one_hand_still":
+        report = run_slam(session, tmp_path / "out")
+        assert report["grippers"]["left"]["failure"] is None
+        assert "could be posed in the map (a camera held still" in report["grippers"]["right"]["failure"]
+        assert report["time_sync"]["method"] == "none (a camera failed)"
+        return
+    truth = yaml.safe_load((session / "ground_truth/truth.yaml").read_text())
+    meta = yaml.safe_load((session / "session.yaml").read_text())
+    given = -truth["clock_offsets"]["right"]["camera_minus_session"] + 0.012  # a timecode is good to a frame or so
+    meta["cameras"][1].update(clock_offset=float(given), clock_uncertainty=1 / 60)
+    (session / "session.yaml").write_text(yaml.safe_dump(meta))
+    run_slam(session, tmp_path / "out")
+    assert evaluate(session, tmp_path / "out")["time_offset_error_ms"] < 13.0  # never worse than what was given

@@ -69,8 +69,8 @@ class Motion:
 
 
 class _Builder:
-    def __init__(self, rng: np.random.Generator, speed: float):
-        self.rng, self.speed, self.t = rng, speed, 0.0
+    def __init__(self, rng: np.random.Generator, speed: float, hands: str = "together"):
+        self.rng, self.speed, self.t, self.hands = rng, speed, 0.0, hands
         self.keys = {s: [Keyframe(0.0, REST[s].copy(), self._rot(s, 0.6), 0.08)] for s in SIDES}
 
     def _rot(self, side: str, tilt: float, roll: float = 0.0) -> Rotation:
@@ -78,7 +78,17 @@ class _Builder:
         return orientation(yaw, tilt + self.rng.normal(0, 0.04), roll + self.rng.normal(0, 0.05))
 
     def move(self, targets: dict[str, tuple[np.ndarray, Rotation, float]], min_duration: float = 0.35) -> None:
-        """Both hands move together; duration from the longer path at a human peak speed."""
+        """The hands move (together, or as `hands` says); duration from the longer path at a human peak speed."""
+        if self.hands == "one_hand_still":
+            targets = {s: v for s, v in targets.items() if s == "left"}
+        elif self.hands == "turns" and len(targets) > 1:
+            for side in SIDES:
+                self.move({side: targets[side]}, min_duration)
+            return
+        if targets:
+            self._move(targets, min_duration)
+
+    def _move(self, targets: dict[str, tuple[np.ndarray, Rotation, float]], min_duration: float) -> None:
         dist = max(np.linalg.norm(targets[s][0] - self.keys[s][-1].position) for s in targets)
         peak = self.rng.uniform(0.5, 0.9) * self.speed  # m/s
         self.t += max(min_duration, 1.875 * dist / peak)
@@ -89,13 +99,20 @@ class _Builder:
             self.keys[s].append(Keyframe(self.t, last.position, last.rotation, last.aperture))
 
     def pause(self, seconds: float) -> None:
-        self.move({s: (k[-1].position, k[-1].rotation, k[-1].aperture) for s, k in self.keys.items()}, seconds)
+        self._move({s: (k[-1].position, k[-1].rotation, k[-1].aperture) for s, k in self.keys.items()}, seconds)
+
+
+HAND_STYLES = ("together", "turns", "one_hand_still")
 
 
 def fold_motion(rng: np.random.Generator, seconds: float, speed: float = 1.0,
-                look_at_board: tuple[float, float] | None = None) -> Motion:
-    """Cycle through the garments: reach, grasp, lift, fold one side over, release, retreat."""
-    b = _Builder(rng, speed)
+                look_at_board: tuple[float, float] | None = None, hands: str = "together") -> Motion:
+    """Cycle through the garments: reach, grasp, lift, fold one side over, release, retreat.
+    hands: both move together; or take turns (the left does each move, then the right); or the
+    right steadies, still, while the left works (what defeats a clock sync by the hands' motion)."""
+    if hands not in HAND_STYLES:
+        raise ValueError(f"hands {hands!r}: one of {', '.join(HAND_STYLES)}")
+    b = _Builder(rng, speed, hands)
     motion = Motion({})
     b.pause(0.8)
     cycle = 0
