@@ -137,8 +137,6 @@ class WholeBodyIK:
 
     def step(self, targets: dict[str, np.ndarray], iterations: int | None = None) -> int:
         """Track the TCP targets (4x4, world) for one frame; returns the number of failed QP solves."""
-        import placo
-
         for side, T in targets.items():
             self.tcp_tasks[side].T_world_frame = T
         failures = 0
