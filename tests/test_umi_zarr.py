@@ -33,7 +33,7 @@ def write_umi_buffer(path, truth_dir, robots=("right", "left"), episodes=2, corr
     data = {f"robot{i}_{k}": [] for i in range(len(robots)) for k in ("eef_pos", "eef_rot_axis_angle", "gripper_width")}
     ends, total = [], 0
     for e in range(episodes):
-        t = np.arange(e * 1.0, e * 1.0 + 2.5, 1 / UMI_FPS)
+        t = np.arange(e * 1.0, e * 1.0 + 1.6, 1 / UMI_FPS)
         for i, side in enumerate(robots):
             tt, pose7 = read_tum(truth_dir / f"{side}_tcp.tum")
             tt = tt - tt[0]
@@ -60,7 +60,7 @@ def write_umi_buffer(path, truth_dir, robots=("right", "left"), episodes=2, corr
             group.array(f"robot{i}_demo_end_pose", pose6)
     for i in range(len(robots)):
         images = group.zeros(f"camera{i}_rgb", shape=(total, 224, 224, 3), chunks=(1, 224, 224, 3), dtype=np.uint8,
-                              compressor=imagecodecs_numcodecs.Jpegxl(level=99, numthreads=1))
+                              compressor=imagecodecs_numcodecs.Jpegxl(level=99, effort=1, numthreads=1))  # UMI's codec; a fast encoder setting
         for k in range(total):
             images[k] = _image(k, i)
     root.create_group("meta").array("episode_ends", np.array(ends, np.int64))
