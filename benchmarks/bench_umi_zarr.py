@@ -26,7 +26,7 @@ from common import header
 UMI_FPS = 60000 / 1001
 
 
-def build_buffer(path: Path, minutes: float, episode_s: float = 30.0) -> int:
+def build_buffer(path: Path, minutes: float, episode_s: float = 30.0) -> int:  # noqa: C901
     """A buffer in UMI's layout from a synthetic ground truth, looped; images a moving photo-like texture."""
     import zarr
     from imagecodecs.numcodecs import Jpegxl, register_codecs
@@ -87,13 +87,15 @@ class CountingReads:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--minutes", type=float, default=2.0)
+    parser.add_argument("--episode-seconds", type=float, default=30.0)
     parser.add_argument("--codec", default="av1")
     parser.add_argument("--work", type=Path, default=Path("/tmp/umi2robot-sessions"))
     parser.add_argument("--build-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    path = args.work / f"umi-buffer-{args.minutes:g}min.zarr.zip"
+    episodes_tag = "" if args.episode_seconds == 30.0 else f"-{args.episode_seconds:g}s-episodes"
+    path = args.work / f"umi-buffer-{args.minutes:g}min{episodes_tag}.zarr.zip"
     if args.build_only:
-        build_buffer(path, args.minutes)
+        build_buffer(path, args.minutes, args.episode_seconds)
         return
     header("UMI replay buffer in: convert, streamed")
     import subprocess
@@ -106,21 +108,27 @@ def main() -> None:
     args.work.mkdir(parents=True, exist_ok=True)
     if not path.with_suffix(".done").exists():  # built in another process: its memory is not the conversion's
         start = time.perf_counter()
-        subprocess.run([sys.executable, __file__, "--build-only", "--minutes", str(args.minutes), "--work", str(args.work)],
-                       check=True)
+        subprocess.run([sys.executable, __file__, "--build-only", "--minutes", str(args.minutes), "--episode-seconds",
+                        str(args.episode_seconds), "--work", str(args.work)], check=True)
         path.with_suffix(".done").touch()
         print(f"built {path.name} ({path.stat().st_size / 2**20:.0f} MiB) in {time.perf_counter() - start:.0f} s")
     buffer = umi_zarr.open_replay_buffer(path)
     rows = buffer.episodes[-1][1]
     images = {key: CountingReads(buffer.group["data"][key]) for key in ("camera0_rgb", "camera1_rgb")}
     buffer._data = lambda key: images.get(key) or buffer.group["data"][key]
-    out = args.work / f"umi-buffer-{args.minutes:g}min-dataset"
+    out = args.work / f"umi-buffer-{args.minutes:g}min{episodes_tag}-dataset"
     for folder in (out, out.with_name(out.name + ".work")):
         remove_own(folder)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10
+    resident = []  # MiB in use after each episode: flat when the conversion streams
+
+    def after_episode(key: str, kind: str, detail: str) -> None:
+        if kind == "done":
+            resident.append(int(open("/proc/self/statm").read().split()[1]) * resource.getpagesize() / 2**20)
+
     start = time.perf_counter()
     result = convert_pose_source(buffer, out, ConvertOptions(codec=args.codec), {"fps": umi_zarr.UMI_FPS},
-                                 lambda k: f"episode {k}")
+                                 lambda k: f"episode {k}", on_event=after_episode)
     total = time.perf_counter() - start
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10
     stages = {s: sum(c["timing_s"].get(s, 0.0) for c in result.converted) for s in ("read", "retarget", "write")}
@@ -137,13 +145,15 @@ def main() -> None:
     print(f"buffer: {rows} rows ({rows / UMI_FPS / 60:.1f} min at 59.94 fps), {len(buffer.episodes)} episodes, 2 cameras; "
           f"{grid_frames} frames on the 30 Hz grid; images decoded: {reads} reads of {distinct} distinct rows")
     print(f"convert: {total:.1f} s in all ({total / (rows / UMI_FPS):.2f} s per second of data): read poses "
-          f"{stages['read']:.1f} s, retarget {stages['retarget']:.1f} s, write {stages['write']:.1f} s (of which "
-          f"JPEG-XL decoding ~{decode_s:.1f} s, the rest video encode and parquet), assembly "
-          f"{total - sum(stages.values()):.1f} s")
+          f"{stages['read']:.1f} s, retarget {stages['retarget']:.1f} s, write {stages['write']:.1f} s (image decoding "
+          f"on 2 threads + video encode + parquet; decoding alone on one thread would take ~{decode_s:.1f} s), "
+          f"assembly {total - sum(stages.values()):.1f} s")
     print(f"scaled to a 1-hour buffer (108 k rows, x{scale:.1f} by rows): {total * scale / 60:.0f} min; "
-          f"peak memory {peak:.0f} MiB (after imports {rss_before:.0f} MiB)")
+          f"peak memory {peak:.0f} MiB (after imports {rss_before:.0f} MiB); resident after each episode: "
+          + ", ".join(f"{r:.0f}" for r in resident) + " MiB")
     print(json.dumps({"rows": rows, "episodes": len(buffer.episodes), "seconds": total, "stages_s": stages,
                       "peak_rss_mib": peak, "image_reads": reads, "distinct_rows": distinct, "decode_s": decode_s,
+                      "resident_mib_after_episodes": resident,
                       "per_episode_s": statistics.median(c["timing_s"]["total"] for c in result.converted)}))
 
 

@@ -81,22 +81,42 @@ class ReplayBuffer:
             hands[side] = _hand(t_rows, pos, rotvec, width, grid, f"{self.path}: episode {k} robot{robot}")
         return BimanualTrajectory(grid, {s: hands[s] for s in ("left", "right") if s in hands})
 
-    def frames(self, k: int, side: str, times: np.ndarray):
-        """The side's wrist-camera images nearest each time (s from the episode's first row),
-        decoded once each, in order."""
+    def frames(self, k: int, side: str, times: np.ndarray, threads: int = 2, lookahead: int = 16):
+        """The side's wrist-camera images nearest each time (s from the episode's first row), in
+        order, each decoded once. JPEG-XL decoding is most of a conversion's time and releases the
+        GIL, so `threads` decode ahead, at most `lookahead` images (memory stays flat)."""
+        from collections import deque
+        from concurrent.futures import ThreadPoolExecutor
+
         start, end = self.episodes[k]
-        images = self._data(f"camera{self.cameras[side]}_rgb")
+        name = f"camera{self.cameras[side]}_rgb"
+        images = self._data(name)
         rows = np.clip(np.rint(np.asarray(times) * self.fps).astype(int), 0, end - start - 1)
-        last, image = -1, None
-        for row in rows:
-            if row != last:
-                try:
-                    image = np.asarray(images[start + row])
-                except Exception as e:  # a corrupt chunk: the codec's own error, named
-                    raise UmiZarrError(f"{self.path}: data/camera{self.cameras[side]}_rgb row {start + row} does not "
-                                       f"decode ({type(e).__name__}: {e})") from None
-                last = row
-            yield image
+        distinct = list(dict.fromkeys(rows.tolist()))  # in order, each once
+
+        def decode(row: int) -> np.ndarray:
+            try:
+                return np.asarray(images[start + row])
+            except Exception as e:  # a corrupt chunk: the codec's own error, named
+                raise UmiZarrError(f"{self.path}: data/{name} row {start + row} does not decode "
+                                   f"({type(e).__name__}: {e})") from None
+
+        with ThreadPoolExecutor(threads) as pool:
+            pending = deque()
+            upcoming = iter(distinct)
+            for row in upcoming:
+                pending.append((row, pool.submit(decode, row)))
+                if len(pending) >= lookahead:
+                    break
+            current_row, image = -1, None
+            for row in rows:
+                while current_row != row:
+                    current_row, future = pending.popleft()
+                    image = future.result()
+                    following = next(upcoming, None)
+                    if following is not None:
+                        pending.append((following, pool.submit(decode, following)))
+                yield image
 
 
 def _hand(t_rows, pos, rotvec, width, grid, where: str) -> HandTrack:
