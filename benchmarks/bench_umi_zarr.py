@@ -1,7 +1,7 @@
 """UMI's replay buffers in (issue: UMI's processed datasets): convert a synthetic buffer in UMI's
 layout (two grippers, 224 px JPEG-XL images, 59.94 fps rows, 30 s episodes) and report peak
-memory, how many images were decoded, and the per-stage times, scaled to a 1-hour buffer
-(108 k rows) by rows.
+memory (peak, and resident after each episode), how many images were decoded, and the per-stage
+times, scaled by rows to 108 k rows (an hour at 30 fps) and to an hour of UMI's 59.94 fps rows.
 
     python benchmarks/bench_umi_zarr.py --minutes 2          # 2 minutes of rows (building it takes ~10 min)
     python benchmarks/bench_umi_zarr.py --minutes 0.5        # the same at a quarter: memory must not change
@@ -148,7 +148,9 @@ def main() -> None:
           f"{stages['read']:.1f} s, retarget {stages['retarget']:.1f} s, write {stages['write']:.1f} s (image decoding "
           f"on 2 threads + video encode + parquet; decoding alone on one thread would take ~{decode_s:.1f} s), "
           f"assembly {total - sum(stages.values()):.1f} s")
-    print(f"scaled to a 1-hour buffer (108 k rows, x{scale:.1f} by rows): {total * scale / 60:.0f} min; "
+    hour = 3600 * UMI_FPS / rows  # an hour of UMI's 59.94 fps rows (216 k); 108 k rows is an hour at 30 fps
+    print(f"scaled by rows: 108 k rows (an hour at 30 fps, 30 min at 59.94) {total * scale / 60:.0f} min, an hour of "
+          f"59.94 fps rows (216 k) {total * hour / 60:.0f} min; "
           f"peak memory {peak:.0f} MiB (after imports {rss_before:.0f} MiB); resident after each episode: "
           + ", ".join(f"{r:.0f}" for r in resident) + " MiB")
     print(json.dumps({"rows": rows, "episodes": len(buffer.episodes), "seconds": total, "stages_s": stages,
