@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from umi2robot.geometry import invert, matrix_to_pose7
+from umi2robot.geometry import continuous_pose7, invert
 from umi2robot.robot_model import RobotModel
 
 
@@ -87,7 +87,7 @@ def build_episode(robot: RobotModel, joints: np.ndarray, T_world_base: np.ndarra
         pin.framesForwardKinematics(model, data, qs[k])
         for i, fid in enumerate(frame_ids):
             ee_matrices[i, k] = data.oMf[fid].homogeneous
-    ee = {"left": matrix_to_pose7(ee_matrices[0]), "right": matrix_to_pose7(ee_matrices[1])}
+    ee = {"left": continuous_pose7(ee_matrices[0]), "right": continuous_pose7(ee_matrices[1])}
     twist = base_twists(T_world_base, dt)
     wheels = emb.wheels
     wheel_vel = emb.wheel_velocities(twist) if wheels else np.zeros((n, 0))

@@ -66,6 +66,10 @@ def test_actions_and_states_follow_the_embodiment_layout(x2w_result):
     ee = emb.state.unpack(ep.state)["left_ee_pose"][50]
     local = invert(x2w_result.T_world_base[50]) @ x2w_result.reached["left"][50]
     np.testing.assert_allclose(ee[:3], local[:3, 3], atol=1e-9)
+    # the EE quaternions are one continuous series (q and -q are one rotation; no sign jumps)
+    for side in ("left", "right"):
+        quats = emb.state.unpack(ep.state)[f"{side}_ee_pose"][:, 3:]
+        assert np.abs(np.diff(quats, axis=0)).max() < 0.1
     # gravity makes the shoulders work: torques are not zero
     tau = emb.state.unpack(ep.state)["joint_effort"]
     assert np.abs(tau[:, emb.joints.index("left_shoulder_pitch")]).mean() > 1.0
@@ -164,3 +168,18 @@ def test_a_one_gripper_recording_moves_one_arm_and_masks_the_other(tmp_path):
     assert not any(n.startswith("right_") and n in masked_state for n in emb.state.names)
     write_result(result, tmp_path / "rt")
     assert not (tmp_path / "rt" / "left_target.tum").exists() and "left_elbow" in (tmp_path / "rt" / "summary.txt").read_text()
+
+
+def test_quaternion_series_stay_continuous():
+    """A rotation turning past 180° about z: qw ≥ 0 (matrix_to_pose7) jumps where qw crosses 0,
+    continuous_pose7 does not, and both describe the same rotations."""
+    from scipy.spatial.transform import Rotation
+
+    from umi2robot.geometry import continuous_pose7, matrix_to_pose7
+
+    T = np.tile(np.eye(4), (200, 1, 1))
+    T[:, :3, :3] = Rotation.from_euler("z", np.linspace(0, 3 * np.pi, 200)[:, None]).as_matrix()
+    plain, smooth = matrix_to_pose7(T), continuous_pose7(T)
+    assert np.abs(np.diff(plain[:, 3:], axis=0)).max() > 1.5 and np.abs(np.diff(smooth[:, 3:], axis=0)).max() < 0.05
+    assert smooth[0, 6] >= 0
+    np.testing.assert_allclose(Rotation.from_quat(smooth[:, 3:]).as_matrix(), T[:, :3, :3], atol=1e-12)

@@ -30,6 +30,17 @@ def matrix_to_pose7(T: np.ndarray) -> np.ndarray:
     return np.concatenate([T[..., :3, 3], quat], axis=-1)
 
 
+def continuous_pose7(T: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) → (N, 7) for a time series: each quaternion in the hemisphere of the one before, the
+    first with qw ≥ 0. matrix_to_pose7's qw ≥ 0 jumps by |Δq| ≈ 2 where qw crosses 0, which a learned
+    policy would see as a discontinuity; q and -q are the same rotation."""
+    pose = matrix_to_pose7(T)
+    q = pose[:, 3:]
+    flips = np.concatenate([[False], np.einsum("ij,ij->i", q[1:], q[:-1]) < 0])
+    pose[:, 3:] *= np.where(np.logical_xor.accumulate(flips), -1.0, 1.0)[:, None]
+    return pose
+
+
 def invert(T: np.ndarray) -> np.ndarray:
     """Inverse of rigid transforms (..., 4, 4)."""
     out = np.zeros_like(T)

@@ -139,7 +139,7 @@ def write_shard(shard_dir: Path, trajectory, result, items, steps, frames, optio
     the given session times, in order (None: a source without images). Returns the shard's summary."""
     from umi2robot.dataset import ShardWriter, umi_features
     from umi2robot.episodes import cut_episodes, step_labels
-    from umi2robot.geometry import matrix_to_pose7
+    from umi2robot.geometry import continuous_pose7
 
     t0 = time.perf_counter()
     feasible = np.ones(len(result.t), bool)
@@ -159,13 +159,13 @@ def write_shard(shard_dir: Path, trajectory, result, items, steps, frames, optio
             columns = {"action": ep.action[k], "observation.state": ep.state[k],
                        "action_mask": np.tile(ep.action_mask, (n, 1)), "observation.state_mask": np.tile(ep.state_mask, (n, 1)),
                        "annotation.step": labels[k], "source": ["umi"] * n,
-                       "retarget.base_pose": matrix_to_pose7(result.T_world_base[k])}
+                       "retarget.base_pose": continuous_pose7(result.T_world_base[k])}
             for s in sides:
                 hand = trajectory.hands[s]
                 aperture = np.interp(np.arange(len(hand.aperture)), np.flatnonzero(np.isfinite(hand.aperture)),
                                      hand.aperture[np.isfinite(hand.aperture)]) if np.isfinite(hand.aperture).any() \
                     else np.zeros(len(hand.aperture))
-                columns[f"umi.{s}.tcp_pose"] = matrix_to_pose7(hand.T_world_tcp[k])
+                columns[f"umi.{s}.tcp_pose"] = continuous_pose7(hand.T_world_tcp[k])
                 columns[f"umi.{s}.aperture"] = aperture[k]
                 columns[f"umi.{s}.aperture_confidence"] = hand.aperture_confidence[k]
                 columns[f"umi.{s}.interpolated"] = hand.state[k] == INTERPOLATED
