@@ -27,7 +27,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from umi2robot.trajectory import FPS, TRACKED, BimanualTrajectory, HandTrack, common_grid, resample_poses
+from umi2robot.trajectory import BimanualTrajectory, measured_trajectory, nearest_rows
 
 ROTATION_SIZES = {"axis_angle": 3, "quaternion_xyzw": 4, "quaternion_wxyz": 4, "euler_xyz": 3}
 _REFERENCE = re.compile(r"^([\w.\-]+)\[(\d+)(?::(\d+))?\]$")
@@ -108,8 +108,7 @@ class EeDataset:
         scale = 0.001 if self.spec.units == "mm" else 1.0
         world = pose7_to_matrix(np.asarray(self.spec.world_from_data, float))
         t_rows = np.asarray(columns["timestamp"], float) - float(columns["timestamp"][0])
-        grid = common_grid([0.0], [float(t_rows[-1])], FPS)
-        hands = {}
+        measured = {}
         for side, hand in self.spec.hands.items():
             def get(what):
                 name, cols = self.fields[side][what]
@@ -125,16 +124,13 @@ class EeDataset:
             width = get("width").reshape(-1) * scale
             if not (np.isfinite(T).all() and np.isfinite(width).all()):
                 raise EeDatasetError(f"{self.path}: episode {k}: NaN or infinite poses or widths for the {side} hand")
-            poses, _ = resample_poses(t_rows, T, grid) if len(t_rows) > 1 else (np.repeat(T, len(grid), 0), None)
-            hands[side] = HandTrack(poses, np.interp(grid, t_rows, width), np.full(len(grid), TRACKED, dtype=object),
-                                    np.ones(len(grid)))
-        return BimanualTrajectory(grid, {s: hands[s] for s in ("left", "right") if s in hands})
+            measured[side] = (T, width)
+        return measured_trajectory(t_rows, measured)
 
     def frames(self, k: int, side: str, times: np.ndarray):
         """The side's camera frames nearest each time (s from the episode's first frame)."""
         video = self.reader.video_frames(self.spec.hands[side].image, k)
-        rows = np.clip(np.rint(np.asarray(times) * self.fps).astype(int), 0, len(video) - 1)
-        for row in rows:
+        for row in nearest_rows(times, self.fps, len(video)):
             yield video[row]
 
 

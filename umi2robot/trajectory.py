@@ -101,6 +101,24 @@ def common_grid(starts: list[float], ends: list[float], fps: float = FPS) -> np.
     return t0 + np.arange(int(np.floor((t1 - t0) * fps + 1e-9)) + 1) / fps
 
 
+def measured_trajectory(t_rows: np.ndarray, measured: dict[str, tuple[np.ndarray, np.ndarray]]) -> BimanualTrajectory:
+    """Hands measured elsewhere (a UMI replay buffer, a dataset of end-effector poses): side →
+    (T_world_tcp (N, 4, 4), width (N,)) at times t_rows (from 0), onto our grid, every frame tracked
+    (those pipelines kept only what they tracked)."""
+    grid = common_grid([0.0], [float(t_rows[-1])])
+    hands = {}
+    for side, (T, width) in measured.items():
+        poses = resample_poses(t_rows, T, grid)[0] if len(t_rows) > 1 else np.repeat(T, len(grid), 0)
+        hands[side] = HandTrack(poses, np.interp(grid, t_rows, width), np.full(len(grid), TRACKED, dtype=object),
+                                np.ones(len(grid)))
+    return BimanualTrajectory(grid, {s: hands[s] for s in SIDES if s in hands})
+
+
+def nearest_rows(times: np.ndarray, fps: float, count: int) -> np.ndarray:
+    """The rows (frames at `fps` from 0, `count` of them) nearest each time."""
+    return np.clip(np.rint(np.asarray(times) * fps).astype(int), 0, count - 1)
+
+
 def from_ground_truth(folder: str | Path, fps: float = FPS) -> BimanualTrajectory:
     """Read a synthetic session's ground truth and resample its hands onto one grid."""
     folder = Path(folder)

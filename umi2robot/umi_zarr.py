@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from umi2robot.trajectory import FPS, TRACKED, BimanualTrajectory, HandTrack, common_grid, resample_poses
+from umi2robot.trajectory import BimanualTrajectory, measured_trajectory, nearest_rows
 
 UMI_FPS = 60000 / 1001
 SIDES_BY_ROBOT = ("right", "left")  # UMI's gripper order: right (0), left (1)
@@ -70,16 +70,21 @@ class ReplayBuffer:
 
     def trajectory(self, k: int) -> BimanualTrajectory:
         """Episode k on a 30 Hz grid from its first row, every hand's TCP in the table-tag frame."""
+        from scipy.spatial.transform import Rotation
+
         start, end = self.episodes[k]
-        t_rows = np.arange(end - start) / self.fps
-        grid = common_grid([0.0], [float(t_rows[-1])], FPS)
-        hands = {}
+        measured = {}
         for robot, side in self.sides.items():
             pos = np.asarray(self._data(f"robot{robot}_eef_pos")[start:end], float)
             rotvec = np.asarray(self._data(f"robot{robot}_eef_rot_axis_angle")[start:end], float)
             width = np.asarray(self._data(f"robot{robot}_gripper_width")[start:end], float).reshape(-1)
-            hands[side] = _hand(t_rows, pos, rotvec, width, grid, f"{self.path}: episode {k} robot{robot}")
-        return BimanualTrajectory(grid, {s: hands[s] for s in ("left", "right") if s in hands})
+            if not (np.isfinite(pos).all() and np.isfinite(rotvec).all() and np.isfinite(width).all()):
+                raise UmiZarrError(f"{self.path}: episode {k} robot{robot}: NaN or infinite poses or gripper widths")
+            T = np.tile(np.eye(4), (len(pos), 1, 1))
+            T[:, :3, :3], T[:, :3, 3] = Rotation.from_rotvec(rotvec).as_matrix(), pos
+            measured[side] = (T, width)
+        # UMI's pipeline kept only well-tracked demos (≤ 10 lost frames) and interpolated those: all tracked
+        return measured_trajectory(np.arange(end - start) / self.fps, measured)
 
     def frames(self, k: int, side: str, times: np.ndarray, threads: int = 2, lookahead: int = 16):
         """The side's wrist-camera images nearest each time (s from the episode's first row), in
@@ -91,7 +96,7 @@ class ReplayBuffer:
         start, end = self.episodes[k]
         name = f"camera{self.cameras[side]}_rgb"
         images = self._data(name)
-        rows = np.clip(np.rint(np.asarray(times) * self.fps).astype(int), 0, end - start - 1)
+        rows = nearest_rows(times, self.fps, end - start)
         distinct = list(dict.fromkeys(rows.tolist()))  # in order, each once
 
         def decode(row: int) -> np.ndarray:
@@ -117,21 +122,6 @@ class ReplayBuffer:
                     if following is not None:
                         pending.append((following, pool.submit(decode, following)))
                 yield image
-
-
-def _hand(t_rows, pos, rotvec, width, grid, where: str) -> HandTrack:
-    from scipy.spatial.transform import Rotation
-
-    if not (np.isfinite(pos).all() and np.isfinite(rotvec).all() and np.isfinite(width).all()):
-        raise UmiZarrError(f"{where}: NaN or infinite poses or gripper widths")
-    T = np.zeros((len(pos), 4, 4))
-    T[:, :3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
-    T[:, :3, 3] = pos
-    T[:, 3, 3] = 1
-    poses, inside = resample_poses(t_rows, T, grid) if len(t_rows) > 1 else (np.repeat(T, len(grid), 0), np.ones(1, bool))
-    aperture = np.interp(grid, t_rows, width)
-    # UMI's pipeline kept only well-tracked demos (≤ 10 lost frames) and interpolated those: all tracked
-    return HandTrack(poses, aperture, np.full(len(grid), TRACKED, dtype=object), np.ones(len(grid)))
 
 
 def open_replay_buffer(path: str | Path, one_arm_side: str = "right", fps: float = UMI_FPS) -> ReplayBuffer:
