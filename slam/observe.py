@@ -53,7 +53,8 @@ def observe_camera(session: Session, side: str, config: FrontendConfig = Fronten
     sizes = {i: calib.finger_tags.size for i in calib.finger_tags.ids}
     if world is not None:
         sizes[world.id] = world.size
-    frontend = KLTFrontend(stream.mask(), config)
+    mask = stream.mask()
+    frontend = KLTFrontend(mask, config)
     detector = make_detector(calib.finger_tags.dictionary)
     fingers, world_obs, crops = [], {}, {}
     change, previous, visible = [np.inf], None, None
@@ -62,7 +63,7 @@ def observe_camera(session: Session, side: str, config: FrontendConfig = Fronten
         frontend.process(gray)
         small = cv2.resize(gray, (gray.shape[1] // 4, gray.shape[0] // 4), interpolation=cv2.INTER_AREA)
         if previous is None:
-            visible = cv2.resize(stream.mask(), small.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0
+            visible = cv2.resize(mask, small.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0
         else:
             change.append(float(cv2.absdiff(small, previous)[visible].mean()))
         previous = small

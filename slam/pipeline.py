@@ -246,19 +246,19 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
             else:
                 stats["scale_uncertainty"] = min(f.scale_uncertainty for f in inertial.values())
             points = (scale * np.asarray(loc.points3d, float).reshape(-1, 3) @ R.T + t).astype(np.float32)
-            split = [] if joint or len(usable) == 1 else [
+            events = [] if joint or len(usable) == 1 else [
                 "map split: this camera's keyframes did not join one map with the other streams' (too few shared "
                 "views), so it shares the world frame with them only through the world tag"]
             times = session.stream(s).timestamps
-            split += [f"frozen video (each frame repeats the one before; not posed): {times[a]:.2f}-{times[b - 1]:.2f} s "
-                      f"({b - a} frames)" for a, b in runs(frozen)]
+            events += [f"frozen video (each frame repeats the one before; not posed): {times[a]:.2f}-{times[b - 1]:.2f} s "
+                       f"({b - a} frames)" for a, b in runs(frozen)]
             # a camera in the map whose frames PnP cannot pose (held still: its own views give no depth, and its
             # tracks then have no map points) has no trajectory: a failure, not an empty success
             why = None if posed.sum() >= 2 else (
                 f"only {int(posed.sum())} of its frames could be posed in the map (a camera held still sees no "
                 "parallax of its own, so its tracks get no map points)")
             results[s] = CameraResult(s, session.stream(s).timestamps, T_world_cam, aperture, why, stats, points,
-                                      loc.inliers, o.world_seen, split)
+                                      loc.inliers, o.world_seen, events)
     return results
 
 
