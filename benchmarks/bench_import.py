@@ -22,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-from common import header
+from common import header, without_mapping
 
 from slam.evaluate import evaluate
 from slam.pipeline import run_slam
@@ -84,18 +84,6 @@ def time_2k7_import(work: Path, seconds: float = 60.0, repeats: int = 3) -> None
         times.append(time.perf_counter() - start)
     print(f"import of a {seconds:g} s 2704x2028 59.94 fps camera pair ({n} frames each, {size:.0f} MiB, UMI's own "
           f"calibration files): median {statistics.median(times):.1f} s of {repeats} (target ≤ 10 s)")
-
-
-def without_mapping(session: Path, out: Path) -> Path:
-    """The same imported session, its mapping video left out (the baseline for what the map adds)."""
-    import yaml
-
-    shutil.rmtree(out, ignore_errors=True)
-    shutil.copytree(session, out, ignore=shutil.ignore_patterns("mapping"))
-    meta = yaml.safe_load((out / "session.yaml").read_text())
-    meta.pop("mapping", None)
-    (out / "session.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
-    return out
 
 
 def half_rate(session: Path, out: Path) -> Path:

@@ -11,27 +11,16 @@ slam's time (the mapping video is one more video to observe and map).
 from __future__ import annotations
 
 import argparse
-import shutil
 import statistics
 from pathlib import Path
 
-import yaml
-from common import header
+from common import cached_session, header, without_mapping
 
 from slam.evaluate import evaluate
 from slam.pipeline import run_slam
-from umi2robot.synth.generate import SynthConfig, synthesize
+from umi2robot.synth.generate import SynthConfig
 
 KEYS = ("ate_abs_rmse_mm", "ate_se3_rmse_mm", "rotation_rmse_deg")
-
-
-def without_mapping(session: Path, out: Path) -> Path:
-    shutil.rmtree(out, ignore_errors=True)
-    shutil.copytree(session, out, ignore=shutil.ignore_patterns("mapping"))
-    meta = yaml.safe_load((out / "session.yaml").read_text())
-    meta.pop("mapping", None)
-    (out / "session.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
-    return out
 
 
 def main() -> None:
@@ -48,11 +37,8 @@ def main() -> None:
         rows = []
         for seed in args.seeds:
             tag = f"{preset}-{args.seconds:g}s-{args.resolution}-map{args.mapping:g}-seed{seed}"
-            session = args.work / f"mapping-{tag}"
-            if not session.with_suffix(".done").exists():
-                synthesize(session, SynthConfig(seed=seed, seconds=args.seconds, resolution=args.resolution,
-                                                preset=preset, mapping_seconds=args.mapping), overwrite=True)
-                session.with_suffix(".done").touch()
+            session = cached_session(args.work, f"mapping-{tag}", SynthConfig(
+                seed=seed, seconds=args.seconds, resolution=args.resolution, preset=preset, mapping_seconds=args.mapping))
             results = {}
             for name, folder in (("with", session), ("without", without_mapping(session, args.work / f"nomap-{tag}"))):
                 out = args.work / f"slam-mapping-{name}-{tag}"

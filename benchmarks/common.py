@@ -33,3 +33,17 @@ def cached_session(folder: Path, name: str, config) -> Path:
         synthesize(path, config)
         done.touch()
     return path
+
+
+def without_mapping(session: Path, out: Path) -> Path:
+    """A copy of a session with its mapping video left out: the baseline for what the video adds."""
+    import shutil
+
+    import yaml
+
+    shutil.rmtree(out, ignore_errors=True)
+    shutil.copytree(session, out, ignore=shutil.ignore_patterns("mapping"))
+    meta = yaml.safe_load((out / "session.yaml").read_text())
+    meta.pop("mapping", None)
+    (out / "session.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+    return out
