@@ -23,8 +23,8 @@ class KeyMap(_Strict):
 
     action: str = "action"
     state: str = "observation.state"
-    action_mask: Optional[str] = "action_mask"
-    state_mask: Optional[str] = "observation.state_mask"
+    action_mask: Optional[str] = "mask.action"
+    state_mask: Optional[str] = "mask.observation.state"
     subtask: Optional[str] = "annotation.step"
     # model camera slot → the dataset's video key
     cameras: dict[str, str] = Field(default_factory=lambda: {"head": "observation.images.head",

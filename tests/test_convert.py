@@ -83,10 +83,10 @@ def test_episodes_match_the_ground_truth(local_run, sessions):
     if j is not None:
         assert np.corrcoef(ep["action"][:, j], ep["umi.left.aperture"])[0, 1] > 0.9
     # masks: everything the retargeting supplies is True, wheel effort is not measured
-    state_mask = ep["observation.state_mask"][0]
+    state_mask = ep["mask.observation.state"][0]
     missing = [name for name, ok in zip(emb.state.names, state_mask) if not ok]
     assert missing and all("effort" in m or "torque" in m or "tau" in m for m in missing)
-    assert ep["observation.state_mask"].all(axis=0).tolist() == state_mask.tolist()
+    assert ep["mask.observation.state"].all(axis=0).tolist() == state_mask.tolist()
     assert ep["source"] == ["umi"] * n and set(ep["annotation.step"]) - {""}
     # the wrist image is the session's frame nearest in time, downscaled
     import cv2
@@ -237,7 +237,7 @@ def test_one_gripper_sessions_make_their_own_dataset(sessions, tmp_path):
     assert "observation.images.right_wrist" in features and "observation.images.left_wrist" not in features
     assert "umi.right.tcp_pose" in features and "umi.left.tcp_pose" not in features
     names = features["action"]["names"]
-    mask = ds.episode(0)["action_mask"]
+    mask = ds.episode(0)["mask.action"]
     left = [i for i, n in enumerate(names) if n.startswith("left_")]
     assert not mask[:, left].any() and mask[:, [i for i in range(len(names)) if i not in left]].all()
 

@@ -58,7 +58,7 @@ def test_an_end_effector_dataset_retargets(ee_dataset, tmp_path):
     expected = np.stack([np.interp(episode["timestamp"], t, pos[:, i]) for i in range(3)], axis=1)
     np.testing.assert_allclose(episode["umi.right.tcp_pose"][:, :3], expected, atol=1e-5)  # mm → m, their frame → ours
     names = ds.features["action"]["names"]
-    assert all(m == (not n.startswith("left_")) for n, m in zip(names, episode["action_mask"][0]))
+    assert all(m == (not n.startswith("left_")) for n, m in zip(names, episode["mask.action"][0]))
     report = json.loads(next((tmp_path / "ds" / "meta" / "reports").glob("*.json")).read_text())
     assert report["retarget"]["hands"]["right"]["position_error_mm"]["p95"] < 1.0
 

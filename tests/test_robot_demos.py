@@ -26,7 +26,7 @@ def test_demo_features_and_sources(demos):
     for i, e in enumerate(demos.episodes):
         ep = demos.episode(i)
         assert ep["action"].shape == (e["length"], 25) and ep["observation.state"].shape == (e["length"], 89)
-        assert ep["observation.state_mask"].all() and e["tasks"][0].startswith("fold the")
+        assert ep["mask.observation.state"].all() and e["tasks"][0].startswith("fold the")
         head = demos.video_frames("observation.images.head", i)
         assert head.shape == (e["length"], 64, 64, 3) and head.std() > 10  # a rendered scene, not a blank
 

@@ -245,7 +245,7 @@ def test_a_one_gripper_recording_converts_to_one_arm_episodes(tmp_path):
     assert ds.video_keys == ["observation.images.right_wrist"]
     episode = ds.episode(0)
     names = ds.features["action"]["names"]
-    assert all(m == (not n.startswith("left_")) for n, m in zip(names, episode["action_mask"][0]))
+    assert all(m == (not n.startswith("left_")) for n, m in zip(names, episode["mask.action"][0]))
     start = ds.episodes[0]["umi2robot/session_start_s"]
     t, pose7 = read_tum(raw / "ground_truth" / "right_tcp.tum")
     truth = np.stack([np.interp(start + episode["timestamp"], t, pose7[:, i]) for i in range(3)], axis=1)

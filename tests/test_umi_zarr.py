@@ -129,7 +129,7 @@ def test_a_one_gripper_buffer_drives_one_arm(truth_dir, tmp_path):
     ds = LeRobotV3(tmp_path / "ds")
     assert ds.video_keys == ["observation.images.left_wrist"] and "umi.left.tcp_pose" in ds.features
     names = ds.features["action"]["names"]
-    mask = ds.episode(0)["action_mask"][0]
+    mask = ds.episode(0)["mask.action"][0]
     assert all(m == (not n.startswith("right_")) for n, m in zip(names, mask))
 
 

@@ -138,6 +138,7 @@ def write_shard(shard_dir: Path, trajectory, result, items, steps, frames, optio
     stretches) and write them as one shard. frames(side, times) yields that wrist camera's images at
     the given session times, in order (None: a source without images). Returns the shard's summary."""
     from umi2robot.dataset import ShardWriter, umi_features
+    from umi2robot.dataset.features import ACTION_MASK, STATE_MASK
     from umi2robot.episodes import cut_episodes, step_labels
     from umi2robot.geometry import continuous_pose7
 
@@ -157,7 +158,7 @@ def write_shard(shard_dir: Path, trajectory, result, items, steps, frames, optio
             k = slice(cut.start, cut.end)
             n = len(cut)
             columns = {"action": ep.action[k], "observation.state": ep.state[k],
-                       "action_mask": np.tile(ep.action_mask, (n, 1)), "observation.state_mask": np.tile(ep.state_mask, (n, 1)),
+                       ACTION_MASK: np.tile(ep.action_mask, (n, 1)), STATE_MASK: np.tile(ep.state_mask, (n, 1)),
                        "annotation.step": labels[k], "source": ["umi"] * n,
                        "retarget.base_pose": continuous_pose7(result.T_world_base[k])}
             for s in sides:

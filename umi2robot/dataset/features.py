@@ -21,6 +21,10 @@ INDEX_COLUMNS = {
     "task_index": {"dtype": "int64", "shape": [1], "names": None},
 }
 SOURCES = ("umi", "robot", "dagger")
+# Outside LeRobot's `action*` / `observation*` families, which its trainer takes as policy inputs
+# and normalises (a bool mask cannot be): LeRobot 0.6.1 skips other keys, our reader keeps them.
+ACTION_MASK, STATE_MASK = "mask.action", "mask.observation.state"
+LEGACY_MASKS = {ACTION_MASK: "action_mask", STATE_MASK: "observation.state_mask"}  # datasets before 0.7
 POSE_NAMES = ["x", "y", "z", "qx", "qy", "qz", "qw"]
 
 
@@ -42,8 +46,8 @@ def _common(emb: Embodiment) -> dict[str, dict]:
     return {
         "action": {"dtype": "float32", "shape": [emb.action.dim], "names": list(emb.action.names)},
         "observation.state": {"dtype": "float32", "shape": [emb.state.dim], "names": list(emb.state.names)},
-        "action_mask": {"dtype": "bool", "shape": [emb.action.dim], "names": list(emb.action.names)},
-        "observation.state_mask": {"dtype": "bool", "shape": [emb.state.dim], "names": list(emb.state.names)},
+        ACTION_MASK: {"dtype": "bool", "shape": [emb.action.dim], "names": list(emb.action.names)},
+        STATE_MASK: {"dtype": "bool", "shape": [emb.state.dim], "names": list(emb.state.names)},
         "annotation.step": {"dtype": "string", "shape": [1], "names": None},
         "source": {"dtype": "string", "shape": [1], "names": None},
     }

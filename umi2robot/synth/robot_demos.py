@@ -118,6 +118,7 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
     from retarget.pipeline import Retargeter
     from retarget.states import build_episode
     from umi2robot.dataset import ShardWriter, assemble, robot_features
+    from umi2robot.dataset.features import ACTION_MASK, STATE_MASK
     from umi2robot.embodiment import load_embodiment
     from umi2robot.episodes import cut_episodes, step_labels
     from umi2robot.outputs import check_output, claim_output
@@ -169,8 +170,8 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
                             yield renderer.wrist_frame(T, aperture, float(trajectory.t[j]))
 
                 columns = {"action": episode.action[k], "observation.state": episode.state[k],
-                           "action_mask": np.ones((n, emb.action.dim), bool),
-                           "observation.state_mask": np.ones((n, emb.state.dim), bool),
+                           ACTION_MASK: np.ones((n, emb.action.dim), bool),
+                           STATE_MASK: np.ones((n, emb.state.dim), bool),
                            "annotation.step": labels[k], "source": [source] * n, "is_intervention": human[k]}
                 videos = {f"observation.images.{c}": frames(c) for c in ("head", "left_wrist", "right_wrist")}
                 writer.add_episode(cut.task, columns, videos, extra={"source": source, "rollout": i, "seed": seed,
