@@ -34,6 +34,26 @@ def stretches(bad: np.ndarray, reasons: dict[str, np.ndarray], t: np.ndarray, me
     return runs
 
 
+LIMIT_MARGIN_RAD, LIMIT_MARGIN_M = 0.02, 0.001  # "at a limit": this close to it (revolute / prismatic joints)
+
+
+def time_at_limit(robot: RobotModel, joints: np.ndarray) -> np.ndarray:
+    """(J,) fraction of frames each joint spends within LIMIT_MARGIN_RAD (revolute) or LIMIT_MARGIN_M
+    (prismatic: the fingers, closed on an object by design) of a URDF limit."""
+    if len(joints) == 0:
+        return np.zeros(joints.shape[1])
+    lower, upper = robot.lower_upper()
+    margin = np.where(robot.revolute(), LIMIT_MARGIN_RAD, LIMIT_MARGIN_M)
+    return ((joints < lower + margin) | (joints > upper - margin)).mean(axis=0)
+
+
+def _time_at_limit_entry(robot: RobotModel, joints: np.ndarray) -> dict:
+    fraction, revolute = time_at_limit(robot, joints).round(4).tolist(), robot.revolute()
+    by_kind = {kind: {j: f for j, f, r in zip(robot.embodiment.joints, fraction, revolute) if r == want}
+               for kind, want in (("revolute", True), ("prismatic", False))}
+    return {"margin_rad": LIMIT_MARGIN_RAD, "margin_m": LIMIT_MARGIN_M, **by_kind}
+
+
 def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict, valid: np.ndarray,
                  joints: np.ndarray, episode, T_world_base: np.ndarray, qp_failures: int, solve_seconds: float,
                  placement_reason: str, moving_base: bool, reach_position: float, reach_orientation_deg: float,
@@ -78,6 +98,7 @@ def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict,
         "reach_rate_both": float(ok[valid].mean()) if valid.any() else 0.0,  # every recorded hand reached
         "inter_gripper": inter,
         "joint_limit_violations": int(limit_bad.sum()),
+        "time_at_limit": _time_at_limit_entry(robot, joints),
         "velocity_limit_violations": int(vel_bad.sum()),
         "collision": {"frames_in_collision": int((distance < 0).sum()),
                       "frames_within_margin": int((distance < collision_margin).sum()),
@@ -108,6 +129,12 @@ def summary_text(report: dict) -> str:
     lines.append(f"limits: {report['joint_limit_violations']} joint, {report['velocity_limit_violations']} velocity; "
                  f"collision: {c['frames_in_collision']} frames in contact, {c['frames_within_margin']} within "
                  f"{c['margin_m'] * 100:.0f} cm (min {c['min_distance_m'] * 100:.1f} cm)")
+    at_limit = report.get("time_at_limit")
+    if at_limit:
+        revolute = at_limit["revolute"]
+        worst = max(revolute, key=revolute.get, default=None)
+        if worst is not None:
+            lines.append(f"time at limits (within {at_limit['margin_rad']} rad): most {worst} {revolute[worst]:.1%} of frames")
     b = report["base"]
     lines.append(f"base: {'moving' if b['moving'] else 'fixed'} ({b['placement']}), travel {b['travel_m']:.2f} m, "
                  f"{b['wheel_speed_saturated_frames']} frames at wheel-speed limit")

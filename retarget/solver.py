@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from umi2robot.embodiment import Embodiment
+from umi2robot.robot_model import is_bounded_revolute
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,10 @@ class SolverConfig:
     self_collisions: bool = False
     collision_margin: float = 0.011  # m, hard: a little over the 1 cm that the report checks
     collision_trigger: float = 0.05  # m, pairs closer than this enter the QP
+    # A revolute joint closer than limit_zone to a limit is pulled back to the zone's edge, softly:
+    # where the task has redundancy the arm uses it instead of riding the limit (issue 19).
+    limit_zone: float = 0.05  # rad; 0 turns the cost off
+    limit_weight: float = 5e-3  # per rad², against 1 per m² of TCP position
     iterations: int = 3  # QP steps per frame (the first frame converges fully)
     first_frame_iterations: int = 200
     dt: float = 1 / 30
@@ -113,6 +118,16 @@ class WholeBodyIK:
             self.head_solver.add_regularization_task(1e-4)
         for j in (*embodiment.wheels, *held):
             self.solver.mask_dof(j)
+        self.margin_joints = []  # (task, joint index, lower, upper)
+        if config.limit_zone > 0:
+            model = self.robot.model
+            for i, j in enumerate(embodiment.joints):
+                if j not in (*head_joints, *held) and is_bounded_revolute(model, j):
+                    q = self.q_offsets[i]
+                    # one task per joint: placo's set_joints adds joints and never drops one
+                    task = self.solver.add_joints_task()
+                    task.configure(f"limit_margin_{j}", "soft", 0.0)
+                    self.margin_joints.append((task, i, model.lowerPositionLimit[q], model.upperPositionLimit[q]))
         if config.self_collisions and spec.collision_pairs:
             constraint = self.solver.add_avoid_self_collisions_constraint()
             constraint.configure("self_collisions", "hard")
@@ -144,6 +159,7 @@ class WholeBodyIK:
             current = self.joints()  # step tasks damp each QP step; they never pull back
             for task, names, index in self.step_tasks:
                 task.set_joints(dict(zip(names, current[index].tolist())))
+            self._pull_from_limits(current)
             try:
                 self.solver.solve(True)
             except RuntimeError:  # placo raises QPError as RuntimeError
@@ -161,6 +177,18 @@ class WholeBodyIK:
                     failures += 1
                 self.robot.update_kinematics()
         return failures
+
+    def _pull_from_limits(self, current: np.ndarray) -> None:
+        """Joints inside the limit zone get a soft target at its edge; the others no cost (weight 0)."""
+        zone, weight = self.config.limit_zone, self.config.limit_weight
+        for task, i, lo, hi in self.margin_joints:
+            name = self.embodiment.joints[i]
+            if current[i] < lo + zone or current[i] > hi - zone:
+                task.set_joints({name: float(np.clip(current[i], lo + zone, hi - zone)) if hi - lo > 2 * zone
+                                 else float((lo + hi) / 2)})
+                task.configure(f"limit_margin_{name}", "soft", weight)
+            else:
+                task.configure(f"limit_margin_{name}", "soft", 0.0)
 
     def converge(self, targets: dict[str, np.ndarray]) -> int:
         """Converge fully on the first frame: velocity limits off, many iterations."""

@@ -45,6 +45,8 @@ def base_twists(T_world_base: np.ndarray, dt: float) -> np.ndarray:
     twist[:-1, 0] = delta[:, 0, 3] / dt
     twist[:-1, 1] = delta[:, 1, 3] / dt
     twist[:-1, 2] = np.arctan2(delta[:, 1, 0], delta[:, 0, 0]) / dt
+    # a base that did not move has exactly zero twist (inverting its pose leaves ~1e-16 residues)
+    twist[:-1][np.all(T_world_base[:-1] == T_world_base[1:], axis=(1, 2))] = 0.0
     twist[-1] = twist[-2]
     return twist
 

@@ -183,3 +183,35 @@ def test_quaternion_series_stay_continuous():
     assert np.abs(np.diff(plain[:, 3:], axis=0)).max() > 1.5 and np.abs(np.diff(smooth[:, 3:], axis=0)).max() < 0.05
     assert smooth[0, 6] >= 0
     np.testing.assert_allclose(Rotation.from_quat(smooth[:, 3:]).as_matrix(), T[:, :3, :3], atol=1e-12)
+
+
+def test_joints_keep_off_their_limits_where_the_task_allows(truth_dir, x2w_result):
+    """The limit-margin cost: on a default session no revolute joint spends over 20 % of the frames
+    within 0.02 rad of a limit (without the cost the shoulders ride theirs most of the time), and the
+    report's figure is what the joints say."""
+    import dataclasses
+
+    from retarget.pipeline import RetargetConfig
+    from retarget.report import time_at_limit
+
+    emb = x2w_result.embodiment
+    at_limit = x2w_result.report["time_at_limit"]
+    assert set(at_limit["revolute"]) | set(at_limit["prismatic"]) == set(emb.joints)
+    assert max(at_limit["revolute"].values()) <= 0.20
+    robot = Retargeter(emb).robot
+    lower, upper = robot.lower_upper()
+    i = emb.joints.index("right_shoulder_roll")
+    near = (x2w_result.joints[:, i] < lower[i] + 0.02) | (x2w_result.joints[:, i] > upper[i] - 0.02)
+    assert at_limit["revolute"]["right_shoulder_roll"] == pytest.approx(near.mean(), abs=1e-4)
+    config = RetargetConfig()
+    riding = Retargeter(emb, dataclasses.replace(config, solver=dataclasses.replace(config.solver, limit_zone=0.0)))
+    without = riding.run(load_trajectory(truth_dir))
+    assert time_at_limit(robot, without.joints)[robot.revolute()].max() > 0.4
+    for side, hand in x2w_result.report["hands"].items():
+        assert hand["position_error_mm"]["mean"] < without.report["hands"][side]["position_error_mm"]["mean"] + 0.1
+
+
+def test_a_fixed_base_has_exactly_zero_wheel_commands(x2w_result):
+    assert not x2w_result.report["base"]["moving"]
+    wheels = x2w_result.embodiment.action.unpack(x2w_result.episode.action)["wheel_velocity"]
+    assert np.all(wheels == 0.0)
