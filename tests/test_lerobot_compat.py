@@ -9,7 +9,9 @@ python3.13 on PATH. The test skips, saying why, when that environment cannot be 
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -29,21 +31,33 @@ print(json.dumps({"frames": len(ds), "episodes": ds.num_episodes, "fps": ds.fps,
 """
 
 
+def _base_python() -> str | None:
+    """A Python >= 3.12 that runs (a pyenv shim on PATH may name a version that is not selected)."""
+    import glob
+
+    candidates = [os.environ.get("UMI2ROBOT_LEROBOT_PYTHON"), shutil.which("python3.12"), shutil.which("python3.13"),
+                  *sorted(glob.glob(str(Path.home() / ".pyenv" / "versions" / "3.1[23]*" / "bin" / "python3")))]
+    for python in filter(None, candidates):
+        if subprocess.run([python, "-c", "import sys; assert sys.version_info >= (3, 12)"], capture_output=True).returncode == 0:
+            return python
+    return None
+
+
 def _lerobot_python() -> Path:
     venv = Path(os.environ.get("UMI2ROBOT_LEROBOT_VENV", Path.home() / ".cache" / "umi2robot" / "lerobot-0.6.1"))
     python = venv / "bin" / "python"
-    probe = [str(python), "-c", "import lerobot.datasets.lerobot_dataset"]
+    probe = [str(python), "-c", "import lerobot.datasets.lerobot_dataset, lerobot.policies.smolvla, transformers"]
     if python.exists() and subprocess.run(probe, capture_output=True).returncode == 0:
         return python
     if not python.exists():
-        base = os.environ.get("UMI2ROBOT_LEROBOT_PYTHON") or shutil.which("python3.12") or shutil.which("python3.13")
+        base = _base_python()
         if not base:
             pytest.skip("LeRobot 0.6.1 needs Python >= 3.12: none found (set UMI2ROBOT_LEROBOT_PYTHON)")
         made = subprocess.run([base, "-m", "venv", str(venv)], capture_output=True, text=True)
         if made.returncode != 0:
             pytest.skip(f"could not make a Python 3.12 venv for LeRobot: {made.stderr.strip()[-300:]}")
-    install = subprocess.run([str(python), "-m", "pip", "install", "-q", "lerobot[dataset]==0.6.1"], capture_output=True,
-                             text=True, timeout=3600)
+    install = subprocess.run([str(python), "-m", "pip", "install", "-q", "lerobot[dataset,smolvla]==0.6.1"],
+                             capture_output=True, text=True, timeout=3600)
     if install.returncode != 0:
         shutil.rmtree(venv, ignore_errors=True)
         pytest.skip(f"could not install lerobot==0.6.1 here: {install.stderr.strip()[-300:]}")
@@ -68,3 +82,58 @@ def test_lerobot_reads_our_dataset(small_session, tmp_path):
     assert read["episodes"] == len(ours.episodes) and read["fps"] == ours.fps
     assert read["action"] == [25] and read["state"] == [89] and read["image"] == [3, 64, 64]
     assert read["task"] in ours.tasks
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    """What our writers produce: `convert` (bimanual and one-gripper) and `synth-robot` (with DAgger)."""
+    from umi2robot.convert.batch import convert_batch
+    from umi2robot.convert.job import ConvertOptions
+    from umi2robot.synth.generate import SynthConfig, synthesize
+    from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
+
+    root = tmp_path_factory.mktemp("written")
+    out = {}
+    for name, sides in (("convert", ("left", "right")), ("convert-one-gripper", ("right",))):
+        session = synthesize(root / f"{name}-session", SynthConfig(seed=3, seconds=4.0, resolution=320, sides=sides))
+        result = convert_batch([session], root / name, ConvertOptions(from_ground_truth=True, resolution=64), workers=1)
+        assert not result.failed
+        out[name] = root / name
+    write_robot_demos(root / "synth-robot", RobotDemoConfig(episodes=1, dagger_rollouts=1, seconds=6.0, resolution=64))
+    out["synth-robot"] = root / "synth-robot"
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny_smolvlm(tmp_path_factory):
+    python = _lerobot_python()
+    folder = tmp_path_factory.mktemp("smolvlm")
+    run = subprocess.run([str(python), str(Path(__file__).with_name("lerobot_tiny_smolvlm.py")), str(folder)],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    return folder
+
+
+POLICY_ARGS = {
+    "act": ["--policy.type=act", "--policy.pretrained_backbone_weights=null"],  # no ImageNet download
+    # LeRobot's VLA on a tiny SmolVLM made here (random weights); our state is 89-D, over its 32 default
+    "smolvla": ["--policy.type=smolvla", "--policy.load_vlm_weights=false", "--policy.max_state_dim=96",
+                "--policy.resize_imgs_with_padding=[64,64]", "--policy.chunk_size=10", "--policy.n_action_steps=10"],
+}
+
+
+@pytest.mark.parametrize("dataset,policy", [("convert", "act"), ("convert-one-gripper", "act"), ("synth-robot", "act"),
+                                            ("convert", "smolvla"), ("synth-robot", "smolvla")])
+def test_lerobot_train_runs_on_what_we_write(written, tiny_smolvlm, dataset, policy, tmp_path):
+    """LeRobot's own trainer, a few steps on CPU, on the dataset as written: nothing removed."""
+    python = _lerobot_python()
+    args = POLICY_ARGS[policy] + ([f"--policy.vlm_model_name={tiny_smolvlm}"] if policy == "smolvla" else [])
+    command = [str(python.parent / "lerobot-train"), "--dataset.repo_id=local/umi2robot", f"--dataset.root={written[dataset]}",
+               "--dataset.video_backend=pyav", "--policy.device=cpu", "--policy.push_to_hub=false", *args, "--steps=3",
+               "--batch_size=2", "--num_workers=0", "--save_checkpoint=false", "--wandb.enable=false", "--log_freq=1",
+               f"--output_dir={tmp_path / 'run'}"]
+    run = subprocess.run(command, capture_output=True, text=True, timeout=900, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    log = run.stdout + run.stderr
+    assert run.returncode == 0, log[-4000:]
+    losses = [float(x) for x in re.findall(r"step:\d+ .*? loss:([0-9.]+)", log)]
+    assert len(losses) == 3 and all(math.isfinite(x) for x in losses), log[-2000:]
