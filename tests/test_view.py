@@ -118,7 +118,9 @@ def test_view_of_a_dataset_episode(tmp_path):
     assert len(_column(chunks["/cameras/head"], "timestamp")) == len(states)
     elbow = ds.info["features"]["observation.state"]["names"].index("left_elbow.pos")
     quats = np.array([q for row in _column(chunks["/transforms/left_elbow"], "quaternion") for q in row])
-    np.testing.assert_allclose(2 * np.arccos(np.clip(np.abs(quats[:, 3]), 0, 1)), np.abs(states[:, elbow]), atol=1e-4)
+    # the angle from the vector part: arccos(qw) loses ~1e-3 rad near 0 in rerun's float32
+    angle = 2 * np.arctan2(np.linalg.norm(quats[:, :3], axis=1), np.abs(quats[:, 3]))
+    np.testing.assert_allclose(angle, np.abs(states[:, elbow]), atol=1e-4)
     steps = [t for row in _column(chunks["/annotation/step"], "text") for t in (row if isinstance(row, list) else [row])]
     assert "reach" in steps
 
