@@ -34,6 +34,7 @@ class ExpertConfig:
     action_dim: int = 25
     state_dim: int = 89
     max_delay: int = 10  # d_max: longest committed prefix seen in training
+    embodiments: int = 8  # rows of the embodiment-token table (robots one checkpoint can serve)
 
 
 @dataclass(frozen=True)

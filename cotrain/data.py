@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cotrain.embodiments import DataEmbodiment
 from cotrain.train_config import DatasetEntry, NormalisationConfig
 
 CAMERA_SLOTS = ("head", "left_wrist", "right_wrist")
@@ -29,27 +30,30 @@ class EpisodeData:
     images: dict[str, np.ndarray]  # slot → (N, h, w, 3) uint8, only the cameras this dataset has
     subtasks: list[str]
     name: str = ""
+    layout: str | None = None  # the embodiment load_embodiment takes (None: generic), for delta actions
 
     def __len__(self) -> int:
         return len(self.actions)
 
 
-def load_episodes(entry: DatasetEntry, image_size: int, held_out: int = 0, progress=None
+def load_episodes(entry: DatasetEntry, image_size: int, held_out: int = 0, progress=None,
+                  embodiment: DataEmbodiment | None = None, fps: int | None = None
                   ) -> tuple[list[EpisodeData], list[EpisodeData]]:
-    """(training episodes, held-out episodes: the last `held_out` ones) of one dataset."""
+    """(training episodes, held-out episodes: the last `held_out` ones) of one dataset, resampled
+    onto `fps` when the dataset was recorded at another rate."""
     import cv2
 
+    from cotrain.embodiments import dataset_embodiment
+    from umi2robot.dataset.features import LEGACY_MASKS
     from umi2robot.dataset.reader import LeRobotV3
 
     ds = LeRobotV3(entry.path)
     keys = entry.keys
-    missing = [k for k in (keys.action, keys.state) if k not in ds.features]
-    if missing:
-        raise ValueError(f"{entry.path}: no feature {missing} (map the dataset's names in datasets[].keys)")
-    cameras = {slot: key for slot, key in keys.cameras.items() if key in ds.video_keys}
+    embodiment = embodiment or dataset_embodiment(entry, ds, "dataset")
+    cameras = {slot: key for slot, key in keys.cameras.items() if key in ds.camera_keys}
     if not cameras:
         raise ValueError(f"{entry.path}: none of the cameras {list(keys.cameras.values())} is in the dataset "
-                         f"(it has {ds.video_keys})")
+                         f"(it has {ds.camera_keys}; map them in datasets[].keys.cameras)")
     unknown = set(cameras) - set(CAMERA_SLOTS)
     if unknown:
         raise ValueError(f"{entry.path}: camera slots {sorted(unknown)} unknown; the model has {list(CAMERA_SLOTS)}")
@@ -59,21 +63,58 @@ def load_episodes(entry: DatasetEntry, image_size: int, held_out: int = 0, progr
         ep = ds.episode(i)
         n = len(ep[keys.action])
         actions, states = ep[keys.action].astype(np.float32), ep[keys.state].astype(np.float32)
-        action_mask = ep[keys.action_mask] if keys.action_mask in ep else np.isfinite(actions)
-        state_mask = ep[keys.state_mask] if keys.state_mask in ep else np.isfinite(states)
+        masks = {}
+        for name, key, values in (("action", keys.action_mask, actions), ("state", keys.state_mask, states)):
+            key = key if key in ep else LEGACY_MASKS.get(key, key)  # datasets written before the masks' rename
+            masks[name] = ep[key].astype(bool) if key in ep else np.isfinite(values)
         images = {}
         for slot, key in cameras.items():
-            frames = ds.video_frames(key, i)
+            frames = ds.camera_frames(key, i)
             images[slot] = np.stack([cv2.resize(f, (image_size, image_size), interpolation=cv2.INTER_AREA) for f in frames])
         subtasks = list(ep[keys.subtask]) if keys.subtask and keys.subtask in ep else [""] * n
         task = ds.tasks[int(ep["task_index"][0])] if "task_index" in ep else ""
-        out.append(EpisodeData(entry.source, ds.info.get("robot_type", ""), task, np.nan_to_num(actions),
-                               np.nan_to_num(states), action_mask.astype(bool), state_mask.astype(bool), images,
-                               subtasks, f"{entry.path}#{i}"))
+        episode = EpisodeData(entry.source, embodiment.name, task, np.nan_to_num(actions), np.nan_to_num(states),
+                              masks["action"], masks["state"], images, subtasks, f"{entry.path}#{i}", embodiment.layout)
+        out.append(resample(episode, ds.fps, fps) if fps and fps != ds.fps else episode)
         if progress:
             progress()
     split = max(0, len(out) - held_out) if held_out else len(out)
     return out[:split], out[split:]
+
+
+def resample(ep: EpisodeData, from_fps: float, to_fps: float) -> EpisodeData:
+    """The episode on a `to_fps` grid over the same span: actions and states linearly interpolated
+    (quaternion components too: between frames a few ms apart the error is far below the data's),
+    masks, images and labels from the nearest frame."""
+    n = len(ep)
+    src = np.arange(n) / from_fps
+    dst = np.arange(0.0, src[-1] + 1e-9, 1.0 / to_fps) if n > 1 else np.zeros(1)
+    nearest = np.clip(np.rint(dst * from_fps).astype(int), 0, n - 1)
+
+    def lerp(x: np.ndarray) -> np.ndarray:
+        return np.stack([np.interp(dst, src, x[:, d]) for d in range(x.shape[1])], axis=1).astype(x.dtype)
+
+    return EpisodeData(ep.source, ep.embodiment, ep.task, lerp(ep.actions), lerp(ep.states), ep.action_mask[nearest],
+                       ep.state_mask[nearest], {slot: f[nearest] for slot, f in ep.images.items()},
+                       [ep.subtasks[k] for k in nearest], ep.name, ep.layout)
+
+
+def pad_episodes(episodes: list[EpisodeData], action_dim: int, state_dim: int) -> list[EpisodeData]:
+    """Actions and states padded with masked zeros to (action_dim, state_dim): one model for robots
+    of different sizes (openpi and GR00T do the same); a padded dim carries no loss and no input."""
+    out = []
+    for e in episodes:
+        pa, ps = action_dim - e.actions.shape[1], state_dim - e.states.shape[1]
+        if pa < 0 or ps < 0:
+            raise ValueError(f"{e.name}: {e.actions.shape[1]}/{e.states.shape[1]}-D actions/states exceed the model's "
+                             f"{action_dim}/{state_dim}")
+        if pa == ps == 0:
+            out.append(e)
+            continue
+        pad = lambda x, k: np.pad(x, ((0, 0), (0, k)))  # noqa: E731 - zeros, and False for the masks
+        out.append(EpisodeData(e.source, e.embodiment, e.task, pad(e.actions, pa), pad(e.states, ps),
+                               pad(e.action_mask, pa), pad(e.state_mask, ps), e.images, e.subtasks, e.name, e.layout))
+    return out
 
 
 @dataclass
@@ -142,7 +183,7 @@ def _chunk_samples(episodes: list[EpisodeData], actions: str, chunk: int, stride
 
     xs, ms = [], []
     for e in episodes:
-        t = action_transform(actions, e.embodiment)
+        t = action_transform(actions, e.layout)
         for k in range(0, len(e), stride):
             xs.append(t.encode(e.actions[k:k + chunk].astype(np.float64), e.states[k]))
             ms.append(e.action_mask[k:k + chunk])
@@ -183,9 +224,10 @@ def encode_observation(images: dict[str, np.ndarray], state: np.ndarray, state_m
 
 
 def make_batch(samples: list[tuple[EpisodeData, int]], norm: Normaliser, chunk: int, vocab: int,
-               actions_as: str = "absolute"):
+               actions_as: str = "absolute", embodiment_index: dict[str, int] | None = None):
     """Model inputs for (episode, frame) pairs: a chunk of the next `chunk` actions from the frame,
-    in the representation `actions_as` (cotrain/transforms.py), normalised."""
+    in the representation `actions_as` (cotrain/transforms.py), normalised; embodiment_index: the
+    run's embodiment name → token index (None: every sample 0)."""
     import torch
 
     from cotrain.model import Observation
@@ -206,11 +248,12 @@ def make_batch(samples: list[tuple[EpisodeData, int]], norm: Normaliser, chunk: 
             {slot: frames[k] for slot, frames in ep.images.items()}, ep.states[k], ep.state_mask[k],
             f"{ep.task}: {ep.subtasks[k]}", norm, group, vocab, size)
         end = min(len(ep), k + chunk)
-        target = action_transform(actions_as, ep.embodiment).encode(ep.actions[k:end], ep.states[k])
+        target = action_transform(actions_as, ep.layout).encode(ep.actions[k:end], ep.states[k])
         actions[i, :end - k] = norm.normalise(group, "action", target)
         actions[i, end - k:] = actions[i, end - k - 1]  # past the end: hold the last action, no loss (frame_mask)
         frame_mask[i, :end - k] = True
         state_mask[i], action_mask[i] = ep.state_mask[k], ep.action_mask[k]
+    robots = torch.tensor([(embodiment_index or {}).get(ep.embodiment, 0) for ep, _ in samples], dtype=torch.long)
     obs = Observation(torch.from_numpy(images), torch.from_numpy(camera_mask), torch.from_numpy(tokens),
-                      torch.from_numpy(token_mask), torch.from_numpy(state), torch.from_numpy(state_mask))
+                      torch.from_numpy(token_mask), torch.from_numpy(state), torch.from_numpy(state_mask), robots)
     return obs, torch.from_numpy(actions), torch.from_numpy(action_mask), torch.from_numpy(frame_mask)

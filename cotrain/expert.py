@@ -105,7 +105,10 @@ class ActionExpert(nn.Module):
         w = cfg.width
         self.action_in = nn.Linear(2 * cfg.action_dim, w)  # actions and their validity mask
         self.state_in = nn.Linear(2 * cfg.state_dim, w)  # state and its mask: a missing dim is not a zero
-        self.position = nn.Parameter(torch.zeros(cfg.chunk + 1, w))
+        # Which robot, as its own token (GR00T and openpi condition on the embodiment too): padded
+        # dims mean nothing by themselves, the token says whose layout the vectors are in.
+        self.embodiment_in = nn.Embedding(cfg.embodiments, w)
+        self.position = nn.Parameter(torch.zeros(cfg.chunk + 2, w))
         nn.init.normal_(self.position, std=0.02)
         self.time_mlp = nn.Sequential(nn.Linear(w, w), nn.SiLU(), nn.Linear(w, w))
         self.blocks = nn.ModuleList(ExpertBlock(cfg, context_width) for _ in range(cfg.blocks))
@@ -124,18 +127,22 @@ class ActionExpert(nn.Module):
 
     def forward(self, noisy_actions: torch.Tensor, t: torch.Tensor, state: torch.Tensor, state_mask: torch.Tensor,
                 action_mask: torch.Tensor, kv: list[tuple[torch.Tensor, torch.Tensor]],
-                context_mask: torch.Tensor | None) -> torch.Tensor:
-        """noisy_actions (B, K, A), t (B, K) per token, state (B, S), masks (B, S) / (B, A) → flow (B, K, A)."""
+                context_mask: torch.Tensor | None, embodiment: torch.Tensor | None = None) -> torch.Tensor:
+        """noisy_actions (B, K, A), t (B, K) per token, state (B, S), masks (B, S) / (B, A), embodiment
+        (B,) indices (None: 0) → flow (B, K, A)."""
         b, k, _ = noisy_actions.shape
         am = action_mask[:, None, :].expand(b, k, -1).to(noisy_actions.dtype)
         tokens = self.action_in(torch.cat([noisy_actions * am, am], dim=-1))
         sm = state_mask.to(state.dtype)
         state_token = self.state_in(torch.cat([state * sm, sm], dim=-1))[:, None]
-        x = torch.cat([state_token, tokens], dim=1) + self.position[: k + 1]
-        t_tokens = torch.cat([torch.ones_like(t[:, :1]), t], dim=1)  # the state token is always "clean"
+        if embodiment is None:
+            embodiment = torch.zeros(b, dtype=torch.long, device=noisy_actions.device)
+        robot_token = self.embodiment_in(embodiment)[:, None].to(tokens.dtype)
+        x = torch.cat([robot_token, state_token, tokens], dim=1) + self.position[: k + 2]
+        t_tokens = torch.cat([torch.ones_like(t[:, :2]), t], dim=1)  # robot and state tokens are always "clean"
         cond = self.time_mlp(timestep_embedding(t_tokens, x.shape[-1]).to(x.dtype))
         for block, block_kv in zip(self.blocks, kv):
             x = block(x, cond, block_kv, context_mask)
         shift, scale = self.final_modulation(F.silu(cond)).chunk(2, dim=-1)
         x = self.final_norm(x) * (1 + scale) + shift
-        return self.action_out(x[:, 1:])
+        return self.action_out(x[:, 2:])

@@ -29,6 +29,7 @@ class Observation:
     token_mask: torch.Tensor  # (B, L)
     state: torch.Tensor  # (B, S)
     state_mask: torch.Tensor  # (B, S) bool: dims the source supplies
+    embodiment: torch.Tensor | None = None  # (B,) long: which robot (the run's sorted embodiment names); None: 0
 
 
 class XR2(nn.Module):
@@ -68,7 +69,7 @@ class XR2(nn.Module):
         t_tokens = torch.where(committed, torch.ones(b, k), t[:, None].expand(b, k)).to(actions.dtype)
         noisy = (1 - t_tokens[..., None]) * noise + t_tokens[..., None] * actions
         kv, context_mask = self.context(obs)
-        flow = self.expert(noisy, t_tokens, obs.state, obs.state_mask, action_mask, kv, context_mask)
+        flow = self.expert(noisy, t_tokens, obs.state, obs.state_mask, action_mask, kv, context_mask, obs.embodiment)
         weight = (frame_mask.bool() & ~committed)[..., None] & action_mask.bool()[:, None, :]
         error = (flow - (actions - noise)) ** 2
         return (error * weight).sum() / weight.sum().clamp(min=1)
@@ -102,7 +103,7 @@ class XR2(nn.Module):
             t_tokens = torch.where(committed, torch.ones(b, e.chunk), torch.full((b, e.chunk), t))
             if not reuse_context:
                 kv = self.expert.context_kv(out.hidden_states)
-            x = x + self.expert(x, t_tokens, obs.state, obs.state_mask, action_mask, kv, out.mask) / steps
+            x = x + self.expert(x, t_tokens, obs.state, obs.state_mask, action_mask, kv, out.mask, obs.embodiment) / steps
         if d:
             x[:, :d] = prefix
         return x

@@ -4,7 +4,8 @@
     chunk = policy({"images": {"head": img, ...}, "state": state, "task": "fold the red shirt: grasp"}, prefix)
 
 Only safetensors checkpoints load (weights, EMA, normaliser); the EMA weights are used when the
-checkpoint has them. Normalisation is the training group `<embodiment>/<source>` (robot data).
+checkpoint has them. Normalisation is the training group `<embodiment>/<source>` (robot data); a
+checkpoint trained on several robots serves the one named (`embodiment=`).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from cotrain.data import CAMERA_SLOTS, encode_observation
+from cotrain.embodiments import DataEmbodiment
 
 
 MAX_ABS_INPUT = 1e6  # robot units (rad, m, N·m): anything larger is an error, not a state
@@ -91,19 +93,23 @@ def checkpoint_folder(path: str | Path) -> Path:
 
 
 class Policy:
-    def __init__(self, model, normaliser, embodiment: str, source: str = "robot", actions: str = "absolute"):
+    """Serves one embodiment of a checkpoint: its own action/state sizes (the model's padded ones
+    stay inside), its normaliser group `<embodiment>/<source>` and its embodiment token."""
+
+    def __init__(self, model, normaliser, embodiment: DataEmbodiment, index: int = 0, source: str = "robot",
+                 actions: str = "absolute"):
         import torch
 
         from cotrain.transforms import action_transform
 
-        self.model, self.normaliser = model.eval(), normaliser
-        self.group = f"{embodiment}/{source}"
+        self.model, self.normaliser, self.embodiment, self.index = model.eval(), normaliser, embodiment, index
+        self.group = f"{embodiment.name}/{source}"
         if self.group not in normaliser.centre:
             raise CheckpointError(f"the checkpoint has no statistics for {self.group}; it has {sorted(normaliser.centre)}")
         c = model.config
-        self.spec = PolicySpec(embodiment, c.expert.action_dim, c.expert.state_dim, c.expert.chunk, c.expert.max_delay,
-                               CAMERA_SLOTS, c.backbone.image_size)
-        self.transform = action_transform(actions, embodiment)
+        self.spec = PolicySpec(embodiment.name, embodiment.action_dim, embodiment.state_dim, c.expert.chunk,
+                               c.expert.max_delay, CAMERA_SLOTS, c.backbone.image_size)
+        self.transform = action_transform(actions, embodiment.layout)
         self.generator = torch.Generator().manual_seed(0)
 
     @staticmethod
@@ -130,7 +136,17 @@ class Policy:
             if len(known) != 1:
                 raise CheckpointError(f"{folder}: trained on embodiments {known}; say which one to serve")
             embodiment = known[0]
-        return Policy(model, normaliser, embodiment, source, saved.get("train", {}).get("actions", "absolute"))
+        if embodiment not in known:
+            raise CheckpointError(f"{folder}: not trained on {embodiment!r}; it serves {known}")
+        specs = saved.get("embodiment_specs", {})
+        if embodiment in specs:
+            emb = DataEmbodiment.from_dict(embodiment, specs[embodiment])
+        else:  # a checkpoint from before per-embodiment specs: one robot, the model's own sizes
+            e = model.config.expert
+            emb = DataEmbodiment(embodiment, tuple(f"action[{i}]" for i in range(e.action_dim)),
+                                 tuple(f"state[{i}]" for i in range(e.state_dim)), embodiment)
+        return Policy(model, normaliser, emb, known.index(embodiment), source,
+                      saved.get("train", {}).get("actions", "absolute"))
 
     def __call__(self, observation: dict, prefix: np.ndarray | None = None) -> np.ndarray:
         """observation: images {slot: (H, W, 3) uint8} (missing slots are masked), state (S,) with
@@ -139,17 +155,20 @@ class Policy:
 
         from cotrain.model import Observation
 
-        s = self.spec
+        s, e = self.spec, self.model.config.expert
         check_observation(observation, prefix, s)
-        state = np.asarray(observation["state"], np.float32)
+        state = np.full(e.state_dim, np.nan, np.float32)  # the model's padded size: dims past this robot's are unknown
+        state[:s.state_dim] = np.asarray(observation["state"], np.float32)
         images = observation.get("images", {})
         state_mask = np.isfinite(state)
         known = np.nan_to_num(state).astype(np.float64)
         arrays = encode_observation(images, known, state_mask, observation.get("task", ""), self.normaliser, self.group,
                                     self.model.config.backbone.vocab_size, s.image_size)
         pixels, camera_mask, tokens, token_mask, normed = (torch.from_numpy(a[None]) for a in arrays)
-        obs = Observation(pixels, camera_mask, tokens, token_mask, normed, torch.from_numpy(state_mask[None]))
-        action_mask = torch.ones(1, s.action_dim, dtype=torch.bool)
+        obs = Observation(pixels, camera_mask, tokens, token_mask, normed, torch.from_numpy(state_mask[None]),
+                          torch.tensor([self.index]))
+        action_mask = torch.zeros(1, e.action_dim, dtype=torch.bool)
+        action_mask[:, :s.action_dim] = True
         prefix_t = None
         if prefix is not None and len(prefix):
             prefix = np.asarray(prefix, np.float64)
@@ -157,11 +176,14 @@ class Policy:
                 raise ValueError(f"prefix has shape {prefix.shape}; expected (d, {s.action_dim})")
             if len(prefix) > s.max_delay:
                 raise ValueError(f"a prefix of {len(prefix)} steps exceeds the model's maximum delay {s.max_delay}")
-            encoded = self.transform.encode(prefix, known)
+            padded = np.zeros((len(prefix), e.action_dim))
+            padded[:, :s.action_dim] = prefix
+            encoded = self.transform.encode(padded, known)
             prefix_t = torch.from_numpy(self.normaliser.normalise(self.group, "action", encoded)[None].astype(np.float32))
-        noise = torch.randn(1, s.chunk, s.action_dim, generator=self.generator)
+        noise = torch.randn(1, s.chunk, e.action_dim, generator=self.generator)
         out = self.model.sample(obs, action_mask, prefix=prefix_t, noise=noise)[0].numpy()
         chunk = self.transform.decode(self.normaliser.unnormalise(self.group, "action", out).astype(np.float64), known)
+        chunk = chunk[:, :s.action_dim]
         if prefix_t is not None:
             chunk[:len(prefix)] = prefix  # exactly what was committed, not its round trip through normalisation
         if not np.isfinite(chunk).all():

@@ -24,7 +24,8 @@ import torch
 
 from cotrain.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from cotrain.config import model_config_from
-from cotrain.data import EpisodeData, Normaliser, load_episodes, make_batch
+from cotrain.data import EpisodeData, Normaliser, load_episodes, make_batch, pad_episodes
+from cotrain.embodiments import DataEmbodiment, check_consistent, dataset_embodiment
 from cotrain.mixture import MixtureSampler, Trajectory
 from cotrain.model import XR2
 from cotrain.train_config import TrainConfig
@@ -55,18 +56,50 @@ def learning_rate(config: TrainConfig, step: int) -> float:
     return o.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
 
 
-def load_data(config: TrainConfig, image_size: int, progress=None) -> tuple[list[EpisodeData], list[EpisodeData]]:
+@dataclass
+class RunData:
+    episodes: list[EpisodeData]  # training episodes, padded to the run's largest action/state sizes
+    held_out: list[EpisodeData]
+    embodiments: dict[str, DataEmbodiment]  # by name, sorted: a name's rank is its token index
+
+    @property
+    def index(self) -> dict[str, int]:
+        return {name: i for i, name in enumerate(self.embodiments)}
+
+
+def resolve_embodiments(config: TrainConfig) -> list[DataEmbodiment]:
+    """Each dataset entry's embodiment (eval.dataset last), checked before anything is loaded."""
+    from umi2robot.dataset.reader import LeRobotV3
+
+    entries = [(f"datasets[{i}]", d) for i, d in enumerate(config.datasets)]
+    if config.eval.dataset is not None:
+        entries.append(("eval.dataset", config.eval.dataset))
+    found = [dataset_embodiment(entry, LeRobotV3(entry.path), where) for where, entry in entries]
+    check_consistent(found)
+    generic = sorted({e.name for e in found if e.layout is None})
+    if config.actions == "delta" and generic:
+        raise ValueError(f"actions: delta needs each robot's joint layout, and {', '.join(generic)} is generic "
+                         "(use actions: absolute, or give those datasets an embodiment YAML)")
+    return found
+
+
+def load_data(config: TrainConfig, image_size: int, progress=None) -> RunData:
+    found = resolve_embodiments(config)
     train_eps, held_out = [], []
-    for entry in config.datasets:
+    for entry, emb in zip(config.datasets, found):
         keep = config.eval.held_out_episodes if entry.source == "robot" else 0
-        a, b = load_episodes(entry, image_size, keep, progress)
+        a, b = load_episodes(entry, image_size, keep, progress, emb, config.fps)
         train_eps += a
         held_out += b
     if config.eval.dataset is not None:
-        held_out += load_episodes(config.eval.dataset, image_size, 0, progress)[0]
+        held_out += load_episodes(config.eval.dataset, image_size, 0, progress, found[-1], config.fps)[0]
     if not train_eps:
         raise ValueError("the datasets leave no training episodes (all held out?)")
-    return train_eps, held_out
+    embodiments = check_consistent(found)
+    action_dim = max(e.action_dim for e in embodiments.values())
+    state_dim = max(e.state_dim for e in embodiments.values())
+    return RunData(pad_episodes(train_eps, action_dim, state_dim), pad_episodes(held_out, action_dim, state_dim),
+                   embodiments)
 
 
 def _sampler(config: TrainConfig, episodes: list[EpisodeData]) -> MixtureSampler:
@@ -75,22 +108,32 @@ def _sampler(config: TrainConfig, episodes: list[EpisodeData]) -> MixtureSampler
     return MixtureSampler(trajectories, m.umi_share, m.dagger_to_expert, m.subtask_weights)
 
 
-def _check_dims(model_config, episodes: list[EpisodeData]) -> None:
-    e = model_config.expert
-    dims = {(ep.actions.shape[1], ep.states.shape[1]) for ep in episodes}
-    if dims != {(e.action_dim, e.state_dim)}:
-        raise ValueError(f"the datasets have (action, state) dims {sorted(dims)}; the model expects "
-                         f"({e.action_dim}, {e.state_dim}) (set model.expert.action_dim / state_dim)")
+def model_config_for(config: TrainConfig, embodiments: dict[str, DataEmbodiment]):
+    """The preset with the run's action/state sizes: the largest embodiment's, unless set (then at least that)."""
+    overrides = config.model.model_dump(exclude={"preset"})
+    expert = dict(overrides.get("expert") or {})
+    need_a = max(e.action_dim for e in embodiments.values())
+    need_s = max(e.state_dim for e in embodiments.values())
+    given_a, given_s = expert.get("action_dim", need_a), expert.get("state_dim", need_s)
+    if given_a < need_a or given_s < need_s:
+        raise ValueError(f"model.expert action_dim/state_dim {given_a}/{given_s} are smaller than the datasets' "
+                         f"{need_a}/{need_s} ({', '.join(f'{n} {e.action_dim}/{e.state_dim}' for n, e in embodiments.items())})")
+    model_config = model_config_from(config.model.preset, {**overrides, "expert": {**expert, "action_dim": given_a,
+                                                                                   "state_dim": given_s}})
+    if len(embodiments) > model_config.expert.embodiments:
+        raise ValueError(f"{len(embodiments)} embodiments but the model's table holds {model_config.expert.embodiments} "
+                         "(set model.expert.embodiments)")
+    return model_config
 
 
 def train(config: TrainConfig, resume: bool = True, progress: bool = False, log=print) -> TrainResult:
     rank, world = _distributed()
     if config.threads:
         torch.set_num_threads(config.threads)
-    model_config = model_config_from(config.model.preset, config.model.model_dump(exclude={"preset"}))
-    image_size = model_config.backbone.image_size
-    episodes, held_out = load_data(config, image_size)
-    _check_dims(model_config, episodes)
+    image_size = model_config_from(config.model.preset, config.model.model_dump(exclude={"preset"})).backbone.image_size
+    data = load_data(config, image_size)
+    model_config = model_config_for(config, data.embodiments)
+    episodes, held_out, robots = data.episodes, data.held_out, data.index
     torch.manual_seed(config.seed)  # same initial weights on every rank
     model = XR2(model_config)
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.optimiser.lr, weight_decay=config.optimiser.weight_decay)
@@ -120,7 +163,8 @@ def train(config: TrainConfig, resume: bool = True, progress: bool = False, log=
 
         bar = tqdm(total=config.steps, initial=step, desc="train", unit="step")
     first_step, losses = step, []
-    extra = {"train": config.model_dump(), "embodiments": sorted({e.embodiment for e in episodes})}
+    extra = {"train": config.model_dump(), "embodiments": list(data.embodiments),
+             "embodiment_specs": {n: e.to_dict() for n, e in data.embodiments.items()}}
     evaluation = None
     while step < config.steps:
         start = time.perf_counter()
@@ -133,7 +177,7 @@ def train(config: TrainConfig, resume: bool = True, progress: bool = False, log=
             generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
             draws = [sampler.draw(rng) for _ in range(config.batch_size)]
             obs, actions, action_mask, frame_mask = make_batch([(episodes[t.key], k) for _, t, k in draws],
-                                                               normaliser, chunk, vocab, config.actions)
+                                                               normaliser, chunk, vocab, config.actions, robots)
             last = micro == config.grad_accumulation - 1
             sync = contextlib.nullcontext() if last or world == 1 else net.no_sync()  # all-reduce once per step
             with sync, torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
@@ -165,13 +209,13 @@ def train(config: TrainConfig, resume: bool = True, progress: bool = False, log=
             if due or step == config.steps:
                 save_checkpoint(ckpt_dir, model, ema, optimiser, normaliser, step, extra)
         if config.eval.every and step % config.eval.every == 0 and held_out and rank == 0:
-            evaluation = evaluate(model, ema, normaliser, held_out, config)
+            evaluation = evaluate(model, ema, normaliser, held_out, config, data.embodiments)
     if bar is not None:
         bar.close()
     if rank == 0:
         plot_metrics(metrics_path, ckpt_dir / "curves.png")
         if held_out:
-            evaluation = evaluate(model, ema, normaliser, held_out, config)
+            evaluation = evaluate(model, ema, normaliser, held_out, config, data.embodiments)
             (ckpt_dir / "evaluation.json").write_text(json.dumps(evaluation, indent=1))
     if world > 1:
         torch.distributed.barrier()
@@ -199,28 +243,38 @@ def plot_metrics(csv_path: Path, png_path: Path) -> None:
     plt.close(fig)
 
 
-def action_groups(embodiment_name: str) -> dict[str, list[int]]:
-    """Action dims per evaluation group (arms, grippers, waist, head, wheels) from the embodiment YAML."""
-    from umi2robot.embodiment import load_embodiment
-
-    emb = load_embodiment(embodiment_name)
-    names = list(emb.action.names)
-    groups = {}
-    for group, joints in emb.spec.groups.items():
-        groups[group] = [i for i, n in enumerate(names) if n.split(".")[0] in joints]
-    return {g: idx for g, idx in groups.items() if idx}
-
-
 @torch.no_grad()
-def evaluate(model: XR2, ema: dict | None, normaliser: Normaliser, episodes: list[EpisodeData], config: TrainConfig) -> dict:
-    """Held-out action error (un-normalised, mean absolute) per dim group and per sub-task, at the
-    chunk's first step and over the chunk; EMA weights when kept."""
+def evaluate(model: XR2, ema: dict | None, normaliser: Normaliser, episodes: list[EpisodeData], config: TrainConfig,
+             embodiments: dict[str, DataEmbodiment]) -> dict:
+    """Held-out action error (un-normalised, mean absolute) per embodiment: per dim group and per
+    sub-task, at the chunk's first step and over the chunk; EMA weights when kept. With one
+    embodiment its figures are also the top level; a generic one has no joint groups (said in `notes`)."""
     if ema is not None:
         live = {k: v.clone() for k, v in model.state_dict().items()}
         model.load_state_dict(ema)
     model.eval()
+    index = {name: i for i, name in enumerate(embodiments)}
+    per, notes = {}, []
+    for name, emb in embodiments.items():
+        mine = [e for e in episodes if e.embodiment == name]
+        if not mine:
+            continue
+        if emb.layout is None:
+            notes.append(f"{name}: generic embodiment, no joint groups: its error is over all {emb.action_dim} action dims")
+        per[name] = _evaluate_embodiment(model, normaliser, mine, config, emb, index)
+    if ema is not None:
+        model.load_state_dict(live)
+    model.train()
+    out = dict(next(iter(per.values()))) if len(per) == 1 else {
+        "overall_chunk": float(np.mean([r["overall_chunk"] for r in per.values()])),
+        "episodes": sum(r["episodes"] for r in per.values())}
+    return {**out, "per_embodiment": per, "notes": notes}
+
+
+def _evaluate_embodiment(model: XR2, normaliser: Normaliser, episodes: list[EpisodeData], config: TrainConfig,
+                         emb: DataEmbodiment, index: dict[str, int]) -> dict:
     chunk, vocab = model.config.expert.chunk, model.config.backbone.vocab_size
-    groups = action_groups(episodes[0].embodiment)
+    groups = emb.action_groups()
     first, whole = {g: [] for g in groups}, {g: [] for g in groups}
     by_subtask: dict[str, list[float]] = {}
     for e_index, ep in enumerate(episodes):
@@ -228,22 +282,19 @@ def evaluate(model: XR2, ema: dict | None, normaliser: Normaliser, episodes: lis
         for start in range(0, len(frames), 16):
             samples = [(ep, int(k)) for k in frames[start:start + 16]]
             # errors in the model's representation equal errors in joint targets: the state offset cancels
-            obs, actions, action_mask, frame_mask = make_batch(samples, normaliser, chunk, vocab, config.actions)
+            obs, actions, action_mask, frame_mask = make_batch(samples, normaliser, chunk, vocab, config.actions, index)
             noise = torch.randn(actions.shape, generator=torch.Generator().manual_seed(1000 * e_index + start))
             predicted = model.sample(obs, action_mask, noise=noise).numpy()
             group_key = f"{ep.embodiment}/{ep.source}"
-            truth = normaliser.unnormalise(group_key, "action", actions.numpy())
-            pred = normaliser.unnormalise(group_key, "action", predicted)
-            error = np.abs(pred - truth)  # (B, K, A)
+            truth = normaliser.unnormalise(group_key, "action", actions.numpy())[..., :emb.action_dim]
+            pred = normaliser.unnormalise(group_key, "action", predicted)[..., :emb.action_dim]
+            error = np.abs(pred - truth)  # (B, K, A) over this robot's own dims, padding left out
             valid = frame_mask.numpy()
             for g, idx in groups.items():
                 first[g].append(error[:, 0, idx].mean(axis=1))
                 whole[g].append(np.array([error[b, valid[b]][:, idx].mean() for b in range(len(samples))]))
             for (_, k), b in zip(samples, range(len(samples))):
                 by_subtask.setdefault(ep.subtasks[k] or ep.task, []).append(float(error[b, valid[b]].mean()))
-    if ema is not None:
-        model.load_state_dict(live)
-    model.train()
     return {"first_step": {g: float(np.concatenate(v).mean()) for g, v in first.items()},
             "chunk": {g: float(np.concatenate(v).mean()) for g, v in whole.items()},
             "per_subtask_chunk": {s: float(np.mean(v)) for s, v in sorted(by_subtask.items())},

@@ -36,6 +36,8 @@ class DatasetEntry(_Strict):
     path: str
     source: Literal["robot", "umi", "dagger"]
     keys: KeyMap = Field(default_factory=KeyMap)
+    embodiment: Optional[str] = Field(None, description="x2w, an embodiment YAML, or 'generic' (a robot umi2robot has no "
+                                      "model of: its own action/state sizes); default: the dataset's robot_type")
     max_episodes: Optional[int] = Field(None, ge=1, description="use only the first N episodes")
 
 
@@ -86,6 +88,8 @@ class TrainConfig(_Strict):
     batch_size: int = Field(8, ge=1)
     grad_accumulation: int = Field(1, ge=1)
     steps: int = Field(100, ge=1)
+    fps: int = Field(30, ge=1, description="the control rate of the model's action chunks; datasets recorded at "
+                                           "another rate are resampled onto it when loaded")
     precision: Literal["fp32", "bf16"] = "fp32"  # bf16: autocast on GPU; CPU runs stay fp32
     ema: Optional[float] = Field(0.99, gt=0, lt=1)
     seed: int = 0

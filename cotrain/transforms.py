@@ -1,6 +1,6 @@
 """What the model predicts, explicitly (openpi's style of named transforms), before normalisation.
 
-    t = action_transform("delta", "x2w")
+    t = action_transform("delta", "x2w")  # the embodiment: a shipped name or a YAML path
     model_actions = t.encode(actions, state)        # (K, A) chunk, state (S,) at the chunk's first frame
     actions = t.decode(model_actions, state)
 
@@ -43,16 +43,20 @@ class ActionTransform:
 
 
 @lru_cache(maxsize=None)
-def action_transform(kind: str, embodiment: str) -> ActionTransform:
+def action_transform(kind: str, layout: str | None) -> ActionTransform:
+    """layout: the embodiment (a shipped name or a YAML path); None: a generic robot, absolute only."""
     if kind not in KINDS:
         raise ValueError(f"unknown action representation {kind!r}; use {' or '.join(KINDS)}")
     if kind == "absolute":
         return ActionTransform(kind, (), ())
+    if layout is None:
+        raise ValueError("delta actions need the embodiment's joint layout, and a generic embodiment has none "
+                         "(train it with actions: absolute, or give the dataset an embodiment YAML)")
     from umi2robot.embodiment import EmbodimentError, load_embodiment
 
     try:
-        emb = load_embodiment(embodiment)
+        emb = load_embodiment(layout)
     except (EmbodimentError, FileNotFoundError, OSError) as e:
-        raise ValueError(f"delta actions need the embodiment's layout, and {embodiment!r} has none: {e}") from None
+        raise ValueError(f"delta actions need the embodiment's layout, and {layout!r} has none: {e}") from None
     a, s = emb.action.block("joint_position").slice, emb.state.block("joint_position").slice
     return ActionTransform(kind, tuple(range(a.start, a.stop)), tuple(range(s.start, s.stop)))

@@ -168,16 +168,18 @@ def test_grouped_query_attention_matches_the_naive_reference():
     torch.testing.assert_close(grouped_attention(q, k, v, mask), _naive_attention(q, k, v, mask))
 
 
-def _naive_expert(expert, noisy, t, state, state_mask, action_mask, hidden, context_mask):
-    """The expert written out from its weights: block i cross-attends to hidden[i]."""
+def _naive_expert(expert, noisy, t, state, state_mask, action_mask, hidden, context_mask, embodiment):
+    """The expert written out from its weights: [robot token, state token, action tokens]; block i
+    cross-attends to hidden[i]."""
     def ln(x, eps=1e-6):
         return F.layer_norm(x, x.shape[-1:], eps=eps)
 
     am = action_mask[:, None, :].expand_as(noisy).float()
     x = expert.action_in(torch.cat([noisy * am, am], -1))
     sm = state_mask.float()
-    x = torch.cat([expert.state_in(torch.cat([state * sm, sm], -1))[:, None], x], 1) + expert.position[: noisy.shape[1] + 1]
-    cond = expert.time_mlp(timestep_embedding(torch.cat([torch.ones_like(t[:, :1]), t], 1), x.shape[-1]))
+    robot = expert.embodiment_in.weight[embodiment][:, None]
+    x = torch.cat([robot, expert.state_in(torch.cat([state * sm, sm], -1))[:, None], x], 1) + expert.position[: noisy.shape[1] + 2]
+    cond = expert.time_mlp(timestep_embedding(torch.cat([torch.ones_like(t[:, :2]), t], 1), x.shape[-1]))
     for block, context in zip(expert.blocks, hidden):
         H, G, Dh, w = block.heads, block.kv_heads, block.head_dim, x.shape[-1]
         m = block.modulation(F.silu(cond)).chunk(9, -1)
@@ -197,7 +199,7 @@ def _naive_expert(expert, noisy, t, state, state_mask, action_mask, hidden, cont
         gate, up = block.mlp.gate_up(h).chunk(2, -1)
         x = x + m[8] * block.mlp.down(F.silu(gate) * up)
     shift, scale = expert.final_modulation(F.silu(cond)).chunk(2, -1)
-    return expert.action_out(ln(x) * (1 + scale) + shift)[:, 1:]
+    return expert.action_out(ln(x) * (1 + scale) + shift)[:, 2:]
 
 
 def test_depth_aligned_expert_matches_the_naive_reference():
@@ -214,11 +216,14 @@ def test_depth_aligned_expert_matches_the_naive_reference():
     context_mask[0, 6:] = False
     args = (torch.randn(b, 6, 5), torch.rand(b, 6), torch.randn(b, 7), torch.ones(b, 7, dtype=torch.bool),
             torch.ones(b, 5, dtype=torch.bool))
-    ours = expert(*args, expert.context_kv(hidden), context_mask)
-    torch.testing.assert_close(ours, _naive_expert(expert, *args, hidden, context_mask), atol=1e-4, rtol=1e-4)
+    robots = torch.tensor([0, 3])
+    ours = expert(*args, expert.context_kv(hidden), context_mask, robots)
+    torch.testing.assert_close(ours, _naive_expert(expert, *args, hidden, context_mask, robots), atol=1e-4, rtol=1e-4)
     # swapping two layers changes the result: each block reads its own depth
     swapped = [hidden[1], hidden[0], hidden[2]]
-    assert not torch.allclose(ours, expert(*args, expert.context_kv(swapped), context_mask))
+    assert not torch.allclose(ours, expert(*args, expert.context_kv(swapped), context_mask, robots))
+    # and the robot token is read: another embodiment, another flow
+    assert not torch.allclose(ours[1], expert(*args, expert.context_kv(hidden), context_mask, torch.tensor([0, 1]))[1])
 
 
 def test_paper_configuration_is_about_five_billion_parameters():

@@ -12,6 +12,8 @@ import pytest
 
 from cotrain.train_config import ConfigError, load_train_config
 
+sys.path.insert(0, str(Path(__file__).parent))  # tests/foreign_dataset.py
+
 
 @pytest.fixture(scope="module")
 def datasets(tmp_path_factory):
@@ -138,3 +140,86 @@ def test_two_process_ddp_on_gloo(datasets, tmp_path):
                          timeout=300, env=env)
     assert run.returncode == 0, run.stderr[-3000:]
     assert (tmp_path / "ckpt" / "step-000002" / "model.safetensors").exists()
+
+
+def test_a_dataset_from_elsewhere_image_stored_at_50_fps(datasets, tmp_path):
+    """A foreign LeRobot dataset (images in the parquet, 50 fps, robot_type 'aloha'): its embodiment
+    is checked before anything loads, and once named generic it reads, resampled onto 30 Hz."""
+    from cotrain.train import load_data
+    from foreign_dataset import write_foreign_dataset
+
+    foreign = write_foreign_dataset(tmp_path / "aloha", episodes=2, frames=50)
+    entry = {"path": str(foreign), "source": "robot", "keys": {"cameras": {"head": "observation.images.cam_high"}}}
+    config = _config(datasets, tmp_path, datasets=[entry])
+    with pytest.raises(ValueError, match=r"robot_type 'aloha' is not an embodiment umi2robot knows.*'generic'"):
+        load_data(config, 32)
+    config = _config(datasets, tmp_path, datasets=[{**entry, "embodiment": "generic"}], actions="delta")
+    with pytest.raises(ValueError, match="delta needs each robot's joint layout, and aloha is generic"):
+        load_data(config, 32)
+    wrong = _config(datasets, tmp_path, datasets=[{**entry, "embodiment": "x2w"}])
+    with pytest.raises(ValueError, match="'x2w' has a 25-D action, the dataset's 'action' is 14-D"):
+        load_data(wrong, 32)
+    data = load_data(_config(datasets, tmp_path, datasets=[{**entry, "embodiment": "generic"}],
+                             eval={"held_out_episodes": 0}), 32)
+    (ep,) = [e for e in data.episodes if e.name.endswith("#0")]
+    assert len(ep) == 30 and ep.embodiment == "aloha"  # 50 frames at 50 fps: 0.98 s, 30 frames at 30 Hz
+    # linear resampling: frame k at 30 Hz lies between source frames; the sine is smooth, so close
+    t = np.arange(30) / 30
+    truth = 0.4 * np.sin(2 * np.pi * 0.5 * t[:, None] + np.linspace(0, 1, 14)[None])
+    np.testing.assert_allclose(ep.states, truth, atol=2e-3)
+    assert ep.images["head"].shape == (30, 32, 32, 3)
+
+
+def test_cross_embodiment_co_training_learns_both_robots(datasets, tmp_path):
+    """A 14-D robot from elsewhere and our 25-D X2W in one run: padded with masks to 25/89, one
+    normaliser per robot and source, the robot as a token; the loss falls on both, and the
+    checkpoint serves each robot at its own size."""
+    import torch
+
+    from cotrain.data import Normaliser, make_batch
+    from cotrain.model import XR2
+    from cotrain.policy import Policy
+    from cotrain.train import load_data, model_config_for, train
+    from foreign_dataset import write_foreign_dataset
+
+    foreign = write_foreign_dataset(tmp_path / "aloha", episodes=4, frames=75)
+    entries = [{"path": str(datasets / "robot"), "source": "robot"},
+               {"path": str(foreign), "source": "robot", "embodiment": "generic",
+                "keys": {"cameras": {"head": "observation.images.cam_high"}}}]
+    config = _config(datasets, tmp_path, datasets=entries, steps=80, batch_size=8, ema=None,  # the live weights
+                     eval={"held_out_episodes": 1, "max_frames": 8}, optimiser={"warmup_steps": 5, "lr": 3e-3})
+    data = load_data(config, 32)
+    assert list(data.embodiments) == ["aloha", "x2w"]
+    assert {e.actions.shape[1] for e in data.episodes} == {25} and {e.states.shape[1] for e in data.episodes} == {89}
+    (aloha,) = [e for e in data.episodes if e.embodiment == "aloha"][:1]
+    assert aloha.action_mask[:, :14].all() and not aloha.action_mask[:, 14:].any() and not aloha.state_mask[:, 14:].any()
+
+    def losses(model, normaliser):
+        out = {}
+        for name in data.embodiments:
+            eps = [e for e in data.episodes if e.embodiment == name]
+            samples = [(eps[i % len(eps)], (7 * i) % (len(eps[i % len(eps)]) - 1)) for i in range(16)]
+            batch = make_batch(samples, normaliser, model.config.expert.chunk, model.config.backbone.vocab_size,
+                               "absolute", data.index)
+            g = torch.Generator().manual_seed(5)
+            with torch.no_grad():
+                out[name] = float(model.loss(*batch, generator=g))
+        return out
+
+    torch.manual_seed(config.seed)
+    before = losses(XR2(model_config_for(config, data.embodiments)), Normaliser.fit(data.episodes, config.normalisation))
+    result = train(config, log=lambda *_: None)
+    policy = {name: Policy.load(result.checkpoint, embodiment=name) for name in ("aloha", "x2w")}
+    trained = policy["x2w"].model
+    after = losses(trained, policy["x2w"].normaliser)
+    for name in before:
+        assert after[name] < 0.6 * before[name], (name, before[name], after[name])
+    assert set(result.evaluation["per_embodiment"]) == {"aloha", "x2w"}
+    assert "all" in result.evaluation["per_embodiment"]["aloha"]["chunk"]
+    assert any("aloha: generic" in n for n in result.evaluation["notes"])
+    image = np.zeros((32, 32, 3), np.uint8)
+    chunk = policy["aloha"]({"images": {"head": image}, "state": np.zeros(14), "task": "wave"})
+    assert chunk.shape == (8, 14) and np.isfinite(chunk).all()
+    assert policy["x2w"]({"images": {"head": image}, "state": np.zeros(89), "task": "fold"}).shape == (8, 25)
+    with pytest.raises(ValueError, match=r"expects \(14,\)"):
+        policy["aloha"]({"images": {"head": image}, "state": np.zeros(89), "task": "wave"})

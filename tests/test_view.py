@@ -98,6 +98,17 @@ def test_view_refuses_what_it_cannot_show(tmp_path):
     assert run.returncode == 1 and "not a retarget output" in run.stderr
 
 
+def test_view_of_a_dataset_of_an_unknown_robot_says_so(tmp_path):
+    sys.path.insert(0, str(Path(__file__).parent))
+    from foreign_dataset import write_foreign_dataset
+
+    dataset = write_foreign_dataset(tmp_path / "aloha", episodes=1, frames=10)
+    run = subprocess.run([sys.executable, "-m", "umi2robot.cli", "view", str(dataset), "--save", str(tmp_path / "x.rrd")],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 1 and "robot_type 'aloha' is not an embodiment umi2robot knows" in run.stderr
+    assert "Traceback" not in run.stderr
+
+
 def test_view_of_a_dataset_episode(tmp_path):
     """A robot-demo episode: the robot animated from observation.state, head + wrist videos, its step annotations."""
     from umi2robot.dataset.reader import LeRobotV3

@@ -539,9 +539,11 @@ def train(
     if result.checkpoint is not None:
         typer.echo(f"checkpoint: {result.checkpoint}; metrics: {run.checkpoint_dir}/metrics.csv, curves.png")
     if result.evaluation:
-        e = result.evaluation
-        typer.echo(f"held-out action error over the chunk (mean abs): {e['overall_chunk']:.4f}; per group: "
-                   + ", ".join(f"{g} {v:.4f}" for g, v in e["chunk"].items()))
+        for name, e in result.evaluation["per_embodiment"].items():
+            typer.echo(f"{name}: held-out action error over the chunk (mean abs): {e['overall_chunk']:.4f}; per group: "
+                       + ", ".join(f"{g} {v:.4f}" for g, v in e["chunk"].items()))
+        for note in result.evaluation["notes"]:
+            typer.echo(f"note: {note}")
 
 
 @app.command()
@@ -590,13 +592,11 @@ def evaluate(
 
     if latency_ms < 0:
         _fail(f"--latency-ms {latency_ms:g}: a latency cannot be negative")
-    try:
-        policy = Policy.load(checkpoint)
-    except CheckpointError as e:
-        _fail(str(e))
     config = ClosedLoopConfig(seeds=tuple(seeds), resolution=resolution)
-    if policy.spec.embodiment != config.robot:
-        _fail(f"{checkpoint}: the policy drives {policy.spec.embodiment!r}; the closed-loop simulation is {config.robot!r}")
+    try:  # a checkpoint of several robots is evaluated on the one the simulation drives
+        policy = Policy.load(checkpoint, embodiment=config.robot)
+    except CheckpointError as e:
+        _fail(f"{e} (the closed-loop simulation drives {config.robot!r} only)")
     runtime = RuntimeConfig(max_delay=policy.spec.max_delay, prefix=prefix)
     from tqdm import tqdm
 

@@ -25,6 +25,8 @@ class LeRobotV3:
         self.fps = int(self.info["fps"])
         self.features = self.info["features"]
         self.video_keys = [k for k, f in self.features.items() if f["dtype"] == "video"]
+        self.image_keys = [k for k, f in self.features.items() if f["dtype"] == "image"]  # use_videos=False: PNGs in the parquet
+        self.camera_keys = self.video_keys + self.image_keys
 
     @cached_property
     def tasks(self) -> list[str]:
@@ -57,13 +59,9 @@ class LeRobotV3:
                                                          file_index=episode["data/file_index"])
 
     def episode(self, index: int) -> dict[str, np.ndarray]:
-        """All data columns of one episode: vectors as (N, D) arrays, scalars as (N,), strings as lists."""
-        import pyarrow.compute as pc
-        import pyarrow.parquet as pq
-
+        """All data columns of one episode but images: vectors as (N, D) arrays, scalars as (N,), strings as lists."""
         ep = self.episodes[index]
-        table = pq.read_table(self._data_file(ep))
-        table = table.filter(pc.equal(table.column("episode_index"), ep["episode_index"]))
+        table = self._episode_table(ep, exclude=self.image_keys)  # images: camera_frames decodes them on request
         out = {}
         for name in table.column_names:
             column = table.column(name).combine_chunks()
@@ -75,6 +73,40 @@ class LeRobotV3:
             else:
                 out[name] = column.to_numpy(zero_copy_only=False)
         return out
+
+    def _episode_table(self, ep: dict, columns: list[str] | None = None, exclude: list[str] = ()):
+        import pyarrow.compute as pc
+        import pyarrow.parquet as pq
+
+        path = self._data_file(ep)
+        if columns is None:
+            columns = [c for c in pq.read_schema(path).names if c not in exclude]
+        table = pq.read_table(path, columns=sorted({*columns, "episode_index"}))
+        return table.filter(pc.equal(table.column("episode_index"), ep["episode_index"]))
+
+    def camera_frames(self, key: str, index: int) -> np.ndarray:
+        """(N, H, W, 3) RGB frames of one episode's camera, stored as video or as images."""
+        if key in self.image_keys:
+            return self.image_frames(key, index)
+        return self.video_frames(key, index)
+
+    def image_frames(self, key: str, index: int) -> np.ndarray:
+        """An image-stored camera (LeRobot's use_videos=False): each row {bytes, path}, PNG/JPEG bytes
+        in the parquet or a file path relative to the dataset."""
+        import cv2
+
+        frames = []
+        for row in self._episode_table(self.episodes[index], [key]).column(key).to_pylist():
+            data = row.get("bytes") if row else None
+            if data is None and row and row.get("path"):
+                data = (self.root / row["path"]).read_bytes()
+            if data is None:
+                raise DatasetError(f"{key} episode {index}: a frame with neither image bytes nor a path")
+            image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+            if image is None:
+                raise DatasetError(f"{key} episode {index}: an image that does not decode")
+            frames.append(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
+        return np.stack(frames)
 
     def video_path(self, key: str, index: int) -> Path:
         ep = self.episodes[index]

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from umi2robot.embodiment import Embodiment, load_embodiment
+from umi2robot.embodiment import Embodiment, EmbodimentError, load_embodiment
 from umi2robot.geometry import pose7_to_matrix, read_tum
 from umi2robot.trajectory import SIDES
 
@@ -152,7 +152,12 @@ def _from_dataset(path: Path, episode: int) -> ViewData:
     if not 0 <= episode < len(ds.episodes):
         raise ViewError(f"{path}: no episode {episode}; the dataset has {len(ds.episodes)} (0..{len(ds.episodes) - 1})")
     ep, meta = ds.episode(episode), ds.episodes[episode]
-    emb = load_embodiment(ds.info["robot_type"])
+    try:
+        emb = load_embodiment(ds.info.get("robot_type") or "")
+    except EmbodimentError:
+        raise ViewError(f"{path}: its robot_type {ds.info.get('robot_type')!r} is not an embodiment umi2robot knows, so "
+                        "there is no robot model to animate (view animates datasets of the shipped robots; training on "
+                        "it works, with datasets[].embodiment: generic)") from None
     n = int(meta["length"])
     state = ep["observation.state"]
     view = ViewData(f"{path.name} episode {episode}: {meta['tasks'][0]}", np.arange(n) / ds.fps, emb,
