@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from retarget.placement import Placement, PlacementConfig, ReachMap, place_base
-from retarget.report import build_report, summary_text, time_at_limit
+from retarget.report import build_report, summary_text
 from retarget.solver import SolverConfig, WholeBodyIK
 from retarget.states import EpisodeArrays, build_episode
 from umi2robot.embodiment import Embodiment
@@ -124,7 +124,7 @@ class Retargeter:
             solved.append(ik.joints())
         solved = np.array(solved)
         clearance = np.minimum(min_distances(self.robot, solved), 0.05).mean() / 0.05
-        at_limit = time_at_limit(self.robot, solved)[self.robot.revolute()].max(initial=0.0)
+        at_limit = self.embodiment.time_at_limit(solved)[self.embodiment.joint_limits()[2]].max(initial=0.0)
         # 1 mm mean error costs 1 % reach; among stances that reach alike, clearance and joints off their limits win
         score = np.mean(hits) + 0.01 * clearance - 0.05 * at_limit - 10.0 * np.mean(errors)
         return float(score), float(np.mean(hits))

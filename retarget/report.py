@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from umi2robot.embodiment import LIMIT_MARGIN_M, LIMIT_MARGIN_RAD, Embodiment
 from umi2robot.geometry import invert, rotation_angle
 from umi2robot.robot_model import RobotModel, min_distances
 
@@ -34,22 +35,9 @@ def stretches(bad: np.ndarray, reasons: dict[str, np.ndarray], t: np.ndarray, me
     return runs
 
 
-LIMIT_MARGIN_RAD, LIMIT_MARGIN_M = 0.02, 0.001  # "at a limit": this close to it (revolute / prismatic joints)
-
-
-def time_at_limit(robot: RobotModel, joints: np.ndarray) -> np.ndarray:
-    """(J,) fraction of frames each joint spends within LIMIT_MARGIN_RAD (revolute) or LIMIT_MARGIN_M
-    (prismatic: the fingers, closed on an object by design) of a URDF limit."""
-    if len(joints) == 0:
-        return np.zeros(joints.shape[1])
-    lower, upper = robot.lower_upper()
-    margin = np.where(robot.revolute(), LIMIT_MARGIN_RAD, LIMIT_MARGIN_M)
-    return ((joints < lower + margin) | (joints > upper - margin)).mean(axis=0)
-
-
-def _time_at_limit_entry(robot: RobotModel, joints: np.ndarray) -> dict:
-    fraction, revolute = time_at_limit(robot, joints).round(4).tolist(), robot.revolute()
-    by_kind = {kind: {j: f for j, f, r in zip(robot.embodiment.joints, fraction, revolute) if r == want}
+def _time_at_limit_entry(emb: Embodiment, joints: np.ndarray) -> dict:
+    fraction, revolute = emb.time_at_limit(joints).round(4).tolist(), emb.joint_limits()[2]
+    by_kind = {kind: {j: f for j, f, r in zip(emb.joints, fraction, revolute) if r == want}
                for kind, want in (("revolute", True), ("prismatic", False))}
     return {"margin_rad": LIMIT_MARGIN_RAD, "margin_m": LIMIT_MARGIN_M, **by_kind}
 
@@ -98,7 +86,7 @@ def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict,
         "reach_rate_both": float(ok[valid].mean()) if valid.any() else 0.0,  # every recorded hand reached
         "inter_gripper": inter,
         "joint_limit_violations": int(limit_bad.sum()),
-        "time_at_limit": _time_at_limit_entry(robot, joints),
+        "time_at_limit": _time_at_limit_entry(robot.embodiment, joints),
         "velocity_limit_violations": int(vel_bad.sum()),
         "collision": {"frames_in_collision": int((distance < 0).sum()),
                       "frames_within_margin": int((distance < collision_margin).sum()),

@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 
 from umi2robot.embodiment import Embodiment
-from umi2robot.robot_model import is_bounded_revolute
 
 
 @dataclass(frozen=True)
@@ -120,14 +119,13 @@ class WholeBodyIK:
             self.solver.mask_dof(j)
         self.margin_joints = []  # (task, joint index, lower, upper)
         if config.limit_zone > 0:
-            model = self.robot.model
+            lower, upper, revolute = embodiment.joint_limits()
             for i, j in enumerate(embodiment.joints):
-                if j not in (*head_joints, *held) and is_bounded_revolute(model, j):
-                    q = self.q_offsets[i]
+                if j not in (*head_joints, *held) and revolute[i]:
                     # one task per joint: placo's set_joints adds joints and never drops one
                     task = self.solver.add_joints_task()
                     task.configure(f"limit_margin_{j}", "soft", 0.0)
-                    self.margin_joints.append((task, i, model.lowerPositionLimit[q], model.upperPositionLimit[q]))
+                    self.margin_joints.append((task, i, lower[i], upper[i]))
         if config.self_collisions and spec.collision_pairs:
             constraint = self.solver.add_avoid_self_collisions_constraint()
             constraint.configure("self_collisions", "hard")

@@ -88,6 +88,17 @@ def test_statistics_match_numpy(written):
     for q in QUANTILES:
         np.testing.assert_allclose(stats[quantile_name(q)], np.quantile(action, q, axis=0), rtol=1e-6)
     assert int(stats["count"][0]) == len(action)
+    # time at a URDF limit per action dim: joint targets within 0.02 rad (1 mm for the fingers); wheels none
+    emb = load_embodiment("x2w")
+    lower, upper, revolute = emb.joint_limits()
+    j = emb.joints.index("left_elbow")
+    d = list(emb.action.names).index("left_elbow.pos")
+    near = (action[:, d] < lower[j] + 0.02) | (action[:, d] > upper[j] - 0.02)
+    assert stats["time_at_limit"][d] == pytest.approx(near.mean()) and 0 < near.mean() < 1
+    g = list(emb.action.names).index("left_gripper.pos")
+    jg = emb.joints.index("left_gripper")
+    assert stats["time_at_limit"][g] == pytest.approx(((action[:, g] < lower[jg] + 0.001) | (action[:, g] > upper[jg] - 0.001)).mean())
+    assert not np.any(stats["time_at_limit"][emb.action.block("wheel_velocity").slice])
     first = truth[0][1]["observation.state"].astype(np.float64)
     episode_mean = np.asarray(ds.episodes[0]["stats/observation.state/mean"])
     np.testing.assert_allclose(episode_mean, first.mean(axis=0), rtol=1e-6)

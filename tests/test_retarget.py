@@ -192,8 +192,6 @@ def test_joints_keep_off_their_limits_where_the_task_allows(truth_dir, x2w_resul
     import dataclasses
 
     from retarget.pipeline import RetargetConfig
-    from retarget.report import time_at_limit
-
     emb = x2w_result.embodiment
     at_limit = x2w_result.report["time_at_limit"]
     assert set(at_limit["revolute"]) | set(at_limit["prismatic"]) == set(emb.joints)
@@ -206,7 +204,7 @@ def test_joints_keep_off_their_limits_where_the_task_allows(truth_dir, x2w_resul
     config = RetargetConfig()
     riding = Retargeter(emb, dataclasses.replace(config, solver=dataclasses.replace(config.solver, limit_zone=0.0)))
     without = riding.run(load_trajectory(truth_dir))
-    assert time_at_limit(robot, without.joints)[robot.revolute()].max() > 0.4
+    assert emb.time_at_limit(without.joints)[emb.joint_limits()[2]].max() > 0.4
     for side, hand in x2w_result.report["hands"].items():
         assert hand["position_error_mm"]["mean"] < without.report["hands"][side]["position_error_mm"]["mean"] + 0.1
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Literal
 
@@ -25,6 +26,9 @@ ASSETS = Path(__file__).parent / "assets"
 POSE_ITEMS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 JOINT_KINDS = {"joint_position": "pos", "joint_velocity": "vel", "joint_effort": "effort"}
 WHEEL_KINDS = {"wheel_position": "pos", "wheel_velocity": "vel", "wheel_effort": "effort"}
+
+
+LIMIT_MARGIN_RAD, LIMIT_MARGIN_M = 0.02, 0.001  # "at a limit": this close to it (revolute / prismatic joints)
 
 
 class EmbodimentError(ValueError):
@@ -191,6 +195,26 @@ class Embodiment:
     @property
     def wheels(self) -> list[str]:
         return self.spec.wheels
+
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(lower, upper, revolute) in `joints` order, read off the URDF; revolute False: prismatic."""
+        return self._limits
+
+    @cached_property
+    def _limits(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        joints, _ = _urdf_summary(self.urdf_path)
+        lower = np.array([joints[j]["lower"] for j in self.joints])
+        upper = np.array([joints[j]["upper"] for j in self.joints])
+        return lower, upper, np.array([joints[j]["type"] == "revolute" for j in self.joints])
+
+    def time_at_limit(self, joints: np.ndarray) -> np.ndarray:
+        """(J,) fraction of the frames (N, J) each joint spends within LIMIT_MARGIN_RAD (revolute) or
+        LIMIT_MARGIN_M (prismatic: the fingers, closed on an object by design) of a URDF limit."""
+        lower, upper, revolute = self.joint_limits()
+        if len(joints) == 0:
+            return np.zeros(len(self.joints))
+        margin = np.where(revolute, LIMIT_MARGIN_RAD, LIMIT_MARGIN_M)
+        return ((joints < lower + margin) | (joints > upper - margin)).mean(axis=0)
 
     def home_vector(self) -> np.ndarray:
         """Home joint positions in `joints` order (joints not listed in `home` are at 0)."""

@@ -33,10 +33,6 @@ class RobotModel:
     def joints_from_q(self, q: np.ndarray) -> np.ndarray:
         return np.asarray(q)[self.q_index]
 
-    def revolute(self) -> np.ndarray:
-        """(J,) bool: the embodiment joints that turn within limits (not the prismatic fingers)."""
-        return np.array([is_bounded_revolute(self.model, j) for j in self.embodiment.joints])
-
     def lower_upper(self) -> tuple[np.ndarray, np.ndarray]:
         return self.model.lowerPositionLimit[self.q_index], self.model.upperPositionLimit[self.q_index]
 
@@ -45,12 +41,6 @@ class RobotModel:
 
     def effort_limits(self) -> np.ndarray:
         return self.model.effortLimit[self.v_index]
-
-
-def is_bounded_revolute(model: "pinocchio.Model", joint: str) -> bool:  # noqa: F821
-    """A revolute joint with limits (pinocchio's RX/RY/RZ/RevoluteUnaligned; continuous ones have nq 2)."""
-    j = model.joints[model.getJointId(joint)]
-    return j.nq == 1 and j.shortname().startswith("JointModelR")
 
 
 def load_robot_model(embodiment: Embodiment) -> RobotModel:

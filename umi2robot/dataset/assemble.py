@@ -16,7 +16,7 @@ import numpy as np
 
 from umi2robot.dataset.features import INDEX_COLUMNS, FeatureSet
 from umi2robot.dataset.shard import SHARD_FILE
-from umi2robot.dataset.stats import aggregate, array_stats, from_json, to_json
+from umi2robot.dataset.stats import aggregate, array_stats, from_json, time_at_limit, to_json
 from umi2robot.outputs import check_output, link_or_copy, mark, remove_own
 
 CHUNKS_SIZE = 1000
@@ -164,6 +164,8 @@ def _global_stats(table, features: FeatureSet, episode_stats: list[dict]) -> dic
         else:
             values = column.flatten().to_numpy(zero_copy_only=False).reshape(len(column), -1)
         out[name] = array_stats(values)
+        if name == "action" and features.action_limits:
+            out[name]["time_at_limit"] = time_at_limit(values, features.action_limits)
     for key in features.cameras:
         out[key] = aggregate([from_json(s[key]) for s in episode_stats])
     return out

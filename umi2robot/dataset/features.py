@@ -10,7 +10,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from umi2robot.embodiment import Embodiment
+import numpy as np
+
+from umi2robot.embodiment import LIMIT_MARGIN_M, LIMIT_MARGIN_RAD, Embodiment
 
 # Columns every LeRobot dataset has; the reader and the assembler fill them.
 INDEX_COLUMNS = {
@@ -36,7 +38,8 @@ class FeatureSet:
     cameras: list[str]  # full keys, e.g. observation.images.left_wrist
     robot_type: str
     fps: int = 30
-    extra_info: dict = field(default_factory=dict)
+    action_limits: dict = field(default_factory=dict)  # "lower", "upper", "margin": (A,), NaN off the joint targets
+
 
     def video_key(self, camera: str) -> str:
         return f"observation.images.{camera}"
@@ -63,11 +66,25 @@ def umi_features(emb: Embodiment, sides: tuple[str, ...] = ("left", "right"), ca
         data[f"umi.{side}.aperture_confidence"] = {"dtype": "float32", "shape": [1], "names": None}
         data[f"umi.{side}.interpolated"] = {"dtype": "bool", "shape": [1], "names": None}
     data["retarget.base_pose"] = {"dtype": "float32", "shape": [7], "names": POSE_NAMES}  # robot base in the UMI world
-    return FeatureSet(data, [f"observation.images.{s}_wrist" for s in sides] if cameras else [], emb.name)
+    return FeatureSet(data, [f"observation.images.{s}_wrist" for s in sides] if cameras else [], emb.name,
+                      action_limits=action_limits(emb))
 
 
 def robot_features(emb: Embodiment) -> FeatureSet:
     data = _common(emb)
     data["is_intervention"] = {"dtype": "bool", "shape": [1], "names": None}
     cameras = [f"observation.images.{c}" for c in ("head", "left_wrist", "right_wrist")]
-    return FeatureSet(data, cameras, emb.name)
+    return FeatureSet(data, cameras, emb.name, action_limits=action_limits(emb))
+
+
+def action_limits(emb: Embodiment) -> dict[str, np.ndarray]:
+    """The URDF limits of each action dim that is a joint target, and the margin within which the
+    dataset's stats count it "at a limit" (the wheel velocities have none: NaN)."""
+    lower, upper, revolute = emb.joint_limits()
+    out = {k: np.full(emb.action.dim, np.nan) for k in ("lower", "upper", "margin")}
+    targets = emb.action.block("joint_position")
+    for d in range(targets.slice.start, targets.slice.stop):
+        j = emb.joints.index(emb.action.names[d].rsplit(".", 1)[0])
+        out["lower"][d], out["upper"][d] = lower[j], upper[j]
+        out["margin"][d] = LIMIT_MARGIN_RAD if revolute[j] else LIMIT_MARGIN_M
+    return out

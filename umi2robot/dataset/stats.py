@@ -48,6 +48,13 @@ def aggregate(per_episode: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]
     return out
 
 
+def time_at_limit(values: np.ndarray, limits: dict[str, np.ndarray]) -> np.ndarray:
+    """(D,) fraction of the frames (N, D) within `margin` of `lower` or `upper`; 0 where a dim has no limits.
+    Kept beside LeRobot's statistics (its normalisers read only theirs) so a linter need not guess the URDF."""
+    near = (values < limits["lower"] + limits["margin"]) | (values > limits["upper"] - limits["margin"])
+    return np.where(np.isnan(limits["margin"]), 0.0, near.mean(axis=0)) if len(values) else np.zeros(values.shape[1])
+
+
 def to_json(stats: dict[str, np.ndarray]) -> dict[str, list]:
     return {k: np.asarray(v).tolist() for k, v in stats.items()}
 
