@@ -3,7 +3,8 @@
     python benchmarks/bench_retarget.py                 # 3 seeds x 60 s, ours with and without self-collision, vs pink
     python benchmarks/bench_retarget.py --seconds 20 --seeds 1
 
-Targets: on reachable frames mean TCP error ≤ 0.2 mm, p95 ≤ 1 mm, orientation p95 ≤ 0.2 deg; no joint,
+Targets: on reachable frames mean TCP error ≤ 0.2 mm, p95 ≤ 1 mm, orientation p95 ≤ 0.2 deg; no revolute
+joint within 0.02 rad of a limit for more than 20 % of the frames (with the limit margin; also run without); no joint,
 velocity or self-collision (1 cm) violations; ≥ 2000 frames/s per process including state building
 without self-collision, ≥ 1000 with; ≥ 2x faster than pink at equal or lower error (same trajectories,
 same base placement, matched weights, same iterations per frame).
@@ -43,8 +44,8 @@ def errors_on_reached(targets, reached, valid):
             "ori_p95_deg": float(np.percentile(o, 95))}
 
 
-def run_ours(emb, trajectory, self_collisions):
-    retargeter = Retargeter(emb, RetargetConfig(solver=SolverConfig(self_collisions=self_collisions)))
+def run_ours(emb, trajectory, self_collisions, limit_zone=SolverConfig.limit_zone):
+    retargeter = Retargeter(emb, RetargetConfig(solver=SolverConfig(self_collisions=self_collisions, limit_zone=limit_zone)))
     start = time.perf_counter()
     result = retargeter.run(trajectory)
     total = time.perf_counter() - start
@@ -105,19 +106,22 @@ def main() -> None:
     args = parser.parse_args()
     header("retargeting onto X2W")
     emb = load_embodiment("x2w")
-    rows = {"ours": [], "ours+collisions": [], "pink": []}
+    rows = {"ours": [], "ours+collisions": [], "ours+collisions, no limit margin": [], "pink": []}
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(args.seeds):
             truth = synthesize(Path(tmp) / f"s{seed}", SynthConfig(seed=seed, seconds=args.seconds), render=False)
             trajectory = load_trajectory(truth / "ground_truth")
             n = len(trajectory)
-            for label, collisions in (("ours", False), ("ours+collisions", True)):
-                result, total, ik_s, per_frame_s = run_ours(emb, trajectory, collisions)
+            for label, collisions, zone in (("ours", False, SolverConfig.limit_zone),
+                                            ("ours+collisions", True, SolverConfig.limit_zone),
+                                            ("ours+collisions, no limit margin", True, 0.0)):
+                result, total, ik_s, per_frame_s = run_ours(emb, trajectory, collisions, zone)
                 e = errors_on_reached(result.targets, result.reached, result.valid)
                 rep = result.report
                 rows[label].append({**e, "fps": n / per_frame_s, "ik_fps": n / ik_s, "fps_with_placement": n / total,
                                     "violations": rep["joint_limit_violations"] + rep["velocity_limit_violations"],
-                                    "collision_frames": rep["collision"]["frames_within_margin"]})
+                                    "collision_frames": rep["collision"]["frames_within_margin"],
+                                    "at_limit": max(rep["time_at_limit"]["revolute"].values())})
                 if label == "ours":
                     base, targets, valid = result.T_world_base, result.targets, result.valid
                     robot = Retargeter(emb).robot
@@ -128,14 +132,17 @@ def main() -> None:
             for label in rows:
                 r = rows[label][-1]
                 extra = (f", {r['fps']:.0f} frames/s with states ({r['fps_with_placement']:.0f} incl. placement), "
-                         f"{r['violations']} limit violations, {r['collision_frames']} frames < 1 cm") if "fps" in r else ""
-                print(f"  {label:16s} reach {r['reach']:.1%}, mean {r['mean_mm']:.3f} mm, p95 {r['p95_mm']:.3f} mm, "
+                         f"{r['violations']} limit violations, {r['collision_frames']} frames < 1 cm, "
+                         f"worst joint {r['at_limit']:.0%} of frames within 0.02 rad of a limit") if "fps" in r else ""
+                print(f"  {label:33s} reach {r['reach']:.1%}, mean {r['mean_mm']:.3f} mm, p95 {r['p95_mm']:.3f} mm, "
                       f"ori p95 {r['ori_p95_deg']:.3f} deg, IK {r['ik_fps']:.0f} frames/s{extra}")
     med = {label: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for label, rs in rows.items()}
     print("\nmedians over seeds:")
     for label, m in med.items():
-        print(f"  {label:16s} " + ", ".join(f"{k} {v:.3f}" if v < 100 else f"{k} {v:.0f}" for k, v in m.items()))
+        print(f"  {label:33s} " + ", ".join(f"{k} {v:.3f}" if v < 100 else f"{k} {v:.0f}" for k, v in m.items()))
     ratio = med["ours"]["ik_fps"] / med["pink"]["ik_fps"]
+    print(f"\ntime at limits (worst revolute joint, median over seeds): {med['ours+collisions']['at_limit']:.1%} with the "
+          f"limit margin, {med['ours+collisions, no limit margin']['at_limit']:.1%} without (target <= 20 %)")
     print(f"\nspeed ratio ours/pink (IK loop, same trajectories and placement): {ratio:.1f}x (target >= 2x)")
     print(f"error ours vs pink: mean {med['ours']['mean_mm']:.3f} vs {med['pink']['mean_mm']:.3f} mm, "
           f"p95 {med['ours']['p95_mm']:.3f} vs {med['pink']['p95_mm']:.3f} mm")

@@ -16,6 +16,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytestmark = pytest.mark.lerobot
@@ -46,7 +47,7 @@ def _base_python() -> str | None:
 def _lerobot_python() -> Path:
     venv = Path(os.environ.get("UMI2ROBOT_LEROBOT_VENV", Path.home() / ".cache" / "umi2robot" / "lerobot-0.6.1"))
     python = venv / "bin" / "python"
-    probe = [str(python), "-c", "import lerobot.datasets.lerobot_dataset, lerobot.policies.smolvla, transformers"]
+    probe = [str(python), "-c", "import lerobot.datasets.lerobot_dataset, lerobot.policies.smolvla, transformers, lerobot_doctor"]
     if python.exists() and subprocess.run(probe, capture_output=True).returncode == 0:
         return python
     if not python.exists():
@@ -56,7 +57,8 @@ def _lerobot_python() -> Path:
         made = subprocess.run([base, "-m", "venv", str(venv)], capture_output=True, text=True)
         if made.returncode != 0:
             pytest.skip(f"could not make a Python 3.12 venv for LeRobot: {made.stderr.strip()[-300:]}")
-    install = subprocess.run([str(python), "-m", "pip", "install", "-q", "lerobot[dataset,smolvla]==0.6.1"],
+    install = subprocess.run([str(python), "-m", "pip", "install", "-q", "lerobot[dataset,smolvla]==0.6.1",
+                              "lerobot-doctor==0.2.0"],
                              capture_output=True, text=True, timeout=3600)
     if install.returncode != 0:
         shutil.rmtree(venv, ignore_errors=True)
@@ -137,3 +139,70 @@ def test_lerobot_train_runs_on_what_we_write(written, tiny_smolvlm, dataset, pol
     assert run.returncode == 0, log[-4000:]
     losses = [float(x) for x in re.findall(r"step:\d+ .*? loss:([0-9.]+)", log)]
     assert len(losses) == 3 and all(math.isfinite(x) for x in losses), log[-2000:]
+
+
+# What lerobot-doctor 0.2.0 still says of a conversion, each explained in docs/dataset_format.md:
+# constants by construction (a fixed base's wheels, masks, the base pose, ground truth never
+# interpolated), strings without statistics, and X2W's 25-D action.
+EXPLAINED = [r"(action\[2[2-4]\]|observation\.state\[8\d\]|mask\.[\w.]+\[\d+\]|retarget\.base_pose\[\d\]|"
+             r"umi\.\w+\.(aperture_confidence|interpolated)): zero variance",
+             r"Features in data but not in stats\.json: \['annotation\.step', 'source'\]",
+             r"stats\.json\[action\]: 3 dimension\(s\) have zero std",
+             r"action: 25 dimensions is unusually large",
+             r"observation\.state: 9 constant dimension\(s\) across ALL episodes: dim 80 ",
+             r"(mask\.[\w.]+|retarget\.base_pose|umi\.\w+\.\w+): ALL \d+ dimensions constant across ALL episodes"]
+
+
+def test_lerobot_doctor_finds_nothing_unexplained(written):
+    python = _lerobot_python()
+    run = subprocess.run([str(python.parent / "lerobot-doctor"), "check", str(written["convert"]), "--json"],
+                         capture_output=True, text=True, timeout=600, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    report = json.loads(run.stdout)
+    findings = [(c["name"], m["severity"], m["message"]) for c in report["checks"] for m in c["messages"]
+                if m["severity"] not in ("PASS", "INFO")]
+    assert not [f for f in findings if f[1] == "FAIL"], findings
+    unexplained = [f for f in findings if not any(re.match(p, f[2]) for p in EXPLAINED)]
+    assert not unexplained, unexplained
+    passed = {c["name"] for c in report["checks"] if c["severity"] == "PASS"}
+    assert {"Action Quality", "Temporal Consistency", "Video Integrity", "Episode Health"} <= passed
+
+
+WRITE_IMAGES = """
+import sys
+import numpy as np
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+features = {"observation.images.cam": {"dtype": "image", "shape": [32, 32, 3], "names": ["height", "width", "channels"]},
+            "observation.state": {"dtype": "float32", "shape": [14], "names": None},
+            "action": {"dtype": "float32", "shape": [14], "names": None}}
+ds = LeRobotDataset.create("local/aloha", fps=50, root=sys.argv[1], features=features, use_videos=False, robot_type="aloha")
+for e in range(2):
+    for k in range(20):
+        ds.add_frame({"observation.images.cam": np.full((32, 32, 3), 10 * k, np.uint8),
+                      "observation.state": np.full(14, k + 100 * e, np.float32),
+                      "action": np.full(14, k + 1 + 100 * e, np.float32), "task": "wave"})
+    ds.save_episode()
+ds.finalize()
+"""
+
+
+def test_our_trainer_reads_a_dataset_lerobot_wrote_as_images(tmp_path):
+    """LeRobot's own writer, use_videos=False, 50 fps, a robot we do not ship: our loader reads it
+    frame for frame, as generic, and resamples it onto 30 Hz."""
+    from cotrain.data import load_episodes
+    from cotrain.train_config import DatasetEntry
+
+    python = _lerobot_python()
+    root = tmp_path / "aloha"
+    run = subprocess.run([str(python), "-c", WRITE_IMAGES, str(root)], capture_output=True, text=True, timeout=600,
+                         env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    assert run.returncode == 0, run.stderr[-3000:]
+    entry = DatasetEntry(path=str(root), source="robot", embodiment="generic",
+                         keys={"cameras": {"head": "observation.images.cam"}})
+    native, _ = load_episodes(entry, 32, fps=50)
+    assert [len(e) for e in native] == [20, 20] and native[0].embodiment == "aloha"
+    np.testing.assert_array_equal(native[1].states[:, 0], np.arange(20) + 100)
+    np.testing.assert_array_equal(native[1].actions[:, 3], np.arange(20) + 101)
+    np.testing.assert_array_equal(native[0].images["head"][:, 5, 5, 0], 10 * np.arange(20))
+    resampled, _ = load_episodes(entry, 32, fps=30)
+    assert len(resampled[0]) == 12  # 0.38 s of frames at 30 Hz
+    np.testing.assert_allclose(resampled[0].states[:, 0], np.arange(12) * 50 / 30, atol=1e-5)
