@@ -96,8 +96,9 @@ def written(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("written")
     out = {}
-    for name, sides in (("convert", ("left", "right")), ("convert-one-gripper", ("right",))):
-        session = synthesize(root / f"{name}-session", SynthConfig(seed=3, seconds=4.0, resolution=320, sides=sides))
+    # the bimanual one as long as a default session: episodes a policy's chunk fits in (lerobot-doctor checks)
+    for name, sides, seconds in (("convert", ("left", "right"), 10.0), ("convert-one-gripper", ("right",), 4.0)):
+        session = synthesize(root / f"{name}-session", SynthConfig(seed=3, seconds=seconds, resolution=320, sides=sides))
         result = convert_batch([session], root / name, ConvertOptions(from_ground_truth=True, resolution=64), workers=1)
         assert not result.failed
         out[name] = root / name
