@@ -126,6 +126,7 @@ class WholeBodyIK:
                     task = self.solver.add_joints_task()
                     task.configure(f"limit_margin_{j}", "soft", 0.0)
                     self.margin_joints.append((task, i, lower[i], upper[i]))
+        self.margin_active = [False] * len(self.margin_joints)
         if config.self_collisions and spec.collision_pairs:
             constraint = self.solver.add_avoid_self_collisions_constraint()
             constraint.configure("self_collisions", "hard")
@@ -177,16 +178,18 @@ class WholeBodyIK:
         return failures
 
     def _pull_from_limits(self, current: np.ndarray) -> None:
-        """Joints inside the limit zone get a soft target at its edge; the others no cost (weight 0)."""
-        zone, weight = self.config.limit_zone, self.config.limit_weight
-        for task, i, lo, hi in self.margin_joints:
+        """Joints inside the limit zone get a soft target at its edge; the others weight 0 (placo
+        cannot drop a task safely), reconfigured only when a joint enters or leaves the zone."""
+        zone = self.config.limit_zone
+        for k, (task, i, lo, hi) in enumerate(self.margin_joints):
             name = self.embodiment.joints[i]
-            if current[i] < lo + zone or current[i] > hi - zone:
+            inside = current[i] < lo + zone or current[i] > hi - zone
+            if inside:
                 task.set_joints({name: float(np.clip(current[i], lo + zone, hi - zone)) if hi - lo > 2 * zone
                                  else float((lo + hi) / 2)})
-                task.configure(f"limit_margin_{name}", "soft", weight)
-            else:
-                task.configure(f"limit_margin_{name}", "soft", 0.0)
+            if inside != self.margin_active[k]:
+                task.configure(f"limit_margin_{name}", "soft", self.config.limit_weight if inside else 0.0)
+                self.margin_active[k] = inside
 
     def converge(self, targets: dict[str, np.ndarray]) -> int:
         """Converge fully on the first frame: velocity limits off, many iterations."""
