@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass, field
@@ -139,8 +140,11 @@ class Retargeter:
     def solve(self, targets, trajectory: BimanualTrajectory, placement: Placement):
         emb = self.embodiment
         sides = tuple(targets)
-        ik = WholeBodyIK(emb, self.config.solver, sides, self.held_joints(sides))
         n = len(trajectory)
+        # the QP's velocity budget per frame is the trajectory's own frame interval, not a fixed 1/30 s
+        dt = float(np.median(np.diff(trajectory.t))) if n > 1 else self.config.solver.dt
+        solver = dataclasses.replace(self.config.solver, dt=dt)
+        ik = WholeBodyIK(emb, solver, sides, self.held_joints(sides))
         lower, upper = self.robot.lower_upper()
         gripper_index = {s: emb.joints.index(emb.spec.grippers[s].joint) for s in sides}
         gripper_targets = {}
@@ -150,7 +154,7 @@ class Retargeter:
             finite = np.isfinite(aperture)
             aperture = np.interp(np.arange(n), np.flatnonzero(finite), aperture[finite]) if finite.any() else np.zeros(n)
             wanted = emb.joint_for_aperture(s, aperture, (lower[j], upper[j]))
-            step = self.robot.velocity_limits()[j] * self.config.solver.dt
+            step = self.robot.velocity_limits()[j] * dt
             gripper_targets[s] = _rate_limited(wanted, step)
         joints = np.empty((n, len(emb.joints)))
         reached = {s: np.empty((n, 4, 4)) for s in sides}

@@ -207,7 +207,6 @@ def place_base(maps: dict[str, ReachMap], targets: dict[str, np.ndarray], valid:
     heading = approach[:, :2].mean(axis=0)
     yaw0 = float(np.arctan2(heading[1], heading[0])) if np.linalg.norm(heading) > 1e-3 else 0.0
     centroid = np.concatenate([targets[s][valid, :3, 3] for s in targets]).mean(axis=0)
-    center = centroid[:2] - forward_reach * np.array([np.cos(yaw0), np.sin(yaw0)])
     checked = _subsample(valid, cfg.verified_frames)
     best = None
     for (x, y, yaw), _ in _stance_candidates(maps, targets, valid, centroid, yaw0, cfg, z):
@@ -219,7 +218,9 @@ def place_base(maps: dict[str, ReachMap], targets: dict[str, np.ndarray], valid:
     if reach >= cfg.min_fixed_reach or not can_move:
         how = "" if can_move else " (the robot has a fixed base)"
         return Placement(fixed, reach, False, f"one base placement reaches {reach:.0%} of the checked frames{how}")
-    # Moving base: best placement per window, near the fixed one, then smoothed over time.
+    # Moving base: the best fixed stance carried along with the hands' centroid, window by window
+    # (a walk takes the hands metres away from any one stance; the hands keep their posture
+    # relative to the body), then smoothed over time.
     fps = 1.0 / np.median(np.diff(t)) if n > 1 else 30.0
     half = int(cfg.window * fps / 2)
     keys, poses = [], []
@@ -229,7 +230,8 @@ def place_base(maps: dict[str, ReachMap], targets: dict[str, np.ndarray], valid:
         window &= valid
         if window.sum() < 3:
             continue
-        (wx, wy, wyaw), _ = _candidates(maps, targets, window, (x, y), yaw, cfg, z, 1, radius=0.4, yaw_span=0.4)[0]
+        here = np.concatenate([targets[s][window, :3, 3] for s in targets]).mean(axis=0)
+        wx, wy, wyaw = x + here[0] - centroid[0], y + here[1] - centroid[1], yaw  # the stance, carried along
         keys.append(k)
         poses.append((wx, wy, wyaw))
     if len(keys) < 2:

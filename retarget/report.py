@@ -66,7 +66,9 @@ def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict,
     lower, upper = robot.lower_upper()
     limit_bad = ((joints < lower - 1e-6) | (joints > upper + 1e-6)).any(axis=1)
     vel_limit = robot.velocity_limits()
-    vel_bad = (np.abs(episode.joint_velocity) > vel_limit * (1 + 1e-6) + 1e-9).any(axis=1)
+    # timestamps written to the µs make finite-difference velocities off by up to 1 µs / dt: that is no violation
+    resolution = 1e-6 / dt
+    vel_bad = (np.abs(episode.joint_velocity) > vel_limit * (1 + resolution + 1e-6) + 1e-9).any(axis=1)
     distance = min_distances(robot, joints)
     jerk = np.gradient(episode.joint_acceleration, dt, axis=0) if len(t) > 2 else np.zeros_like(joints)
     wheel_limit = robot.model.velocityLimit[[robot.model.joints[robot.model.getJointId(w)].idx_v
@@ -74,7 +76,7 @@ def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict,
     wheel_bad = (np.abs(episode.wheel_velocity) > wheel_limit).any(axis=1) if len(wheel_limit) else np.zeros(len(t), bool)
     base_travel = float(np.linalg.norm(np.diff(T_world_base[:, :2, 3], axis=0), axis=1).sum()) if len(t) > 1 else 0.0
     reasons = {"lost tracking": ~valid, "out of reach": valid & ~ok, "joint limit": limit_bad,
-               "velocity limit": vel_bad, "self-collision": distance < 0.0, "wheel speed": wheel_bad}
+               "velocity limit": vel_bad, "self-collision": distance <= 0.0, "wheel speed": wheel_bad}
     bad = np.any(np.stack(list(reasons.values())), axis=0)
     for side in hands:
         hands[side].pop("_hit")
@@ -88,7 +90,7 @@ def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict,
         "joint_limit_violations": int(limit_bad.sum()),
         "time_at_limit": _time_at_limit_entry(robot.embodiment, joints),
         "velocity_limit_violations": int(vel_bad.sum()),
-        "collision": {"frames_in_collision": int((distance < 0).sum()),
+        "collision": {"frames_in_collision": int((distance <= 0).sum()),
                       "frames_within_margin": int((distance < collision_margin).sum()),
                       "margin_m": collision_margin, "min_distance_m": float(distance.min()) if len(t) else None},
         "jerk_rms_rad_s3": float(np.sqrt(np.mean(jerk**2))) if len(t) else 0.0,

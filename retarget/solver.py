@@ -33,6 +33,7 @@ class SolverConfig:
     # where the task has redundancy the arm uses it instead of riding the limit (issue 19).
     limit_zone: float = 0.05  # rad; 0 turns the cost off
     limit_weight: float = 5e-3  # per rad², against 1 per m² of TCP position
+    far_target: float = 0.05  # m: a TCP target further than this pulls less (see WholeBodyIK._weigh_by_distance)
     iterations: int = 3  # QP steps per frame (the first frame converges fully)
     first_frame_iterations: int = 200
     dt: float = 1 / 30
@@ -80,6 +81,7 @@ class WholeBodyIK:
             task = self.solver.add_frame_task(frame, np.eye(4))
             task.configure(f"{side}_tcp", "soft", config.position_weight, config.orientation_weight)
             self.tcp_tasks[side] = task
+        self.tcp_scale: dict[str, float] = {}  # per side: its task weights' factor now (far targets pull less)
         home = {j: spec.home.get(j, 0.0) for j in embodiment.joints}
         self.step_tasks = []
         grouped = {j for names in spec.groups.values() for j in names}
@@ -153,6 +155,7 @@ class WholeBodyIK:
         """Track the TCP targets (4x4, world) for one frame; returns the number of failed QP solves."""
         for side, T in targets.items():
             self.tcp_tasks[side].T_world_frame = T
+            self._weigh_by_distance(side, T)
         failures = 0
         for _ in range(iterations or self.config.iterations):
             current = self.joints()  # step tasks damp each QP step; they never pull back
@@ -176,6 +179,17 @@ class WholeBodyIK:
                     failures += 1
                 self.robot.update_kinematics()
         return failures
+
+    def _weigh_by_distance(self, side: str, target: np.ndarray) -> None:
+        """A target further than far_target from its TCP (a tracking spike, out of reach) pulls with
+        weight x (far_target / distance)²: its pull stops growing with the distance, so it cannot drag
+        the other hand through the shared waist."""
+        c = self.config
+        distance = float(np.linalg.norm(self.tcp_pose(side)[:3, 3] - target[:3, 3]))
+        scale = 1.0 if distance <= c.far_target else (c.far_target / distance) ** 2
+        if scale != self.tcp_scale.get(side, 1.0):
+            self.tcp_tasks[side].configure(f"{side}_tcp", "soft", c.position_weight * scale, c.orientation_weight * scale)
+            self.tcp_scale[side] = scale
 
     def _pull_from_limits(self, current: np.ndarray) -> None:
         """Joints inside the limit zone get a soft target at its edge; the others weight 0 (placo

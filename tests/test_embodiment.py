@@ -121,3 +121,30 @@ def test_base_twist_inverts_the_wheel_kinematics_and_odometry_the_twists():
     np.testing.assert_allclose(emb.base_twist(emb.wheel_velocities(twist)), twist, atol=1e-12)
     poses = integrate_base(np.eye(4), twist, 1 / 30)
     np.testing.assert_allclose(base_twists(poses, 1 / 30)[:-1], twist, atol=1e-9)
+
+
+def test_a_urdf_with_ros2_control_and_links_of_several_geometries(tmp_path):
+    """<ros2_control> and <transmission> blocks have <joint> children that are not the robot's joints;
+    a link with two collision geometries is checked with both."""
+    from umi2robot.robot_model import load_robot_model
+
+    folder = tmp_path / "x2w"
+    shutil.copytree(ASSETS / "x2w", folder)
+    urdf = folder / "x2w.urdf"
+    text = urdf.read_text()
+    extra = ('<ros2_control name="arms" type="system"><hardware><plugin>mock</plugin></hardware>'
+             '<joint name="left_elbow"><command_interface name="position"/></joint></ros2_control>'
+             '<transmission name="t"><type>SimpleTransmission</type><joint name="left_elbow">'
+             '<hardwareInterface>PositionJointInterface</hardwareInterface></joint></transmission>')
+    head_link = text.index('<link name="head">')
+    collision = text.index("<collision>", head_link)
+    end = text.index("</collision>", collision) + len("</collision>")
+    second = ('<collision><origin xyz="0.3 0 0" rpy="0 0 0"/><geometry><sphere radius="0.05"/></geometry>'
+              "</collision>")
+    text = text[:end] + second + text[end:]
+    urdf.write_text(text.replace("</robot>", extra + "</robot>"))
+    emb = load_embodiment(folder / "x2w.yaml")  # validates against the URDF
+    robot = load_robot_model(emb)
+    shipped = load_robot_model(load_embodiment("x2w"))
+    head_pairs = sum("head" in p for p in emb.spec.collision_pairs)
+    assert head_pairs and len(robot.collision_model.collisionPairs) == len(shipped.collision_model.collisionPairs) + head_pairs

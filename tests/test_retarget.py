@@ -213,3 +213,113 @@ def test_a_fixed_base_has_exactly_zero_wheel_commands(x2w_result):
     assert not x2w_result.report["base"]["moving"]
     wheels = x2w_result.embodiment.action.unpack(x2w_result.episode.action)["wheel_velocity"]
     assert np.all(wheels == 0.0)
+
+
+def _rewrite_left(truth_dir, tmp_path, edit) -> "Path":
+    import shutil
+
+    folder = tmp_path / "truth"
+    shutil.copytree(truth_dir, folder)
+    lines = (folder / "left_tcp.tum").read_text().splitlines()
+    (folder / "left_tcp.tum").write_text("\n".join(edit(lines)) + "\n")
+    return folder
+
+
+@pytest.mark.parametrize("edit,message", [
+    (lambda ls: ls[:4] + ["1.0 nan 0 0 0 0 0 1"] + ls[5:], r"left_tcp.tum line 5: NaN or inf"),
+    (lambda ls: ls[:6] + [" ".join(ls[6].split()[:4] + ["0", "0", "0", "0"])] + ls[7:], r"line 7: quaternion norm 0,"),
+    (lambda ls: ls[:2] + [" ".join(ls[2].split()[:4] + [str(2 * float(x)) for x in ls[2].split()[4:]])] + ls[3:],
+     r"line 3: quaternion norm 2,"),
+    (lambda ls: ls[:3] + [ls[3].split(maxsplit=1)[0] + " 1 2 3"] + ls[4:], r"line 4: a TUM row has 8 numbers"),
+    (lambda ls: ls[:3] + [ls[2]] + ls[3:], r"line 4: time .* does not increase"),
+    (lambda ls: [], r"left_tcp.tum: no poses"),
+])
+def test_a_bad_trajectory_file_is_one_sentence_naming_file_and_line(truth_dir, tmp_path, edit, message):
+    folder = _rewrite_left(truth_dir, tmp_path, edit)
+    with pytest.raises(ValueError, match=message):
+        load_trajectory(folder)
+    run = subprocess.run([sys.executable, "-m", "umi2robot.cli", "retarget", str(folder), "--out", str(tmp_path / "out")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1 and "Traceback" not in run.stderr and "left_tcp.tum" in run.stderr
+
+
+def test_quaternions_within_rounding_are_normalised_and_an_empty_aperture_file_is_named(truth_dir, tmp_path):
+    def nudge(lines):
+        fields = lines[3].split()
+        return lines[:3] + [" ".join(fields[:4] + [f"{float(x) * (1 + 4e-4):.9f}" for x in fields[4:]])] + lines[4:]
+
+    folder = _rewrite_left(truth_dir, tmp_path, nudge)
+    trajectory = load_trajectory(folder)
+    R = trajectory.hands["left"].T_world_tcp[np.isfinite(trajectory.hands["left"].T_world_tcp[:, 0, 0])][:, :3, :3]
+    np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
+    (folder / "right_aperture.csv").write_text("t,aperture\n")
+    with pytest.raises(ValueError, match="right_aperture.csv: no rows of t,aperture"):
+        load_trajectory(folder)
+
+
+def test_velocity_limits_hold_at_the_trajectorys_own_rate(truth_dir):
+    """Frames 1/60 s apart (the recorded motion played twice as fast): the QP's per-frame velocity
+    budget is the trajectory's interval, so no joint exceeds its limit (with a 1/30 s budget they
+    ran at up to 2x)."""
+    from umi2robot.trajectory import BimanualTrajectory
+
+    truth = load_trajectory(truth_dir)
+    fast = BimanualTrajectory(truth.t[0] + (truth.t - truth.t[0]) / 2, truth.hands)
+    result = Retargeter(load_embodiment("x2w")).run(fast)
+    limits = Retargeter(load_embodiment("x2w")).robot.velocity_limits()
+    ratio = np.abs(result.episode.joint_velocity) / limits
+    assert result.report["velocity_limit_violations"] == 0 and ratio.max() <= 1 + 1e-4
+    assert ratio.max() > 0.9  # the fast motion does push some joint to its limit
+
+
+def _walked(trajectory, metres: float):
+    """The same hand motion while the demonstrator walks `metres` along world x at constant speed."""
+    from umi2robot.trajectory import BimanualTrajectory, HandTrack
+
+    shift = metres * (trajectory.t - trajectory.t[0]) / (trajectory.t[-1] - trajectory.t[0])
+    hands = {}
+    for side, hand in trajectory.hands.items():
+        T = hand.T_world_tcp.copy()
+        T[:, 0, 3] += shift
+        hands[side] = HandTrack(T, hand.aperture, hand.state, hand.aperture_confidence)
+    return BimanualTrajectory(trajectory.t, hands)
+
+
+def test_the_base_walks_with_a_demonstrator_who_walks(truth_dir):
+    """Hands drifting 1 m over 8 s (no single stance reaches it all): the base follows, ≥ 95 % of
+    the frames feasible, wheels within their speed limits; a stance-only answer reaches far less."""
+    result = Retargeter(load_embodiment("x2w")).run(_walked(load_trajectory(truth_dir), 1.0))
+    report = result.report
+    assert report["base"]["moving"] and report["base"]["travel_m"] > 0.8
+    assert report["feasible_fraction"] >= 0.95, report["infeasible_stretches"]
+    assert report["base"]["wheel_speed_saturated_frames"] == 0
+    assert "one base placement reaches only" in report["base"]["placement"]
+
+
+def test_placement_is_a_function_of_its_inputs_only(truth_dir, tmp_path):
+    """The same trajectory after another one, in the same Retargeter, gets the same base and joints."""
+    other = load_trajectory(synthesize(tmp_path / "other", SynthConfig(seed=7, seconds=4.0), render=False) / "ground_truth")
+    trajectory = _walked(load_trajectory(truth_dir), 1.0)
+    alone = Retargeter(load_embodiment("x2w")).run(trajectory)
+    retargeter = Retargeter(load_embodiment("x2w"))
+    retargeter.run(other)
+    after = retargeter.run(trajectory)
+    np.testing.assert_array_equal(after.T_world_base, alone.T_world_base)
+    np.testing.assert_array_equal(after.joints, alone.joints)
+
+
+def test_one_hands_spike_does_not_drag_the_other(truth_dir):
+    """A 3 m tracking spike on the right hand for 10 frames: the right task's pull stops growing
+    with distance, so the left hand stays within millimetres through the shared waist (it was
+    dragged 145 mm before)."""
+    from umi2robot.trajectory import BimanualTrajectory, HandTrack
+
+    truth = load_trajectory(truth_dir)
+    right = truth.hands["right"]
+    T = right.T_world_tcp.copy()
+    T[100:110, 2, 3] += 3.0
+    spiked = BimanualTrajectory(truth.t, {**truth.hands, "right": HandTrack(T, right.aperture, right.state,
+                                                                            right.aperture_confidence)})
+    result = Retargeter(load_embodiment("x2w")).run(spiked)
+    left = np.linalg.norm(result.reached["left"][:, :3, 3] - result.targets["left"][:, :3, 3], axis=1)
+    assert left[95:140].max() < 0.010

@@ -254,7 +254,7 @@ def _urdf_summary(urdf: Path) -> tuple[dict[str, dict], set[str]]:
     """Joint name → {type, lower, upper}, and the set of link names, read without pinocchio."""
     root = ET.parse(urdf).getroot()
     joints = {}
-    for j in root.iter("joint"):
+    for j in root.findall("joint"):  # the robot's own: <ros2_control> and <transmission> have <joint> children too
         limit = j.find("limit")
         lower = float(limit.get("lower", -math.inf)) if limit is not None else -math.inf
         upper = float(limit.get("upper", math.inf)) if limit is not None else math.inf
@@ -263,7 +263,7 @@ def _urdf_summary(urdf: Path) -> tuple[dict[str, dict], set[str]]:
         origin = j.find("origin")
         xyz = [float(v) for v in origin.get("xyz", "0 0 0").split()] if origin is not None else [0.0, 0.0, 0.0]
         joints[j.get("name")] = {"type": j.get("type"), "lower": lower, "upper": upper, "xyz": xyz}
-    return joints, {link.get("name") for link in root.iter("link")}
+    return joints, {link.get("name") for link in root.findall("link")}
 
 
 def _check_against_urdf(spec: EmbodimentSpec, urdf: Path, action: Layout, state: Layout) -> list[str]:

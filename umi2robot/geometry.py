@@ -5,7 +5,6 @@
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -66,18 +65,47 @@ def write_tum(path: str | Path, t: np.ndarray, poses: np.ndarray) -> None:
     np.savetxt(path, rows, fmt="%.9f", header="t tx ty tz qx qy qz qw")
 
 
+QUATERNION_NORM_TOLERANCE = 1e-3  # a TUM quaternion further from unit norm is an error, not rounding
+
+
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """→ (t (N,), poses (N, 7)). Raises ValueError naming the file when it is not a TUM file."""
+    """→ (t (N,), poses (N, 7)), quaternions unit. Raises ValueError naming the file, and the line,
+    for what is not a trajectory: a row that is not 8 numbers, NaN or inf, a quaternion whose norm
+    is off 1 by more than 1e-3 (zero included), time that does not increase."""
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # numpy warns on a file with no rows
-            rows = np.loadtxt(path, comments="#", ndmin=2)
-    except (OSError, ValueError) as e:
+        text = Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as e:
         raise ValueError(f"{path}: not a readable TUM trajectory ({e})") from None
-    if rows.size == 0:  # a valid trajectory with no poses (e.g. a gripper lost throughout)
+    rows, lines = [], []
+    for number, line in enumerate(text.splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        fields = line.replace(",", " ").split()
+        if len(fields) != 8:
+            raise ValueError(f"{path} line {number}: a TUM row has 8 numbers (t tx ty tz qx qy qz qw), found {len(fields)}")
+        try:
+            rows.append([float(x) for x in fields])
+        except ValueError:
+            raise ValueError(f"{path} line {number}: not a number in {line[:80]!r}") from None
+        lines.append(number)
+    if not rows:  # a valid trajectory with no poses (e.g. a gripper lost throughout)
         return np.zeros(0), np.zeros((0, 7))
-    if rows.shape[1] != 8:
-        raise ValueError(f"{path}: a TUM trajectory has 8 columns (t tx ty tz qx qy qz qw), found {rows.shape[1]}")
+    rows = np.array(rows)
+    bad = ~np.isfinite(rows).all(axis=1)
+    if bad.any():
+        raise ValueError(f"{path} line {lines[int(np.argmax(bad))]}: NaN or inf in a pose (leave a lost frame out instead)")
+    norm = np.linalg.norm(rows[:, 4:], axis=1)
+    off = np.abs(norm - 1) > QUATERNION_NORM_TOLERANCE
+    if off.any():
+        k = int(np.argmax(off))
+        raise ValueError(f"{path} line {lines[k]}: quaternion norm {norm[k]:.4g}, not a rotation (unit within "
+                         f"{QUATERNION_NORM_TOLERANCE:g})")
+    back = np.diff(rows[:, 0]) <= 0
+    if back.any():
+        raise ValueError(f"{path} line {lines[int(np.argmax(back)) + 1]}: time {rows[int(np.argmax(back)) + 1, 0]!r} "
+                         "does not increase")
+    rows[:, 4:] /= norm[:, None]  # rounding only, at most 1e-3
     return rows[:, 0], rows[:, 1:]
 
 

@@ -49,11 +49,15 @@ def load_robot_model(embodiment: Embodiment) -> RobotModel:
     urdf = str(embodiment.urdf_path)
     model = pin.buildModelFromUrdf(urdf)
     collision = pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.COLLISION)
-    geom_of_link = {g.name.rsplit("_", 1)[0]: i for i, g in enumerate(collision.geometryObjects)}
+    geoms_of_link: dict[str, list[int]] = {}  # every geometry of a link (a URDF link may have several)
+    for i, g in enumerate(collision.geometryObjects):
+        geoms_of_link.setdefault(model.frames[g.parentFrame].name, []).append(i)
     for a, b in embodiment.spec.collision_pairs:
-        if a not in geom_of_link or b not in geom_of_link:
+        if a not in geoms_of_link or b not in geoms_of_link:
             raise EmbodimentError(f"{embodiment.path}: collision pair ({a}, {b}) names a link without collision geometry")
-        collision.addCollisionPair(pin.CollisionPair(geom_of_link[a], geom_of_link[b]))
+        for ga in geoms_of_link[a]:
+            for gb in geoms_of_link[b]:
+                collision.addCollisionPair(pin.CollisionPair(ga, gb))
     ids = [model.getJointId(name) for name in embodiment.joints]
     q_index = np.array([model.joints[i].idx_q for i in ids])
     v_index = np.array([model.joints[i].idx_v for i in ids])

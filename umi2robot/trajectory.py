@@ -18,6 +18,7 @@ after resampling both hands onto one 30 Hz grid.
 from __future__ import annotations
 
 import csv
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -119,14 +120,32 @@ def nearest_rows(times: np.ndarray, fps: float, count: int) -> np.ndarray:
     return np.clip(np.rint(np.asarray(times) * fps).astype(int), 0, count - 1)
 
 
+def _aperture_csv(path: Path) -> np.ndarray:
+    """(N, 2) time, aperture (m) from a `t,aperture` CSV; one sentence naming the file otherwise."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # numpy warns on a file with no rows
+            rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: not a readable aperture file (a header, then rows of t,aperture): {e}") from None
+    if rows.size == 0 or rows.shape[1] != 2:
+        raise ValueError(f"{path}: no rows of t,aperture" if rows.size == 0 else f"{path}: {rows.shape[1]} columns, "
+                         "expected 2 (t,aperture)")
+    if not np.isfinite(rows).all():
+        line = 2 + int(np.argmax(~np.isfinite(rows).all(axis=1)))
+        raise ValueError(f"{path} line {line}: NaN or inf")
+    return rows
+
+
 def from_ground_truth(folder: str | Path, fps: float = FPS) -> BimanualTrajectory:
     """Read a synthetic session's ground truth and resample its hands onto one grid."""
     folder = Path(folder)
     raw = {}
     for side in (s for s in SIDES if (folder / f"{s}_tcp.tum").exists()):
         t, pose7 = read_tum(folder / f"{side}_tcp.tum")
-        aperture = np.loadtxt(folder / f"{side}_aperture.csv", delimiter=",", skiprows=1, ndmin=2)
-        raw[side] = (t, pose7_to_matrix(pose7), aperture)
+        if not len(t):
+            raise ValueError(f"{folder / f'{side}_tcp.tum'}: no poses; a ground-truth trajectory needs at least one")
+        raw[side] = (t, pose7_to_matrix(pose7), _aperture_csv(folder / f"{side}_aperture.csv"))
     grid = common_grid([r[0][0] for r in raw.values()], [r[0][-1] for r in raw.values()], fps)
     hands = {}
     for side, (t, T, aperture) in raw.items():
