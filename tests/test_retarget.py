@@ -215,7 +215,7 @@ def test_a_fixed_base_has_exactly_zero_wheel_commands(x2w_result):
     assert np.all(wheels == 0.0)
 
 
-def _rewrite_left(truth_dir, tmp_path, edit) -> "Path":
+def _rewrite_left(truth_dir, tmp_path, edit):
     import shutil
 
     folder = tmp_path / "truth"
