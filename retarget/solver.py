@@ -119,16 +119,24 @@ class WholeBodyIK:
             self.head_solver.add_regularization_task(1e-4)
         for j in (*embodiment.wheels, *held):
             self.solver.mask_dof(j)
-        self.margin_joints = []  # (task, joint index, lower, upper)
+        # the limit margin: one task per revolute joint (placo's set_joints adds joints and never
+        # drops one), weight 0 while its joint is outside the zone
+        self.margin_tasks, margin = [], []
         if config.limit_zone > 0:
             lower, upper, revolute = embodiment.joint_limits()
             for i, j in enumerate(embodiment.joints):
                 if j not in (*head_joints, *held) and revolute[i]:
-                    # one task per joint: placo's set_joints adds joints and never drops one
                     task = self.solver.add_joints_task()
                     task.configure(f"limit_margin_{j}", "soft", 0.0)
-                    self.margin_joints.append((task, i, lower[i], upper[i]))
-        self.margin_active = [False] * len(self.margin_joints)
+                    self.margin_tasks.append((task, j))
+                    margin.append(i)
+        self.margin_index = np.array(margin, int)
+        if margin:
+            lo, hi = lower[self.margin_index], upper[self.margin_index]
+            wide = hi - lo > 2 * config.limit_zone
+            self.margin_low = np.where(wide, lo + config.limit_zone, (lo + hi) / 2)  # the zone's edges
+            self.margin_high = np.where(wide, hi - config.limit_zone, (lo + hi) / 2)
+        self.margin_active = np.zeros(len(margin), bool)
         if config.self_collisions and spec.collision_pairs:
             constraint = self.solver.add_avoid_self_collisions_constraint()
             constraint.configure("self_collisions", "hard")
@@ -194,16 +202,17 @@ class WholeBodyIK:
     def _pull_from_limits(self, current: np.ndarray) -> None:
         """Joints inside the limit zone get a soft target at its edge; the others weight 0 (placo
         cannot drop a task safely), reconfigured only when a joint enters or leaves the zone."""
-        zone = self.config.limit_zone
-        for k, (task, i, lo, hi) in enumerate(self.margin_joints):
-            name = self.embodiment.joints[i]
-            inside = current[i] < lo + zone or current[i] > hi - zone
-            if inside:
-                task.set_joints({name: float(np.clip(current[i], lo + zone, hi - zone)) if hi - lo > 2 * zone
-                                 else float((lo + hi) / 2)})
-            if inside != self.margin_active[k]:
-                task.configure(f"limit_margin_{name}", "soft", self.config.limit_weight if inside else 0.0)
-                self.margin_active[k] = inside
+        if not len(self.margin_index):
+            return
+        q = current[self.margin_index]
+        inside = (q < self.margin_low) | (q > self.margin_high)
+        for k in np.flatnonzero(inside | self.margin_active):
+            task, name = self.margin_tasks[k]
+            if inside[k]:
+                task.set_joints({name: float(np.clip(q[k], self.margin_low[k], self.margin_high[k]))})
+            if inside[k] != self.margin_active[k]:
+                task.configure(f"limit_margin_{name}", "soft", self.config.limit_weight if inside[k] else 0.0)
+        self.margin_active = inside
 
     def converge(self, targets: dict[str, np.ndarray]) -> int:
         """Converge fully on the first frame: velocity limits off, many iterations."""
