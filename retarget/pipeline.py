@@ -169,6 +169,9 @@ class Retargeter:
             for s in sides:
                 q[gripper_index[s]] = gripper_targets[s][k]
                 ik.robot.set_joint(emb.spec.grippers[s].joint, float(gripper_targets[s][k]))
+            if emb.mimics:
+                ik.follow_mimics()  # the fingers that follow the gripper joints
+            for s in sides:
                 reached[s][k] = ik.tcp_pose(s)
             joints[k] = q
         return joints, reached, failures, time.perf_counter() - start

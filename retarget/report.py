@@ -77,6 +77,8 @@ def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict,
     base_travel = float(np.linalg.norm(np.diff(T_world_base[:, :2, 3], axis=0), axis=1).sum()) if len(t) > 1 else 0.0
     reasons = {"lost tracking": ~valid, "out of reach": valid & ~ok, "joint limit": limit_bad,
                "velocity limit": vel_bad, "self-collision": distance <= 0.0, "wheel speed": wheel_bad}
+    if robot.embodiment.spec.base.type == "differential":  # its wheels cannot move it sideways
+        reasons["sideways base motion"] = np.abs(episode.base_twist[:, 1]) > 1e-3
     bad = np.any(np.stack(list(reasons.values())), axis=0)
     for side in hands:
         hands[side].pop("_hit")

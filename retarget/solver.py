@@ -117,8 +117,11 @@ class WholeBodyIK:
                                                                np.array([1.0, 0.0, 0.0]))
             self.look_at.configure("look_at", "soft", config.look_at_weight)
             self.head_solver.add_regularization_task(1e-4)
-        for j in (*embodiment.wheels, *held):
+        for j in (*embodiment.wheels, *held, *embodiment.mimics):  # mimic followers are set, not solved
             self.solver.mask_dof(j)
+        if self.head_solver is not None:
+            for j in embodiment.mimics:
+                self.head_solver.mask_dof(j)
         # the limit margin: one task per revolute joint (placo's set_joints adds joints and never
         # drops one), weight 0 while its joint is outside the zone
         self.margin_tasks, margin = [], []
@@ -148,6 +151,12 @@ class WholeBodyIK:
         for name, value in zip(self.embodiment.joints, joints):
             self.robot.set_joint(name, float(value))
         self.robot.set_T_world_fbase(T_world_base)
+        self.follow_mimics()
+
+    def follow_mimics(self) -> None:
+        """Put every URDF <mimic> follower where its leader says, then update the kinematics."""
+        for follower, (leader, multiplier, offset) in self.embodiment.mimics.items():
+            self.robot.set_joint(follower, multiplier * self.robot.get_joint(leader) + offset)
         self.robot.update_kinematics()
 
     def set_base(self, T_world_base: np.ndarray) -> None:
@@ -174,7 +183,7 @@ class WholeBodyIK:
                 self.solver.solve(True)
             except RuntimeError:  # placo raises QPError as RuntimeError
                 failures += 1
-            self.robot.update_kinematics()
+            self.follow_mimics()
         if self.head_solver is not None:
             head = self.robot.get_T_world_frame(self.embodiment.spec.cameras["head"])[:3, 3]
             direction = np.mean([T[:3, 3] for T in targets.values()], axis=0) - head

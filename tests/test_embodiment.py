@@ -148,3 +148,37 @@ def test_a_urdf_with_ros2_control_and_links_of_several_geometries(tmp_path):
     shipped = load_robot_model(load_embodiment("x2w"))
     head_pairs = sum("head" in p for p in emb.spec.collision_pairs)
     assert head_pairs and len(robot.collision_model.collisionPairs) == len(shipped.collision_model.collisionPairs) + head_pairs
+
+
+def test_base_kinds_wheel_kinematics():
+    """omni with any number of wheels, mecanum, differential: wheel speeds from a twist and back."""
+    from umi2robot.embodiment import DifferentialBase, MecanumBase, OmniBase
+
+    twist = np.array([0.3, -0.2, 0.5])
+    omni4 = OmniBase(type="omni", wheel_radius=0.05, base_radius=0.2, wheel_angles=[0.785, 2.356, 3.927, 5.498])
+    mecanum = MecanumBase(type="mecanum", wheel_radius=0.05, half_length=0.2, half_width=0.15)
+    for base in (omni4, mecanum):
+        M = base.wheel_matrix()
+        np.testing.assert_allclose(np.linalg.pinv(M) @ (M @ twist), twist, atol=1e-12)
+    fl, fr, rl, rr = mecanum.wheel_matrix() @ [0.0, 0.1, 0.0]  # straight left: an X of rollers
+    assert fl < 0 < fr and rl > 0 > rr and fl == pytest.approx(rr) and fr == pytest.approx(rl)
+    assert np.allclose(mecanum.wheel_matrix() @ [0.1, 0, 0], 0.1 / 0.05)  # straight ahead: all wheels alike
+    diff = DifferentialBase(type="differential", wheel_radius=0.1, track_width=0.5)
+    left, right = diff.wheel_matrix() @ [0.2, 0.0, 1.0]  # forward while turning left: the right wheel faster
+    assert left == pytest.approx((0.2 - 0.25) / 0.1) and right == pytest.approx((0.2 + 0.25) / 0.1)
+    np.testing.assert_allclose(np.linalg.pinv(diff.wheel_matrix()) @ (diff.wheel_matrix() @ twist), [0.3, 0.0, 0.5])
+
+
+def test_a_base_needs_its_number_of_wheels(tmp_path):
+    folder = tmp_path / "x2w"
+    shutil.copytree(ASSETS / "x2w", folder)
+    spec = yaml.safe_load((folder / "x2w.yaml").read_text())
+    spec["base"] = {"type": "mecanum", "wheel_radius": 0.06, "half_length": 0.2, "half_width": 0.2}
+    (folder / "x2w.yaml").write_text(yaml.safe_dump(spec))
+    with pytest.raises(EmbodimentError, match="a mecanum base needs 4 wheels in `wheels`, it lists 3"):
+        load_embodiment(folder / "x2w.yaml")
+    spec["base"] = {"type": "omni", "wheel_radius": 0.06, "base_radius": 0.25,
+                    "wheel_angles": [1.5707963267948966, 3.6651914291880923, 5.759586531581287]}
+    (folder / "x2w.yaml").write_text(yaml.safe_dump(spec))
+    with pytest.raises(EmbodimentError, match=r"wheel 'wheel_0' sits at \(0.000, 0.220\) in the URDF"):
+        load_embodiment(folder / "x2w.yaml")

@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from retarget.pipeline import Retargeter, write_result
-from umi2robot.embodiment import load_embodiment
+from umi2robot.embodiment import EmbodimentError, load_embodiment
 from umi2robot.geometry import invert
 from umi2robot.synth.generate import SynthConfig, synthesize
 from umi2robot.trajectory import LOST, load_trajectory
@@ -323,3 +323,44 @@ def test_one_hands_spike_does_not_drag_the_other(truth_dir):
     result = Retargeter(load_embodiment("x2w")).run(spiked)
     left = np.linalg.norm(result.reached["left"][:, :3, 3] - result.targets["left"][:, :3, 3], axis=1)
     assert left[95:140].max() < 0.010
+
+
+def test_mimic_joints_follow_their_leader_and_are_not_actuated(truth_dir, tmp_path):
+    """A second finger as a URDF <mimic> of the gripper joint (multiplier -1): not in the vectors,
+    placed by its leader in the solver and in the model the states and collisions use."""
+    import shutil
+
+    from umi2robot.embodiment import ASSETS
+    from umi2robot.robot_model import load_robot_model
+
+    folder = tmp_path / "dualarm"
+    shutil.copytree(ASSETS / "dualarm", folder)
+    urdf = folder / "dualarm.urdf"
+    finger = ('<link name="left_finger_2"/><joint name="left_finger_2_joint" type="prismatic">'
+              '<parent link="left_hand"/><child link="left_finger_2"/><origin xyz="0 0 -0.1" rpy="0 0 0"/>'
+              '<axis xyz="0 1 0"/><limit velocity="0.2" effort="60" lower="-0.045" upper="0"/>'
+              '<mimic joint="left_gripper" multiplier="-1" offset="0"/></joint>')
+    urdf.write_text(urdf.read_text().replace("</robot>", finger + "</robot>"))
+    emb = load_embodiment(folder / "dualarm.yaml")
+    assert emb.mimics == {"left_finger_2_joint": ("left_gripper", -1.0, 0.0)}
+    assert emb.action.dim == load_embodiment("dualarm").action.dim  # followed, not actuated
+    result = Retargeter(emb).run(load_trajectory(truth_dir))
+    assert result.report["joint_limit_violations"] == 0
+    robot = load_robot_model(emb)
+    i = emb.joints.index("left_gripper")
+    q = robot.q_from_joints(result.joints[50])
+    follower = robot.model.joints[robot.model.getJointId("left_finger_2_joint")].idx_q
+    assert q[follower] == pytest.approx(-result.joints[50, i]) and result.joints[50, i] > 0.001
+    listed = yaml_with(folder / "dualarm.yaml", lambda d: d["joints"].append("left_finger_2_joint"))
+    with pytest.raises(EmbodimentError, match="'left_finger_2_joint' is a <mimic> of 'left_gripper'"):
+        load_embodiment(listed)
+
+
+def yaml_with(path, edit):
+    import yaml
+
+    data = yaml.safe_load(path.read_text())
+    edit(data)
+    out = path.with_name("edited.yaml")
+    out.write_text(yaml.safe_dump(data))
+    return out

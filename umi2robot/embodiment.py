@@ -43,14 +43,61 @@ class _Strict(BaseModel):
 
 
 class OmniBase(_Strict):
-    type: Literal["omni3"]
+    """Omni wheels on a circle, each rolling along its tangent; omni3: exactly three."""
+
+    type: Literal["omni", "omni3"]
     wheel_radius: float = Field(gt=0)
     base_radius: float = Field(gt=0)
-    wheel_angles: list[float] = Field(min_length=3, max_length=3)  # radians, wheel positions on the base
+    wheel_angles: list[float] = Field(min_length=3)  # radians, wheel positions on the base, `wheels` order
+
+    def wheel_positions(self) -> np.ndarray:
+        a = np.asarray(self.wheel_angles)
+        return self.base_radius * np.stack([np.cos(a), np.sin(a)], axis=1)
+
+    def wheel_matrix(self) -> np.ndarray:
+        a = np.asarray(self.wheel_angles)
+        return np.stack([-np.sin(a), np.cos(a), np.full(len(a), self.base_radius)], axis=1) / self.wheel_radius
+
+
+class MecanumBase(_Strict):
+    """Four mecanum wheels, rollers at 45° (an X seen from above); `wheels` in the order front-left,
+    front-right, rear-left, rear-right, at (±half_length, ±half_width) from the base origin."""
+
+    type: Literal["mecanum"]
+    wheel_radius: float = Field(gt=0)
+    half_length: float = Field(gt=0)
+    half_width: float = Field(gt=0)
+
+    def wheel_positions(self) -> np.ndarray:
+        lx, ly = self.half_length, self.half_width
+        return np.array([[lx, ly], [lx, -ly], [-lx, ly], [-lx, -ly]])
+
+    def wheel_matrix(self) -> np.ndarray:
+        k = self.half_length + self.half_width
+        return np.array([[1, -1, -k], [1, 1, k], [1, 1, -k], [1, -1, k]]) / self.wheel_radius
+
+
+class DifferentialBase(_Strict):
+    """Two wheels on one axle (`wheels`: left, right) track_width apart: no sideways motion
+    (non-holonomic), a base twist's vy must be 0."""
+
+    type: Literal["differential"]
+    wheel_radius: float = Field(gt=0)
+    track_width: float = Field(gt=0)
+
+    def wheel_positions(self) -> np.ndarray:
+        return np.array([[np.nan, self.track_width / 2], [np.nan, -self.track_width / 2]])  # x: anywhere on the axle
+
+    def wheel_matrix(self) -> np.ndarray:
+        half = self.track_width / 2
+        return np.array([[1, 0, -half], [1, 0, half]]) / self.wheel_radius
 
 
 class FixedBase(_Strict):
     type: Literal["fixed"]
+
+
+WHEEL_COUNT = {"omni3": 3, "mecanum": 4, "differential": 2, "fixed": 0}  # omni: len(wheel_angles)
 
 
 class GripperSpec(_Strict):
@@ -75,7 +122,7 @@ class BlockSpec(_Strict):
 class EmbodimentSpec(_Strict):
     name: str
     urdf: str
-    base: OmniBase | FixedBase = Field(discriminator="type")
+    base: OmniBase | MecanumBase | DifferentialBase | FixedBase = Field(discriminator="type")
     joints: list[str] = Field(min_length=1)
     wheels: list[str] = []
     groups: dict[str, list[str]]
@@ -196,6 +243,13 @@ class Embodiment:
     def wheels(self) -> list[str]:
         return self.spec.wheels
 
+    @cached_property
+    def mimics(self) -> dict[str, tuple[str, float, float]]:
+        """URDF <mimic> joints: follower → (leader in `joints`, multiplier, offset). Followed, not
+        actuated: q_follower = multiplier · q_leader + offset, never an action or state dim."""
+        joints, _ = _urdf_summary(self.urdf_path)
+        return {n: j["mimic"] for n, j in joints.items() if j.get("mimic")}
+
     def joint_limits(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(lower, upper, revolute) in `joints` order, read off the URDF; revolute False: prismatic."""
         return self._limits
@@ -233,21 +287,19 @@ class Embodiment:
         return lo_ap + np.clip(frac, 0.0, 1.0) * (hi_ap - lo_ap)
 
     def wheel_velocities(self, v_base: np.ndarray) -> np.ndarray:
-        """Omnidirectional base twist (vx, vy, wz) in the base frame → wheel angular velocities (rad/s)."""
+        """Base twist (vx, vy, wz) in the base frame → wheel angular velocities (rad/s), `wheels` order."""
         return np.asarray(v_base, dtype=float) @ self._wheel_matrix().T
 
     def base_twist(self, wheel_velocity: np.ndarray) -> np.ndarray:
-        """The inverse: wheel angular velocities (rad/s) → base twist (vx, vy, wz)."""
-        return np.asarray(wheel_velocity, dtype=float) @ np.linalg.inv(self._wheel_matrix()).T
+        """The inverse (least squares for more wheels than 3 dofs; vy = 0 for a differential base):
+        wheel angular velocities (rad/s) → base twist (vx, vy, wz)."""
+        return np.asarray(wheel_velocity, dtype=float) @ np.linalg.pinv(self._wheel_matrix()).T
 
     def _wheel_matrix(self) -> np.ndarray:
         base = self.spec.base
-        if not isinstance(base, OmniBase):
+        if isinstance(base, FixedBase):
             raise EmbodimentError(f"{self.path}: robot {self.name!r} has a fixed base and no wheels")
-        angles = np.asarray(base.wheel_angles)
-        # Each wheel rolls along the tangent of its mounting circle.
-        rows = np.stack([-np.sin(angles), np.cos(angles), np.full(3, base.base_radius)], axis=1)
-        return rows / base.wheel_radius
+        return base.wheel_matrix()
 
 
 def _urdf_summary(urdf: Path) -> tuple[dict[str, dict], set[str]]:
@@ -262,8 +314,38 @@ def _urdf_summary(urdf: Path) -> tuple[dict[str, dict], set[str]]:
             lower, upper = -math.inf, math.inf
         origin = j.find("origin")
         xyz = [float(v) for v in origin.get("xyz", "0 0 0").split()] if origin is not None else [0.0, 0.0, 0.0]
-        joints[j.get("name")] = {"type": j.get("type"), "lower": lower, "upper": upper, "xyz": xyz}
+        mimic = j.find("mimic")
+        follows = None if mimic is None else (mimic.get("joint"), float(mimic.get("multiplier", 1.0)),
+                                                 float(mimic.get("offset", 0.0)))
+        joints[j.get("name")] = {"type": j.get("type"), "lower": lower, "upper": upper, "xyz": xyz, "mimic": follows}
     return joints, {link.get("name") for link in root.findall("link")}
+
+
+def _joint_positions(urdf: Path) -> dict[str, tuple[float, float]]:
+    """Each joint's (x, y) in the URDF root link's frame at zero joint positions (origins composed
+    down the tree: a wheel may hang from a suspension link)."""
+    from scipy.spatial.transform import Rotation
+
+    root = ET.parse(urdf).getroot()
+    by_child, out = {}, {}
+    for j in root.findall("joint"):
+        origin = j.find("origin")
+        xyz = [float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()]
+        rpy = [float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()]
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = Rotation.from_euler("xyz", rpy).as_matrix(), xyz
+        by_child[j.find("child").get("link")] = (j.get("name"), j.find("parent").get("link"), T)
+
+    def pose_of(link: str, depth: int = 0) -> np.ndarray:
+        if link not in by_child or depth > 200:
+            return np.eye(4)
+        _, parent, T = by_child[link]
+        return pose_of(parent, depth + 1) @ T
+
+    for child, (name, parent, T) in by_child.items():
+        p = pose_of(parent) @ T
+        out[name] = (float(p[0, 3]), float(p[1, 3]))
+    return out
 
 
 def _check_against_urdf(spec: EmbodimentSpec, urdf: Path, action: Layout, state: Layout) -> list[str]:
@@ -280,19 +362,32 @@ def _check_against_urdf(spec: EmbodimentSpec, urdf: Path, action: Layout, state:
             problems.append(f"wheel {name!r} is not a continuous joint of the URDF {urdf.name}")
     if len(set(spec.joints)) != len(spec.joints) or set(spec.joints) & set(spec.wheels):
         problems.append("joint and wheel names must be unique")
-    unlisted = movable - set(spec.joints) - set(spec.wheels)
+    for name in spec.joints:
+        if joints.get(name, {}).get("mimic"):
+            problems.append(f"joint {name!r} is a <mimic> of {joints[name]['mimic'][0]!r} in the URDF: it follows, "
+                            "leave it out of `joints`")
+    followers = {n for n, j in joints.items() if j.get("mimic")}
+    for name in sorted(followers):
+        leader = joints[name]["mimic"][0]
+        if leader not in spec.joints:
+            problems.append(f"URDF joint {name!r} mimics {leader!r}, which is not in `joints`")
+    unlisted = movable - set(spec.joints) - set(spec.wheels) - followers
     if unlisted:
         problems.append(f"URDF joints {sorted(unlisted)} are neither in `joints` nor in `wheels`")
-    is_omni = isinstance(spec.base, OmniBase)
-    if is_omni != bool(spec.wheels) or (is_omni and len(spec.wheels) != 3):
-        problems.append("an omni3 base needs exactly 3 wheels and a fixed base none")
-    elif is_omni:
-        for name, angle in zip(spec.wheels, spec.base.wheel_angles):
-            x, y, _ = joints.get(name, {}).get("xyz", (0.0, 0.0, 0.0))
-            expected = (spec.base.base_radius * math.cos(angle), spec.base.base_radius * math.sin(angle))
-            if math.dist((x, y), expected) > 1e-3:
-                problems.append(f"wheel {name!r} sits at ({x:.3f}, {y:.3f}) in the URDF, not where base.base_radius "
-                                f"and base.wheel_angles put it ({expected[0]:.3f}, {expected[1]:.3f})")
+    base = spec.base
+    count = WHEEL_COUNT.get(base.type, len(getattr(base, "wheel_angles", [])))
+    if len(spec.wheels) != count:
+        problems.append(f"a {base.type} base needs {count} wheels in `wheels`, it lists {len(spec.wheels)}")
+    elif count:
+        where = _joint_positions(urdf)  # in the root link's frame: wheels may hang from suspension links
+        for name, expected in zip(spec.wheels, base.wheel_positions()):
+            x, y = where.get(name, (math.nan, math.nan))
+            off = abs(y - expected[1]) if math.isnan(expected[0]) else math.dist((x, y), expected)
+            if not off <= 1e-3:
+                shown = "on the axle at y = " + f"{expected[1]:.3f}" if math.isnan(expected[0]) else \
+                    f"({expected[0]:.3f}, {expected[1]:.3f})"
+                problems.append(f"wheel {name!r} sits at ({x:.3f}, {y:.3f}) in the URDF, not where the base's "
+                                f"dimensions put it, {shown}")
     for group, names in spec.groups.items():
         missing = set(names) - set(spec.joints) - set(spec.wheels)
         if missing:

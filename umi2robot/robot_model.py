@@ -22,12 +22,17 @@ class RobotModel:
     v_index: np.ndarray  # embodiment joint i -> index into pinocchio v
 
     neutral: np.ndarray  # pinocchio's neutral configuration (continuous joints as cos/sin)
+    # URDF <mimic> followers: their q index, their leader's embodiment index, multiplier, offset
+    mimic: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = (np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0))
 
     def q_from_joints(self, joints: np.ndarray) -> np.ndarray:
         """Embodiment-ordered joint positions (J,) or (N, J) → pinocchio configuration(s), wheels at 0."""
         joints = np.asarray(joints)
         q = np.array(np.broadcast_to(self.neutral, (*joints.shape[:-1], len(self.neutral))))
         q[..., self.q_index] = joints
+        follower, leader, multiplier, offset = self.mimic
+        if len(follower):
+            q[..., follower] = multiplier * joints[..., leader] + offset
         return q
 
     def joints_from_q(self, q: np.ndarray) -> np.ndarray:
@@ -61,7 +66,11 @@ def load_robot_model(embodiment: Embodiment) -> RobotModel:
     ids = [model.getJointId(name) for name in embodiment.joints]
     q_index = np.array([model.joints[i].idx_q for i in ids])
     v_index = np.array([model.joints[i].idx_v for i in ids])
-    return RobotModel(embodiment, model, collision, q_index, v_index, pin.neutral(model))
+    names = list(embodiment.mimics)
+    mimic = (np.array([model.joints[model.getJointId(n)].idx_q for n in names], int),
+             np.array([embodiment.joints.index(embodiment.mimics[n][0]) for n in names], int),
+             np.array([embodiment.mimics[n][1] for n in names]), np.array([embodiment.mimics[n][2] for n in names]))
+    return RobotModel(embodiment, model, collision, q_index, v_index, pin.neutral(model), mimic)
 
 
 def frame_poses(robot: RobotModel, q: np.ndarray, frames: list[str]) -> dict[str, np.ndarray]:
