@@ -141,10 +141,12 @@ class WholeBodyIK:
             self.margin_high = np.where(wide, hi - config.limit_zone, (lo + hi) / 2)
         self.margin_active = np.zeros(len(margin), bool)
         if config.self_collisions and spec.collision_pairs:
-            constraint = self.solver.add_avoid_self_collisions_constraint()
-            constraint.configure("self_collisions", "hard")
-            constraint.self_collisions_margin = config.collision_margin
-            constraint.self_collisions_trigger = config.collision_trigger
+            # in the head's own solver too: the head must not turn into a hand either
+            for solver in filter(None, (self.solver, self.head_solver)):
+                constraint = solver.add_avoid_self_collisions_constraint()
+                constraint.configure("self_collisions", "hard")
+                constraint.self_collisions_margin = config.collision_margin
+                constraint.self_collisions_trigger = config.collision_trigger
         self.reset(embodiment.home_vector(), np.eye(4))
 
     def reset(self, joints: np.ndarray, T_world_base: np.ndarray) -> None:
