@@ -62,6 +62,11 @@ class WholeBodyIK:
         spec = embodiment.spec
         self.robot = placo.RobotWrapper(str(embodiment.urdf_path), placo.Flags.ignore_collisions)
         if config.self_collisions and spec.collision_pairs:
+            # meshes as their convex hulls: GJK on hulls instead of mesh-mesh distances in every QP step
+            for g in self.robot.collision_model.geometryObjects:
+                if hasattr(g.geometry, "buildConvexRepresentation"):
+                    g.geometry.buildConvexRepresentation(False)
+                    g.geometry = g.geometry.convex
             # placo reads the pairs from a file only: a private folder, gone once they are loaded
             with tempfile.TemporaryDirectory(prefix="umi2robot-") as folder:
                 pairs = Path(folder) / "collision_pairs.json"
@@ -117,10 +122,11 @@ class WholeBodyIK:
                                                                np.array([1.0, 0.0, 0.0]))
             self.look_at.configure("look_at", "soft", config.look_at_weight)
             self.head_solver.add_regularization_task(1e-4)
-        for j in (*embodiment.wheels, *held, *embodiment.mimics):  # mimic followers are set, not solved
+        unsolved = (*embodiment.mimics, *embodiment.spec.passive)  # followers are set, passive joints stay at 0
+        for j in (*embodiment.wheels, *held, *unsolved):
             self.solver.mask_dof(j)
         if self.head_solver is not None:
-            for j in embodiment.mimics:
+            for j in unsolved:
                 self.head_solver.mask_dof(j)
         # the limit margin: one task per revolute joint (placo's set_joints adds joints and never
         # drops one), weight 0 while its joint is outside the zone

@@ -90,7 +90,7 @@ def test_validation_reports_every_mismatch_with_the_file(tmp_path):
     assert "'waist_twist' is not in the URDF" in message
     assert "'left_palm'" in message
     assert "89 dimensions but state_dim says 90" in message
-    assert "['waist_yaw'] are neither in `joints` nor in `wheels`" in message
+    assert "['waist_yaw'] are neither in `joints`, `wheels` nor `passive`" in message
 
 
 def test_validation_rejects_unknown_keys_and_home_outside_limits(tmp_path):

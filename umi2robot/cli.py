@@ -37,6 +37,68 @@ def validate(
     typer.secho(f"{session}: valid session", fg=typer.colors.GREEN)
 
 
+embodiment_app = typer.Typer(help="Embodiment YAMLs: start one from a URDF, check one.", no_args_is_help=True)
+app.add_typer(embodiment_app, name="embodiment")
+
+
+@embodiment_app.command("init")
+def embodiment_init(
+    urdf: Path = typer.Argument(..., help="The robot's URDF (meshes by package:// need ROS_PACKAGE_PATH)."),
+    left_tcp: Optional[str] = typer.Option(None, help="URDF link the left UMI TCP goes on."),
+    right_tcp: Optional[str] = typer.Option(None, help="URDF link the right UMI TCP goes on."),
+    out: Path = typer.Option(..., "--out", help="Embodiment YAML to write (must not exist)."),
+    name: Optional[str] = typer.Option(None, help="Embodiment name (default: the URDF's file name)."),
+    samples: int = typer.Option(3000, help="Random configurations sampled for the collision pairs."),
+) -> None:
+    """Start an embodiment YAML from a URDF: arms, grippers, mimic joints, wheels and base, cameras,
+    a home pose by IK and collision pairs by sampling; what it assumed is marked in the file."""
+    from retarget.embodiment_init import init_embodiment, write_embodiment_yaml
+    from umi2robot.embodiment import EmbodimentError
+
+    tcp = {s: link for s, link in (("left", left_tcp), ("right", right_tcp)) if link}
+    if not tcp:
+        _fail("name the TCP link of at least one hand: --left-tcp LINK and/or --right-tcp LINK")
+    if not urdf.is_file():
+        _fail(f"{urdf}: no such URDF file")
+    try:
+        spec, notes = init_embodiment(urdf, tcp, name, samples)
+        written = write_embodiment_yaml(spec, notes, out, urdf)
+    except (ValueError, EmbodimentError, FileExistsError, OSError) as e:
+        _fail(str(e))
+    typer.echo(f"wrote {written}: {len(spec['joints'])} joints, {len(spec['wheels'])} wheels ({spec['base']['type']} "
+               f"base), {len(spec['collision_pairs'])} collision pairs")
+    for note in notes:
+        typer.echo(f"  {note}")
+    typer.echo(f"check it: umi2robot embodiment validate {written}")
+
+
+@embodiment_app.command("validate")
+def embodiment_validate(
+    path: Path = typer.Argument(..., help="An embodiment YAML."),
+) -> None:
+    """Check an embodiment YAML against its URDF and its home pose: limits, clearance, both TCPs."""
+    from umi2robot.embodiment import EmbodimentError, load_embodiment
+    from umi2robot.robot_model import load_robot_model, min_collision_distance
+
+    try:
+        emb = load_embodiment(path)
+        robot = load_robot_model(emb)
+    except (EmbodimentError, ValueError) as e:
+        _fail(str(e))
+    home = emb.home_vector()
+    lower, upper, revolute = emb.joint_limits()
+    near = [j for j, q, lo, hi, r in zip(emb.joints, home, lower, upper, revolute) if r and min(q - lo, hi - q) < 0.05]
+    problems = [f"home puts {', '.join(near)} within 0.05 rad of a limit"] if near else []
+    if robot.collision_model.collisionPairs:
+        distance, pair = min_collision_distance(robot, robot.q_from_joints(home))
+        if distance < 0.011:
+            problems.append(f"at home {pair[0]} and {pair[1]} are {distance * 100:.1f} cm apart (under 1.1 cm)")
+    typer.echo(f"{path}: valid ({len(emb.joints)} joints, {emb.action.dim}-D actions, {emb.state.dim}-D states, "
+               f"{len(emb.spec.collision_pairs)} collision pairs, {len(emb.mimics)} mimic joints followed)")
+    for p in problems:
+        typer.echo(f"  warning: {p}")
+
+
 @app.command()
 def robot(
     name: str = typer.Argument("x2w", help="Shipped robot name (x2w, dualarm) or an embodiment YAML path."),

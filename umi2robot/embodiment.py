@@ -125,6 +125,7 @@ class EmbodimentSpec(_Strict):
     base: OmniBase | MecanumBase | DifferentialBase | FixedBase = Field(discriminator="type")
     joints: list[str] = Field(min_length=1)
     wheels: list[str] = []
+    passive: list[str] = []  # URDF joints that are neither driven nor followed: held at 0 (e.g. the wheels of a base used as fixed)
     groups: dict[str, list[str]]
     tcp_frames: dict[Literal["left", "right"], str]
     cameras: dict[str, str]
@@ -371,9 +372,12 @@ def _check_against_urdf(spec: EmbodimentSpec, urdf: Path, action: Layout, state:
         leader = joints[name]["mimic"][0]
         if leader not in spec.joints:
             problems.append(f"URDF joint {name!r} mimics {leader!r}, which is not in `joints`")
-    unlisted = movable - set(spec.joints) - set(spec.wheels) - followers
+    for name in spec.passive:
+        if name not in movable:
+            problems.append(f"passive joint {name!r} is not a movable joint of the URDF {urdf.name}")
+    unlisted = movable - set(spec.joints) - set(spec.wheels) - set(spec.passive) - followers
     if unlisted:
-        problems.append(f"URDF joints {sorted(unlisted)} are neither in `joints` nor in `wheels`")
+        problems.append(f"URDF joints {sorted(unlisted)} are neither in `joints`, `wheels` nor `passive`")
     base = spec.base
     count = WHEEL_COUNT.get(base.type, len(getattr(base, "wheel_angles", [])))
     if len(spec.wheels) != count:

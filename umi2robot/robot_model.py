@@ -54,6 +54,10 @@ def load_robot_model(embodiment: Embodiment) -> RobotModel:
     urdf = str(embodiment.urdf_path)
     model = pin.buildModelFromUrdf(urdf)
     collision = pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.COLLISION)
+    for g in collision.geometryObjects:  # meshes as their convex hulls: fast distances, signed inside
+        if hasattr(g.geometry, "buildConvexRepresentation"):
+            g.geometry.buildConvexRepresentation(False)
+            g.geometry = g.geometry.convex
     geoms_of_link: dict[str, list[int]] = {}  # every geometry of a link (a URDF link may have several)
     for i, g in enumerate(collision.geometryObjects):
         geoms_of_link.setdefault(model.frames[g.parentFrame].name, []).append(i)

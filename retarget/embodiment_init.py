@@ -1,0 +1,384 @@
+"""`umi2robot embodiment init URDF`: a starting embodiment YAML for any URDF.
+
+    spec, notes = init_embodiment(Path("tiago_pro.urdf"), {"left": "gripper_left_grasping_frame",
+                                                           "right": "gripper_right_grasping_frame"})
+
+What it finds, from the URDF alone: the arms (the joints on the chain from the root to each TCP
+link; the joints both chains share are the waist), each hand's gripper joint (under the arm's last
+link, the one the fingers' <mimic> joints follow), the head (joints above a camera link off the
+arms), the cameras, the wheels and the base kind from where they sit, the TCP's approach axis
+(UMI's z), a home pose by IK to a comfortable bimanual workspace in front of the robot, and the
+collision pairs by sampling (MoveIt's setup assistant's rule: adjacent links and pairs in contact
+at home are left out, pairs that never come within 2 cm in any sample too). What it cannot know is
+written and marked ASSUMED in `notes`: the grippers' finger opening at their joint limits.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+NEAR = 0.05  # m: a pair that comes this close in some sample can meet in practice
+
+
+@dataclass(frozen=True)
+class UrdfJoint:
+    name: str
+    kind: str
+    parent: str
+    child: str
+    lower: float
+    upper: float
+    mimic: str | None
+
+
+def _joints(urdf: Path) -> dict[str, UrdfJoint]:
+    out = {}
+    for j in ET.parse(urdf).getroot().findall("joint"):
+        limit, mimic = j.find("limit"), j.find("mimic")
+        lower = float(limit.get("lower", 0.0)) if limit is not None else 0.0
+        upper = float(limit.get("upper", 0.0)) if limit is not None else 0.0
+        out[j.get("name")] = UrdfJoint(j.get("name"), j.get("type"), j.find("parent").get("link"),
+                                       j.find("child").get("link"), lower, upper,
+                                       mimic.get("joint") if mimic is not None else None)
+    return out
+
+
+def _chain(joints: dict[str, UrdfJoint], link: str) -> list[str]:
+    """Joint names from the root down to `link`."""
+    by_child = {j.child: j for j in joints.values()}
+    out = []
+    while link in by_child and len(out) < 500:
+        out.append(by_child[link].name)
+        link = by_child[link].parent
+    return out[::-1]
+
+
+def _below(joints: dict[str, UrdfJoint], link: str) -> set[str]:
+    """Every joint in the subtree under `link`."""
+    children: dict[str, list[UrdfJoint]] = {}
+    for j in joints.values():
+        children.setdefault(j.parent, []).append(j)
+    out, todo = set(), [link]
+    while todo:
+        for j in children.get(todo.pop(), []):
+            out.add(j.name)
+            todo.append(j.child)
+    return out
+
+
+def init_embodiment(urdf: Path, tcp: dict[str, str], name: str | None = None, samples: int = 3000,
+                    seed: int = 0) -> tuple[dict, list[str]]:
+    """(the embodiment YAML as a dict, notes for the user). Raises ValueError for what it cannot find."""
+    from umi2robot.embodiment import _joint_positions
+
+    urdf = Path(urdf).resolve()
+    joints = _joints(urdf)
+    links = {link.get("name") for link in ET.parse(urdf).getroot().findall("link")}
+    for side, link in tcp.items():
+        if link not in links:
+            raise ValueError(f"{urdf.name}: no link {link!r} for the {side} TCP (give a link of the URDF)")
+    notes: list[str] = []
+    movable = {n for n, j in joints.items() if j.kind in ("revolute", "prismatic", "continuous") and not j.mimic}
+    wheels = sorted(n for n in movable if joints[n].kind == "continuous" and "wheel" in n.lower())
+    passive = sorted(n for n in movable if joints[n].kind == "continuous" and n not in wheels)
+    actuated = movable - set(wheels) - set(passive)
+    chains = {s: [j for j in _chain(joints, link) if j in actuated] for s, link in tcp.items()}
+    shared = [j for j in chains[next(iter(chains))] if all(j in c for c in chains.values())] if len(chains) > 1 else []
+    arms = {s: [j for j in c if j not in shared] for s, c in chains.items()}
+    grippers = {}
+    for side, arm in arms.items():
+        if not arm:
+            raise ValueError(f"{urdf.name}: the {side} TCP {tcp[side]!r} has no joint of its own above it")
+        under = _below(joints, joints[arm[-1]].child) & actuated - set(arm)
+        led = {j: sum(1 for f in joints.values() if f.mimic == j) for j in under}
+        if not under:
+            raise ValueError(f"{urdf.name}: no gripper joint under {joints[arm[-1]].child!r} for the {side} hand")
+        grippers[side] = max(sorted(under), key=lambda j: (led[j], joints[j].kind == "prismatic"))
+    cameras = sorted(link for link in links if "camera" in link.lower())
+    hand_links = {s: {joints[j].child for j in _below(joints, joints[arm[-1]].child)} | {joints[arm[-1]].child}
+                  for s, arm in arms.items()}
+    camera_of = {}
+    for side in arms:
+        mine = [c for c in cameras if c in hand_links[side]]
+        if mine:
+            camera_of[f"{side}_wrist"] = min(mine, key=len)
+    off_arms = [c for c in cameras if not any(c in h for h in hand_links.values())]
+    head: list[str] = []
+    if off_arms:
+        camera_of["head"] = min(off_arms, key=len)
+        head = [j for j in _chain(joints, camera_of["head"]) if j in actuated and j not in shared
+                and not any(j in a for a in arms.values())]
+    used = set(shared) | set(head) | {j for a in arms.values() for j in a} | set(grippers.values())
+    other = sorted(actuated - used)
+    order = [*shared, *head]
+    for side in arms:
+        order += [*arms[side], grippers[side]]
+    order += other
+    base, base_notes = _base(urdf, joints, wheels, _joint_positions(urdf))
+    notes += base_notes
+    if base["type"] == "fixed":
+        passive, wheels = sorted(passive + wheels), []
+    groups = {"waist": shared, "head": head, **{f"{s}_arm": a for s, a in arms.items()},
+              "grippers": list(grippers.values()), "wheels": list(wheels), "other": other}
+    spec = {
+        "name": name or urdf.stem,
+        "urdf": str(urdf),
+        "base": base,
+        "joints": order,
+        "wheels": wheels,
+        "passive": passive,
+        "groups": {g: v for g, v in groups.items() if v},
+        "tcp_frames": dict(tcp),
+        "cameras": camera_of,
+        "grippers": {s: {"joint": j, "aperture_range": [0.0, 0.09]} for s, j in grippers.items()},
+        "umi_tcp_to_robot_tcp": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+        "home": {},
+        "collision_pairs": [],
+        "action": [{"kind": "joint_position"}] + ([{"kind": "wheel_velocity"}] if wheels else []),
+        "state": [{"kind": "joint_position"}, {"kind": "joint_velocity"}, {"kind": "joint_effort"},
+                  *({"kind": "ee_pose", "side": s} for s in tcp),
+                  *([{"kind": k} for k in ("wheel_position", "wheel_velocity", "wheel_effort")] if wheels else [])],
+        "action_dim": len(order) + len(wheels),
+        "state_dim": 3 * len(order) + 7 * len(tcp) + 3 * len(wheels),
+    }
+    notes.append("ASSUMED grippers.*.aperture_range [0.0, 0.09]: the finger opening (m) at the gripper joint's lower "
+                 "and upper limit is not in a URDF; measure yours")
+    side = next(iter(arms))
+    tips = sorted(link for link in hand_links[side] if "tip" in link.lower())
+    spec["umi_tcp_to_robot_tcp"], tcp_notes = _umi_to_robot(urdf, spec, arms, tips)
+    notes += tcp_notes
+    spec["home"], home_notes = _home(urdf, spec, arms)
+    notes += home_notes
+    spec["collision_pairs"], pair_notes = _collision_pairs(urdf, spec, joints, samples, seed)
+    notes += pair_notes
+    return spec, notes
+
+
+def _base(urdf: Path, joints, wheels: list[str], where: dict) -> tuple[dict, list[str]]:
+    if not wheels:
+        return {"type": "fixed"}, []
+    xy = np.array([where[w] for w in wheels])
+    radius = _wheel_radius(urdf, [joints[w].child for w in wheels])
+    if radius is None:
+        return {"type": "fixed"}, [f"wheels {wheels}: no cylinder or sphere collision gives their radius, so the base is "
+                                   "written fixed with the wheels passive; describe it in `base` to move it"]
+    r = np.hypot(xy[:, 0], xy[:, 1])
+    if len(wheels) == 2:
+        return ({"type": "differential", "wheel_radius": radius, "track_width": round(float(abs(xy[0, 1] - xy[1, 1])), 4)},
+                [f"base: differential from 2 wheels {wheels} (left, right: check the order)"])
+    if len(wheels) == 4 and np.allclose(np.abs(xy), np.abs(xy[0]), atol=1e-3):
+        order = sorted(wheels, key=lambda w: (-where[w][0], -where[w][1]))  # front-left, front-right, rear-left, rear-right
+        wheels[:] = order
+        lx, ly = np.abs(xy[0])
+        return ({"type": "mecanum", "wheel_radius": radius, "half_length": round(float(lx), 4),
+                 "half_width": round(float(ly), 4)},
+                ["base: mecanum assumed from 4 wheels on a rectangle (ASSUMED: rollers in an X); an omni base with "
+                 "4 wheels is `type: omni` with their angles"])
+    if np.ptp(r) < 1e-3:
+        angles = [round(math.atan2(y, x) % (2 * math.pi), 6) for x, y in xy]
+        return {"type": "omni" if len(wheels) != 3 else "omni3", "wheel_radius": radius,
+                "base_radius": round(float(r.mean()), 4), "wheel_angles": angles}, []
+    return {"type": "fixed"}, [f"wheels {wheels}: neither on a circle, a rectangle nor an axle; base written fixed"]
+
+
+def _wheel_radius(urdf: Path, wheel_links: list[str]) -> float | None:
+    radii = []
+    for link in ET.parse(urdf).getroot().findall("link"):
+        if link.get("name") in wheel_links:
+            shape = link.find("collision/geometry/cylinder")
+            shape = shape if shape is not None else link.find("collision/geometry/sphere")
+            if shape is None:
+                return None
+            radii.append(float(shape.get("radius")))
+    return round(float(np.mean(radii)), 4) if len(radii) == len(wheel_links) else None
+
+
+def _provisional(spec: dict, folder: Path):
+    """Load the spec as it stands (home inside the limits) from a private folder."""
+    import yaml
+
+    from umi2robot.embodiment import load_embodiment
+
+    path = folder / "embodiment.yaml"
+    path.write_text(yaml.safe_dump(spec, sort_keys=False))
+    return load_embodiment(path)
+
+
+def _umi_to_robot(urdf: Path, spec: dict, arms: dict[str, list[str]], tips: list[str]) -> tuple[list[float], list[str]]:
+    """The robot TCP's pose in the UMI TCP frame. UMI's z is the approach axis (TCP link → the
+    fingertips' midpoint when the hand has fingertip links, else wrist → TCP link); UMI's TCP sits
+    between the fingertips, so a TCP link at the gripper's base is that far behind it."""
+    from scipy.spatial.transform import Rotation
+
+    from umi2robot.robot_model import frame_poses, load_robot_model
+
+    side = next(iter(arms))
+    tcp = spec["tcp_frames"][side]
+    with tempfile.TemporaryDirectory(prefix="umi2robot-init-") as folder:
+        emb = _provisional({**spec, "home": {}}, Path(folder))
+        robot = load_robot_model(emb)
+        q = robot.q_from_joints(np.clip(np.zeros(len(emb.joints)), *robot.lower_upper()))
+        wrist = robot.model.names[robot.model.getJointId(arms[side][-1])]
+        poses = frame_poses(robot, q, [tcp, wrist, *tips])
+    T_tcp = poses[tcp]
+    offset = np.zeros(3)
+    if len(tips) >= 2:
+        offset = T_tcp[:3, :3].T @ (np.mean([poses[t][:3, 3] for t in tips], axis=0) - T_tcp[:3, 3])
+        approach = offset
+        notes = [f"umi_tcp_to_robot_tcp: UMI's TCP put between the {side} fingertips ({', '.join(tips)}), "
+                 f"{np.linalg.norm(offset) * 1000:.0f} mm from {tcp}"]
+    else:
+        approach = T_tcp[:3, :3].T @ (T_tcp[:3, 3] - poses[wrist][:3, 3])
+        notes = [f"ASSUMED umi_tcp_to_robot_tcp: {tcp} is between the fingertips (no fingertip links found), its "
+                 "approach axis from the wrist"]
+    if np.linalg.norm(approach) < 1e-6:
+        return [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], notes
+    rotation, _ = Rotation.align_vectors([[0, 0, 1]], [approach / np.linalg.norm(approach)])  # R a = UMI z
+    translation = -rotation.apply(offset) if len(tips) >= 2 else np.zeros(3)
+    return [*np.round(translation, 5).tolist(), *np.round(rotation.as_quat(), 6).tolist()], notes
+
+
+def _home(urdf: Path, spec: dict, arms: dict[str, list[str]]) -> tuple[dict, list[str]]:
+    """IK to hands in front of the robot, below the shoulders, approach pointing forward and down."""
+    from retarget.solver import SolverConfig, WholeBodyIK
+    from umi2robot.robot_model import frame_poses, load_robot_model
+
+    with tempfile.TemporaryDirectory(prefix="umi2robot-init-") as folder:
+        emb = _provisional(spec, Path(folder))
+        robot = load_robot_model(emb)
+        lower, upper = robot.lower_upper()
+        start = np.clip(np.zeros(len(emb.joints)), lower, upper)
+        rng = np.random.default_rng(0)
+        targets = {}
+        for side, arm in arms.items():
+            shoulder_frame = robot.model.names[robot.model.getJointId(arm[0])]
+            tcp = spec["tcp_frames"][side]
+            reach = []
+            for _ in range(100):
+                q = robot.q_from_joints(rng.uniform(lower, upper))
+                p = frame_poses(robot, q, [shoulder_frame, tcp])
+                reach.append(np.linalg.norm(p[tcp][:3, 3] - p[shoulder_frame][:3, 3]))
+            zero = frame_poses(robot, robot.q_from_joints(start), [shoulder_frame, tcp])
+            shoulder, T = zero[shoulder_frame][:3, 3], zero[tcp].copy()
+            length = float(np.percentile(reach, 95))
+            T[:3, 3] = shoulder + length * np.array([0.55, 0.0, -0.35])
+            # in front of its shoulder, at least 15 cm off the middle: the hands must not meet at home
+            T[1, 3] = math.copysign(max(0.15, 0.8 * abs(shoulder[1])), shoulder[1] if shoulder[1] else
+                                    (1.0 if side == "left" else -1.0))
+            umi = _quat_to_matrix(spec["umi_tcp_to_robot_tcp"][3:])
+            approach_now = T[:3, :3] @ umi.T @ np.array([0.0, 0.0, 1.0])
+            want = np.array([1.0, 0.0, -1.0]) / math.sqrt(2)
+            T[:3, :3] = _align(approach_now, want) @ T[:3, :3]
+            targets[side] = T
+        ik = WholeBodyIK(emb, SolverConfig(self_collisions=False), tuple(arms))
+        ik.reset(start, np.eye(4))
+        ik.converge(targets)
+        for _ in range(10):
+            ik.converge(targets)
+        joints = ik.joints()
+        miss = {s: 1000 * float(np.linalg.norm(ik.tcp_pose(s)[:3, 3] - targets[s][:3, 3])) for s in arms}
+    home = {j: round(float(v), 4) for j, v in zip(emb.joints, np.clip(joints, lower, upper))}
+    for side, j in ((s, spec["grippers"][s]["joint"]) for s in arms):
+        i = emb.joints.index(j)
+        home[j] = round(float((lower[i] + upper[i]) / 2), 4)  # half open
+    notes = [f"home: the {s} hand misses its comfortable target by {m:.0f} mm" for s, m in miss.items() if m > 10]
+    return home, notes
+
+
+def _quat_to_matrix(q) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(q).as_matrix()
+
+
+def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    rotation, _ = Rotation.align_vectors([b], [a])
+    return rotation.as_matrix()
+
+
+def _collision_pairs(urdf: Path, spec: dict, joints: dict[str, UrdfJoint], samples: int, seed: int
+                     ) -> tuple[list[list[str]], list[str]]:
+    """Link pairs that come within NEAR in some random configuration, apart at home, not adjacent."""
+    import pinocchio as pin
+
+    from umi2robot.robot_model import load_robot_model
+
+    with tempfile.TemporaryDirectory(prefix="umi2robot-init-") as folder:
+        emb = _provisional(spec, Path(folder))
+        robot = load_robot_model(emb)
+    model = robot.model
+    geometry = robot.collision_model.copy()  # every geometry of every link, meshes as convex hulls
+    body = {}  # link → the rigid body it belongs to (links joined by fixed joints are one)
+    fixed_parent = {j.child: j.parent for j in joints.values() if j.kind == "fixed"}
+
+    def rigid(link: str) -> str:
+        while link in fixed_parent:
+            link = fixed_parent[link]
+        return link
+
+    link_of = [model.frames[g.parentFrame].name for g in geometry.geometryObjects]
+    for link in set(link_of):
+        body[link] = rigid(link)
+    adjacent = {frozenset((rigid(j.parent), rigid(j.child))) for j in joints.values()}
+    pairs = []
+    for a in range(len(link_of)):
+        for b in range(a + 1, len(link_of)):
+            ba, bb = body[link_of[a]], body[link_of[b]]
+            if ba != bb and frozenset((ba, bb)) not in adjacent:
+                pairs.append((a, b))
+    geometry.removeAllCollisionPairs()
+    for a, b in pairs:
+        geometry.addCollisionPair(pin.CollisionPair(a, b))
+    data, gdata = model.createData(), pin.GeometryData(geometry)
+    lower, upper = robot.lower_upper()
+    rng = np.random.default_rng(seed)
+    home = emb.home_vector()
+    configs = [home] + [rng.uniform(lower, upper) for _ in range(samples)]
+    d = np.empty((len(configs), len(pairs)))
+    for k, joints_k in enumerate(configs):
+        pin.computeDistances(model, data, geometry, gdata, robot.q_from_joints(joints_k))
+        d[k] = [r.min_distance for r in gdata.distanceResults]
+    by_links: dict[tuple[str, str], tuple[float, float]] = {}
+    for p, (a, b) in enumerate(pairs):
+        key = tuple(sorted((link_of[a], link_of[b])))
+        near, at_home = float(d[1:, p].min()), float(d[0, p])
+        old = by_links.get(key, (np.inf, np.inf))
+        by_links[key] = (min(old[0], near), min(old[1], at_home))
+    chosen = sorted([list(k) for k, (near, at_home) in by_links.items() if near < NEAR and at_home > 0.011])
+    touching = sorted(k for k, (_, at_home) in by_links.items() if at_home <= 0.011)
+    notes = [f"collision pairs: {len(chosen)} of {len(by_links)} non-adjacent link pairs come within {NEAR * 100:.0f} cm "
+             f"in {samples} random configurations and are apart at home"]
+    if touching:
+        notes.append(f"left out, closer than 1.1 cm at home: {', '.join('/'.join(k) for k in touching[:8])}"
+                     + (f" and {len(touching) - 8} more" if len(touching) > 8 else ""))
+    return chosen, notes
+
+
+def write_embodiment_yaml(spec: dict, notes: list[str], out: Path, source: Path) -> Path:
+    """The YAML with its URDF path relative to it and the notes as a header; refuses an existing file
+    (nothing the toolkit did not write is overwritten)."""
+    import os
+
+    import yaml
+
+    out = Path(out)
+    if out.exists():
+        raise FileExistsError(f"{out} exists; give another --out (an embodiment YAML is yours to edit, never replaced)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    spec = {**spec, "urdf": os.path.relpath(Path(spec["urdf"]), out.parent.resolve())}
+    header = [f"# Written by `umi2robot embodiment init {source}`: a starting point, check it (docs/embodiment_format.md).",
+              *(f"# {n}" for n in notes), ""]
+    class Plain(yaml.SafeDumper):  # no &anchors for lists that happen to be equal
+        def ignore_aliases(self, data):
+            return True
+
+    out.write_text("\n".join(header) + yaml.dump(spec, Dumper=Plain, sort_keys=False, width=120))
+    return out
