@@ -147,10 +147,13 @@ class WholeBodyIK:
             self.margin_high = np.where(wide, hi - config.limit_zone, (lo + hi) / 2)
         self.margin_active = np.zeros(len(margin), bool)
         if config.self_collisions and spec.collision_pairs:
-            # in the head's own solver too: the head must not turn into a hand either
-            for solver in filter(None, (self.solver, self.head_solver)):
+            # in the head's own solver too, soft there: the head must not turn into a hand, but it
+            # cannot move a hand that is already close, which a hard constraint would make infeasible
+            for solver, priority in ((self.solver, "hard"), (self.head_solver, "soft")):
+                if solver is None:
+                    continue
                 constraint = solver.add_avoid_self_collisions_constraint()
-                constraint.configure("self_collisions", "hard")
+                constraint.configure("self_collisions", priority, 100.0)
                 constraint.self_collisions_margin = config.collision_margin
                 constraint.self_collisions_trigger = config.collision_trigger
         self.reset(embodiment.home_vector(), np.eye(4))
