@@ -223,3 +223,9 @@ def test_cross_embodiment_co_training_learns_both_robots(datasets, tmp_path):
     assert policy["x2w"]({"images": {"head": image}, "state": np.zeros(89), "task": "fold"}).shape == (8, 25)
     with pytest.raises(ValueError, match=r"expects \(14,\)"):
         policy["aloha"]({"images": {"head": image}, "state": np.zeros(89), "task": "wave"})
+
+
+@pytest.mark.parametrize("name", ["cotrain.yaml", "cross_embodiment.yaml"])
+def test_the_example_configs_are_valid(name):
+    config = load_train_config(Path(__file__).parents[1] / "examples" / name)
+    assert config.datasets and config.steps > 0
