@@ -24,11 +24,6 @@ class PlacementConfig:
     samples: int = 15000
     azimuth_bins: int = 4
     elevation_bins: int = 3
-    search_radius: float = 0.6  # m around the initial guess
-    search_step: float = 0.1  # coarse grid, then a fine one around its best
-    fine_step: float = 0.025
-    yaw_span: float = 0.8  # rad around the initial guess
-    yaw_step: float = 0.2
     scored_frames: int = 150  # frames subsampled for the reach-map scores
     stance_distances: tuple[float, ...] = (0.45, 0.55, 0.65, 0.75, 0.85, 0.95)  # m behind the hands' centroid
     verified_candidates: int = 6  # best map candidates checked with IK
@@ -129,45 +124,11 @@ def _score(maps, targets, valid, xs, ys, yaws, z) -> np.ndarray:
     return _reachable(maps, targets, valid, xs[:, None], ys[:, None], yaws[:, None], z).mean(axis=1)
 
 
-def _grid(center, yaw0, radius, step, yaw_span, yaw_step):
-    r = np.arange(-radius, radius + 1e-9, step)
-    yaws = yaw0 + np.arange(-yaw_span, yaw_span + 1e-9, yaw_step)
-    gx, gy, gyaw = np.meshgrid(center[0] + r, center[1] + r, yaws, indexing="ij")
-    return gx.ravel(), gy.ravel(), gyaw.ravel()
-
-
-def _top_candidates(maps, targets, valid, center, yaw0, grid, z, count):
-    """The `count` best-scoring distinct candidates (≥ 0.1 m or 0.2 rad apart), best first."""
-    xs, ys, yaws = grid
-    scores = _score(maps, targets, valid, xs, ys, yaws, z)
-    # Among equal scores, prefer candidates near the guess: a centred, natural stance.
-    tie_break = (xs - center[0]) ** 2 + (ys - center[1]) ** 2 + 0.1 * (yaws - yaw0) ** 2
-    chosen = []
-    for k in np.lexsort((tie_break, -scores)):
-        if all(np.hypot(xs[k] - xs[c], ys[k] - ys[c]) >= 0.1 or abs(yaws[k] - yaws[c]) >= 0.2 for c in chosen):
-            chosen.append(k)
-        if len(chosen) == count:
-            break
-    return [((xs[k], ys[k], yaws[k]), float(scores[k])) for k in chosen]
-
-
 def _subsample(valid, count):
     sub = np.zeros_like(valid)
     idx = np.flatnonzero(valid)
     sub[idx[np.linspace(0, len(idx) - 1, min(len(idx), count)).astype(int)]] = True
     return sub
-
-
-def _candidates(maps, targets, valid, center, yaw0, cfg, z, count, radius=None, yaw_span=None):
-    """Coarse grid on a subsample of frames, then a fine grid around each coarse candidate."""
-    sub = _subsample(valid, cfg.scored_frames)
-    radius, yaw_span = radius or cfg.search_radius, yaw_span or cfg.yaw_span
-    coarse = _grid(center, yaw0, radius, cfg.search_step, yaw_span, cfg.yaw_step)
-    out = []
-    for (x, y, yaw), _ in _top_candidates(maps, targets, sub, center, yaw0, coarse, z, count):
-        fine = _grid((x, y), yaw, cfg.search_step / 2, cfg.fine_step, cfg.yaw_step / 2, cfg.yaw_step / 4)
-        out.extend(_top_candidates(maps, targets, sub, center, yaw0, fine, z, 1))
-    return out
 
 
 def _stance_candidates(maps, targets, valid, centroid, yaw0, cfg, z):
