@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from umi2robot.embodiment import Embodiment
+from umi2robot.robot_model import meshes_as_convex_hulls
 
 
 @dataclass(frozen=True)
@@ -62,11 +63,7 @@ class WholeBodyIK:
         spec = embodiment.spec
         self.robot = placo.RobotWrapper(str(embodiment.urdf_path), placo.Flags.ignore_collisions)
         if config.self_collisions and spec.collision_pairs:
-            # meshes as their convex hulls: GJK on hulls instead of mesh-mesh distances in every QP step
-            for g in self.robot.collision_model.geometryObjects:
-                if hasattr(g.geometry, "buildConvexRepresentation"):
-                    g.geometry.buildConvexRepresentation(False)
-                    g.geometry = g.geometry.convex
+            meshes_as_convex_hulls(self.robot.collision_model)  # placo's own model: every QP step measures it
             # placo reads the pairs from a file only: a private folder, gone once they are loaded
             with tempfile.TemporaryDirectory(prefix="umi2robot-") as folder:
                 pairs = Path(folder) / "collision_pairs.json"

@@ -48,16 +48,22 @@ class RobotModel:
         return self.model.effortLimit[self.v_index]
 
 
+def meshes_as_convex_hulls(geometry: "pinocchio.GeometryModel") -> None:  # noqa: F821
+    """Replace every mesh of a collision model by its convex hull, in place: GJK on hulls instead of
+    mesh-mesh distances (seconds per configuration on a robot of meshes), and signed inside."""
+    for g in geometry.geometryObjects:
+        if hasattr(g.geometry, "buildConvexRepresentation"):
+            g.geometry.buildConvexRepresentation(False)
+            g.geometry = g.geometry.convex
+
+
 def load_robot_model(embodiment: Embodiment) -> RobotModel:
     import pinocchio as pin
 
     urdf = str(embodiment.urdf_path)
     model = pin.buildModelFromUrdf(urdf)
     collision = pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.COLLISION)
-    for g in collision.geometryObjects:  # meshes as their convex hulls: fast distances, signed inside
-        if hasattr(g.geometry, "buildConvexRepresentation"):
-            g.geometry.buildConvexRepresentation(False)
-            g.geometry = g.geometry.convex
+    meshes_as_convex_hulls(collision)
     geoms_of_link: dict[str, list[int]] = {}  # every geometry of a link (a URDF link may have several)
     for i, g in enumerate(collision.geometryObjects):
         geoms_of_link.setdefault(model.frames[g.parentFrame].name, []).append(i)
