@@ -9,7 +9,7 @@ link, the one the fingers' <mimic> joints follow), the head (joints above a came
 arms), the cameras, the wheels and the base kind from where they sit, the TCP's approach axis
 (UMI's z), a home pose by IK to a comfortable bimanual workspace in front of the robot, and the
 collision pairs by sampling (MoveIt's setup assistant's rule: adjacent links and pairs in contact
-at home are left out, pairs that never come within 2 cm in any sample too). What it cannot know is
+at home are left out, pairs that never come within NEAR in any sample too). What it cannot know is
 written and marked ASSUMED in `notes`: the grippers' finger opening at their joint limits.
 """
 
@@ -32,21 +32,12 @@ class UrdfJoint:
     kind: str
     parent: str
     child: str
-    lower: float
-    upper: float
-    mimic: str | None
+    mimic: str | None  # the joint it follows
 
 
-def _joints(urdf: Path) -> dict[str, UrdfJoint]:
-    out = {}
-    for j in ET.parse(urdf).getroot().findall("joint"):
-        limit, mimic = j.find("limit"), j.find("mimic")
-        lower = float(limit.get("lower", 0.0)) if limit is not None else 0.0
-        upper = float(limit.get("upper", 0.0)) if limit is not None else 0.0
-        out[j.get("name")] = UrdfJoint(j.get("name"), j.get("type"), j.find("parent").get("link"),
-                                       j.find("child").get("link"), lower, upper,
-                                       mimic.get("joint") if mimic is not None else None)
-    return out
+def _joints(summary: dict[str, dict]) -> dict[str, UrdfJoint]:
+    return {n: UrdfJoint(n, j["type"], j["parent"], j["child"], j["mimic"][0] if j["mimic"] else None)
+            for n, j in summary.items()}
 
 
 def _chain(joints: dict[str, UrdfJoint], link: str) -> list[str]:
@@ -75,11 +66,11 @@ def _below(joints: dict[str, UrdfJoint], link: str) -> set[str]:
 def init_embodiment(urdf: Path, tcp: dict[str, str], name: str | None = None, samples: int = 3000,
                     seed: int = 0) -> tuple[dict, list[str]]:
     """(the embodiment YAML as a dict, notes for the user). Raises ValueError for what it cannot find."""
-    from umi2robot.embodiment import _joint_positions
+    from umi2robot.embodiment import _joint_positions, _urdf_summary
 
     urdf = Path(urdf).resolve()
-    joints = _joints(urdf)
-    links = {link.get("name") for link in ET.parse(urdf).getroot().findall("link")}
+    summary, links = _urdf_summary(urdf)
+    joints = _joints(summary)
     for side, link in tcp.items():
         if link not in links:
             raise ValueError(f"{urdf.name}: no link {link!r} for the {side} TCP (give a link of the URDF)")
@@ -120,7 +111,7 @@ def init_embodiment(urdf: Path, tcp: dict[str, str], name: str | None = None, sa
     for side in arms:
         order += [*arms[side], grippers[side]]
     order += other
-    base, base_notes = _base(urdf, joints, wheels, _joint_positions(urdf))
+    base, base_notes = _base(urdf, joints, wheels, _joint_positions(summary))
     notes += base_notes
     if base["type"] == "fixed":
         passive, wheels = sorted(passive + wheels), []

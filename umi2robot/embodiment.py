@@ -304,7 +304,8 @@ class Embodiment:
 
 
 def _urdf_summary(urdf: Path) -> tuple[dict[str, dict], set[str]]:
-    """Joint name → {type, lower, upper}, and the set of link names, read without pinocchio."""
+    """Joint name → {type, parent, child, lower, upper, xyz, rpy, mimic}, and the set of link names,
+    read without pinocchio."""
     root = ET.parse(urdf).getroot()
     joints = {}
     for j in root.findall("joint"):  # the robot's own: <ros2_control> and <transmission> have <joint> children too
@@ -315,27 +316,26 @@ def _urdf_summary(urdf: Path) -> tuple[dict[str, dict], set[str]]:
             lower, upper = -math.inf, math.inf
         origin = j.find("origin")
         xyz = [float(v) for v in origin.get("xyz", "0 0 0").split()] if origin is not None else [0.0, 0.0, 0.0]
+        rpy = [float(v) for v in origin.get("rpy", "0 0 0").split()] if origin is not None else [0.0, 0.0, 0.0]
         mimic = j.find("mimic")
         follows = None if mimic is None else (mimic.get("joint"), float(mimic.get("multiplier", 1.0)),
                                                  float(mimic.get("offset", 0.0)))
-        joints[j.get("name")] = {"type": j.get("type"), "lower": lower, "upper": upper, "xyz": xyz, "mimic": follows}
+        joints[j.get("name")] = {"type": j.get("type"), "parent": j.find("parent").get("link"),
+                                 "child": j.find("child").get("link"), "lower": lower, "upper": upper, "xyz": xyz,
+                                 "rpy": rpy, "mimic": follows}
     return joints, {link.get("name") for link in root.findall("link")}
 
 
-def _joint_positions(urdf: Path) -> dict[str, tuple[float, float]]:
+def _joint_positions(joints: dict[str, dict]) -> dict[str, tuple[float, float]]:
     """Each joint's (x, y) in the URDF root link's frame at zero joint positions (origins composed
-    down the tree: a wheel may hang from a suspension link)."""
+    down the tree: a wheel may hang from a suspension link); joints: `_urdf_summary`'s."""
     from scipy.spatial.transform import Rotation
 
-    root = ET.parse(urdf).getroot()
     by_child, out = {}, {}
-    for j in root.findall("joint"):
-        origin = j.find("origin")
-        xyz = [float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()]
-        rpy = [float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()]
+    for name, j in joints.items():
         T = np.eye(4)
-        T[:3, :3], T[:3, 3] = Rotation.from_euler("xyz", rpy).as_matrix(), xyz
-        by_child[j.find("child").get("link")] = (j.get("name"), j.find("parent").get("link"), T)
+        T[:3, :3], T[:3, 3] = Rotation.from_euler("xyz", j["rpy"]).as_matrix(), j["xyz"]
+        by_child[j["child"]] = (name, j["parent"], T)
 
     def pose_of(link: str, depth: int = 0) -> np.ndarray:
         if link not in by_child or depth > 200:
@@ -383,7 +383,7 @@ def _check_against_urdf(spec: EmbodimentSpec, urdf: Path, action: Layout, state:
     if len(spec.wheels) != count:
         problems.append(f"a {base.type} base needs {count} wheels in `wheels`, it lists {len(spec.wheels)}")
     elif count:
-        where = _joint_positions(urdf)  # in the root link's frame: wheels may hang from suspension links
+        where = _joint_positions(joints)  # in the root link's frame: wheels may hang from suspension links
         for name, expected in zip(spec.wheels, base.wheel_positions()):
             x, y = where.get(name, (math.nan, math.nan))
             off = abs(y - expected[1]) if math.isnan(expected[0]) else math.dist((x, y), expected)
