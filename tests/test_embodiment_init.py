@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -57,15 +56,8 @@ def test_its_home_pose_retargets_as_well_as_the_shipped_one(x2w_from_urdf):
     assert report["collision"]["frames_in_collision"] == 0 and report["joint_limit_violations"] == 0
 
 
-def test_mimic_fingers_follow_the_gripper_joint_they_mimic(tmp_path):
-    folder = tmp_path / "dualarm"
-    shutil.copytree(ASSETS / "dualarm", folder)
-    urdf = folder / "dualarm.urdf"
-    finger = ('<link name="left_fingertip"/><joint name="left_finger_2_joint" type="prismatic">'
-              '<parent link="left_hand"/><child link="left_fingertip"/><origin xyz="0 0 -0.1" rpy="0 0 0"/>'
-              '<axis xyz="0 1 0"/><limit velocity="0.2" effort="60" lower="-0.045" upper="0"/>'
-              '<mimic joint="left_gripper" multiplier="-1" offset="0"/></joint>')
-    urdf.write_text(urdf.read_text().replace("</robot>", finger + "</robot>"))
+def test_mimic_fingers_follow_the_gripper_joint_they_mimic(dualarm_with_mimic_finger):
+    urdf = dualarm_with_mimic_finger / "dualarm.urdf"
     spec, _ = init_embodiment(urdf, TCPS, samples=50)
     assert "left_finger_2_joint" not in spec["joints"] and spec["grippers"]["left"]["joint"] == "left_gripper"
     assert spec["base"] == {"type": "fixed"} and spec["action_dim"] == 14

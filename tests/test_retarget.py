@@ -325,22 +325,12 @@ def test_one_hands_spike_does_not_drag_the_other(truth_dir):
     assert left[95:140].max() < 0.010
 
 
-def test_mimic_joints_follow_their_leader_and_are_not_actuated(truth_dir, tmp_path):
+def test_mimic_joints_follow_their_leader_and_are_not_actuated(truth_dir, dualarm_with_mimic_finger):
     """A second finger as a URDF <mimic> of the gripper joint (multiplier -1): not in the vectors,
     placed by its leader in the solver and in the model the states and collisions use."""
-    import shutil
-
-    from umi2robot.embodiment import ASSETS
     from umi2robot.robot_model import load_robot_model
 
-    folder = tmp_path / "dualarm"
-    shutil.copytree(ASSETS / "dualarm", folder)
-    urdf = folder / "dualarm.urdf"
-    finger = ('<link name="left_finger_2"/><joint name="left_finger_2_joint" type="prismatic">'
-              '<parent link="left_hand"/><child link="left_finger_2"/><origin xyz="0 0 -0.1" rpy="0 0 0"/>'
-              '<axis xyz="0 1 0"/><limit velocity="0.2" effort="60" lower="-0.045" upper="0"/>'
-              '<mimic joint="left_gripper" multiplier="-1" offset="0"/></joint>')
-    urdf.write_text(urdf.read_text().replace("</robot>", finger + "</robot>"))
+    folder = dualarm_with_mimic_finger
     emb = load_embodiment(folder / "dualarm.yaml")
     assert emb.mimics == {"left_finger_2_joint": ("left_gripper", -1.0, 0.0)}
     assert emb.action.dim == load_embodiment("dualarm").action.dim  # followed, not actuated
