@@ -67,24 +67,25 @@ class RunData:
         return {name: i for i, name in enumerate(self.embodiments)}
 
 
-def resolve_embodiments(config: TrainConfig) -> list[DataEmbodiment]:
-    """Each dataset entry's embodiment (eval.dataset last), checked before anything is loaded."""
+def resolve_embodiments(config: TrainConfig) -> tuple[list[DataEmbodiment], dict[str, DataEmbodiment]]:
+    """Each dataset entry's embodiment (eval.dataset last) and the run's robots by name, checked
+    before anything is loaded."""
     from umi2robot.dataset.reader import LeRobotV3
 
     entries = [(f"datasets[{i}]", d) for i, d in enumerate(config.datasets)]
     if config.eval.dataset is not None:
         entries.append(("eval.dataset", config.eval.dataset))
     found = [dataset_embodiment(entry, LeRobotV3(entry.path), where) for where, entry in entries]
-    check_consistent(found)
-    generic = sorted({e.name for e in found if e.layout is None})
+    by_name = check_consistent(found)
+    generic = sorted(name for name, e in by_name.items() if e.layout is None)
     if config.actions == "delta" and generic:
         raise ValueError(f"actions: delta needs each robot's joint layout, and {', '.join(generic)} is generic "
                          "(use actions: absolute, or give those datasets an embodiment YAML)")
-    return found
+    return found, by_name
 
 
 def load_data(config: TrainConfig, image_size: int, progress=None) -> RunData:
-    found = resolve_embodiments(config)
+    found, embodiments = resolve_embodiments(config)
     train_eps, held_out = [], []
     for entry, emb in zip(config.datasets, found):
         keep = config.eval.held_out_episodes if entry.source == "robot" else 0
@@ -95,7 +96,6 @@ def load_data(config: TrainConfig, image_size: int, progress=None) -> RunData:
         held_out += load_episodes(config.eval.dataset, image_size, 0, progress, found[-1], config.fps)[0]
     if not train_eps:
         raise ValueError("the datasets leave no training episodes (all held out?)")
-    embodiments = check_consistent(found)
     action_dim = max(e.action_dim for e in embodiments.values())
     state_dim = max(e.state_dim for e in embodiments.values())
     return RunData(pad_episodes(train_eps, action_dim, state_dim), pad_episodes(held_out, action_dim, state_dim),
