@@ -69,7 +69,10 @@ def init_embodiment(urdf: Path, tcp: dict[str, str], name: str | None = None, sa
     from umi2robot.embodiment import _joint_positions, _urdf_summary
 
     urdf = Path(urdf).resolve()
-    summary, links = _urdf_summary(urdf)
+    try:
+        summary, links = _urdf_summary(urdf)
+    except (ET.ParseError, AttributeError) as e:  # not XML, or a <joint> without parent/child
+        raise ValueError(f"{urdf}: not a readable URDF ({e})") from None
     joints = _joints(summary)
     for side, link in tcp.items():
         if link not in links:

@@ -79,6 +79,11 @@ def test_the_cli_writes_a_yaml_it_then_validates_and_never_overwrites(tmp_path):
     wrong = subprocess.run(run[:6] + ["--left-tcp", "no_such_link", "--out", str(tmp_path / "x.yaml")],
                            capture_output=True, text=True, timeout=120)
     assert wrong.returncode == 1 and "no link 'no_such_link'" in wrong.stderr and "Traceback" not in wrong.stderr
+    (tmp_path / "bad.urdf").write_text("not a urdf")
+    bad = subprocess.run(run[:5] + [str(tmp_path / "bad.urdf"), "--left-tcp", "a", "--out", str(tmp_path / "b.yaml")],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 1 and "bad.urdf: not a readable URDF" in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "b.yaml").exists()
 
 
 @pytest.mark.robots
