@@ -239,7 +239,10 @@ def _umi_to_robot(urdf: Path, spec: dict, arms: dict[str, list[str]], tips: list
 
 
 def _home(urdf: Path, spec: dict, arms: dict[str, list[str]]) -> tuple[dict, list[str]]:
-    """IK to hands in front of the robot, below the shoulders, approach pointing forward and down."""
+    """IK to hands in front of the robot a hand's breadth above the table (the placement's table
+    height over the base frame's floor), approach pointing forward and down; a waist joint whose zero
+    is a limit (a torso lift at its bottom) starts mid-range, so it is free to go either way."""
+    from retarget.placement import PlacementConfig
     from retarget.solver import SolverConfig, WholeBodyIK
     from umi2robot.robot_model import frame_poses, load_robot_model
 
@@ -248,6 +251,10 @@ def _home(urdf: Path, spec: dict, arms: dict[str, list[str]]) -> tuple[dict, lis
         robot = load_robot_model(emb)
         lower, upper = robot.lower_upper()
         start = np.clip(np.zeros(len(emb.joints)), lower, upper)
+        waist = np.array([emb.joints.index(j) for j in spec["groups"].get("waist", [])], int)
+        at_limit = waist[(start[waist] <= lower[waist]) | (start[waist] >= upper[waist])]
+        start[at_limit] = (lower[at_limit] + upper[at_limit]) / 2  # a torso lift whose zero is its bottom
+        work_height = PlacementConfig.table_height + 0.1
         rng = np.random.default_rng(0)
         targets = {}
         for side, arm in arms.items():
@@ -262,6 +269,7 @@ def _home(urdf: Path, spec: dict, arms: dict[str, list[str]]) -> tuple[dict, lis
             shoulder, T = zero[shoulder_frame][:3, 3], zero[tcp].copy()
             length = float(np.percentile(reach, 95))
             T[:3, 3] = shoulder + length * np.array([0.55, 0.0, -0.35])
+            T[2, 3] = max(T[2, 3], work_height)  # never below the table: long arms on a short torso reach down
             # in front of its shoulder, at least 15 cm off the middle: the hands must not meet at home
             T[1, 3] = math.copysign(max(0.15, 0.8 * abs(shoulder[1])), shoulder[1] if shoulder[1] else
                                     (1.0 if side == "left" else -1.0))
@@ -271,18 +279,64 @@ def _home(urdf: Path, spec: dict, arms: dict[str, list[str]]) -> tuple[dict, lis
             T[:3, :3] = _align(approach_now, want) @ T[:3, :3]
             targets[side] = T
         ik = WholeBodyIK(emb, SolverConfig(self_collisions=False), tuple(arms))
-        ik.reset(start, np.eye(4))
-        ik.converge(targets)
-        for _ in range(10):
-            ik.converge(targets)
-        joints = ik.joints()
-        miss = {s: 1000 * float(np.linalg.norm(ik.tcp_pose(s)[:3, 3] - targets[s][:3, 3])) for s in arms}
-    home = {j: round(float(v), 4) for j, v in zip(emb.joints, np.clip(joints, lower, upper))}
+        joints, miss = _comfortable(ik, targets, start, lower, upper, rng)
+    # off the limits by the solver's limit zone (where the range allows), so rounding cannot leave them
+    zone = np.minimum(SolverConfig.limit_zone, (upper - lower) / 4)
+    home = {j: round(float(v), 4) for j, v in zip(emb.joints, np.clip(joints, lower + zone, upper - zone))}
     for side, j in ((s, spec["grippers"][s]["joint"]) for s in arms):
         i = emb.joints.index(j)
         home[j] = round(float((lower[i] + upper[i]) / 2), 4)  # half open
     notes = [f"home: the {s} hand misses its comfortable target by {m:.0f} mm" for s, m in miss.items() if m > 10]
     return home, notes
+
+
+def _comfortable(ik, targets: dict[str, np.ndarray], start: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                 rng: np.random.Generator, starts: int = 12) -> tuple[np.ndarray, dict[str, float]]:
+    """The IK solution for the home targets that tracks best from there. A 7-DoF arm with joint
+    limits reaches one pose in several branches (elbow up or down, wrist flipped); tracking from a
+    branch against its limits sticks in local minima (TIAGo Pro: 30–200 mm off targets that another
+    branch reaches exactly). So several starts are solved, and each solution is scored by how many
+    probe poses around the home targets (±12 cm, hands raised, steeper) it reaches in a few steps."""
+    probes = [targets]
+    for shift in ([0.12, 0, 0], [-0.12, 0, 0], [0, 0.12, 0], [0, -0.12, 0], [0, 0, 0.1]):
+        probes.append({s: _shifted(T, np.array(shift, float)) for s, T in targets.items()})
+    probes.append({s: _tilted(T) for s, T in targets.items()})
+    best = None
+    for k in range(starts):
+        guess = start if k == 0 else np.where(np.isfinite(lower) & np.isfinite(upper),
+                                              rng.uniform(np.maximum(lower, -np.pi), np.minimum(upper, np.pi)), start)
+        ik.reset(guess, np.eye(4))
+        ik.converge(targets)
+        joints = ik.joints()
+        miss = {s: 1000 * float(np.linalg.norm(ik.tcp_pose(s)[:3, 3] - T[:3, 3])) for s, T in targets.items()}
+        reached = 0
+        ik.solver.enable_velocity_limits(False)
+        for probe in probes:
+            ik.reset(joints, np.eye(4))
+            ik.step(probe, 100)
+            reached += all(np.linalg.norm(ik.tcp_pose(s)[:3, 3] - T[:3, 3]) < 0.005 for s, T in probe.items())
+        ik.solver.enable_velocity_limits(True)
+        room = float(np.min(np.minimum(joints - lower, upper - joints) / np.maximum(upper - lower, 1e-9)))
+        # reach the probes, then the target (5 mm steps); among equals the plain start (all joints at
+        # zero or mid-range: the URDF's own neutral pose), then room to the joint limits
+        key = (reached, -(max(miss.values()) // 5), k == 0, room)
+        if best is None or key > best[0]:
+            best = (key, joints, miss)
+    return best[1], best[2]
+
+
+def _shifted(T: np.ndarray, by: np.ndarray) -> np.ndarray:
+    out = T.copy()
+    out[:3, 3] += by
+    return out
+
+
+def _tilted(T: np.ndarray, angle: float = 0.35) -> np.ndarray:
+    """The pose turned about the base's y axis: the approach steeper towards the table."""
+    c, s = math.cos(angle), math.sin(angle)
+    out = T.copy()
+    out[:3, :3] = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]) @ T[:3, :3]
+    return out
 
 
 def _quat_to_matrix(q) -> np.ndarray:
@@ -346,10 +400,17 @@ def _collision_pairs(urdf: Path, spec: dict, joints: dict[str, UrdfJoint], sampl
         near, at_home = float(d[1:, p].min()), float(d[0, p])
         old = by_links.get(key, (np.inf, np.inf))
         by_links[key] = (min(old[0], near), min(old[1], at_home))
-    chosen = sorted([list(k) for k, (near, at_home) in by_links.items() if near < NEAR and at_home > 0.011])
-    touching = sorted(k for k, (_, at_home) in by_links.items() if at_home <= 0.011)
+    # a pair moved apart only by a gripper joint (and its mimics) is the gripper's own design: the
+    # solver sets the gripper from the recorded aperture and cannot move the pair apart
+    solved = set(spec["joints"]) - {g["joint"] for g in spec["grippers"].values()}
+    chains = {link: set(_chain(joints, link)) for key in by_links for link in key}
+    by_gripper = {k for k in by_links if not (chains[k[0]] ^ chains[k[1]]) & solved}
+    chosen = sorted([list(k) for k, (near, at_home) in by_links.items()
+                     if near < NEAR and at_home > 0.011 and k not in by_gripper])
+    touching = sorted(k for k, (_, at_home) in by_links.items() if at_home <= 0.011 and k not in by_gripper)
     notes = [f"collision pairs: {len(chosen)} of {len(by_links)} non-adjacent link pairs come within {NEAR * 100:.0f} cm "
-             f"in {samples} random configurations and are apart at home"]
+             f"in {samples} random configurations and are apart at home; {len(by_gripper)} left out that only a "
+             "gripper joint moves (within one gripper)"]
     if touching:
         notes.append(f"left out, closer than 1.1 cm at home: {', '.join('/'.join(k) for k in touching[:8])}"
                      + (f" and {len(touching) - 8} more" if len(touching) > 8 else ""))

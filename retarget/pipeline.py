@@ -22,7 +22,8 @@ from retarget.states import EpisodeArrays, build_episode
 from umi2robot.embodiment import Embodiment
 from umi2robot.geometry import pose7_to_matrix, write_tum
 from umi2robot.outputs import claim_output
-from umi2robot.robot_model import RobotModel, arm_joints, frame_poses, load_robot_model, min_distances
+from umi2robot.collision import min_distances
+from umi2robot.robot_model import RobotModel, arm_joints, frame_poses, load_robot_model
 from umi2robot.trajectory import SIDES, BimanualTrajectory
 
 _REACH_MAPS: dict[tuple, dict[str, ReachMap]] = {}  # per process: built once per embodiment
@@ -124,7 +125,7 @@ class Retargeter:
             errors.append(max(np.linalg.norm(ik.tcp_pose(s)[:3, 3] - targets[s][k][:3, 3]) for s in targets))
             solved.append(ik.joints())
         solved = np.array(solved)
-        clearance = np.minimum(min_distances(self.robot, solved), 0.05).mean() / 0.05
+        clearance = min_distances(self.robot, solved, cap=0.05).mean() / 0.05
         at_limit = self.embodiment.time_at_limit(solved)[self.embodiment.joint_limits()[2]].max(initial=0.0)
         # 1 mm mean error costs 1 % reach; among stances that reach alike, clearance and joints off their limits win
         score = np.mean(hits) + 0.01 * clearance - 0.05 * at_limit - 10.0 * np.mean(errors)

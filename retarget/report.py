@@ -6,7 +6,8 @@ import numpy as np
 
 from umi2robot.embodiment import LIMIT_MARGIN_M, LIMIT_MARGIN_RAD, Embodiment
 from umi2robot.geometry import invert, rotation_angle
-from umi2robot.robot_model import RobotModel, min_distances
+from umi2robot.collision import min_distances
+from umi2robot.robot_model import RobotModel
 
 
 def _stats(x: np.ndarray, scale: float = 1.0) -> dict:

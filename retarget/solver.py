@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from umi2robot.collision import BoundingSpheres
 from umi2robot.embodiment import Embodiment
 from umi2robot.robot_model import meshes_as_convex_hulls
 
@@ -30,6 +31,9 @@ class SolverConfig:
     self_collisions: bool = False
     collision_margin: float = 0.011  # m, hard: a little over the 1 cm that the report checks
     collision_trigger: float = 0.05  # m, pairs closer than this enter the QP
+    # m: the broad phase hands placo, once a frame, only the pairs whose bounding spheres are within
+    # trigger + slack; the slack covers what two links can close in a frame (1.5 m/s at 30 Hz = 5 cm)
+    collision_slack: float = 0.05
     # A revolute joint closer than limit_zone to a limit is pulled back to the zone's edge, softly:
     # where the task has redundancy the arm uses it instead of riding the limit (issue 19).
     limit_zone: float = 0.05  # rad; 0 turns the cost off
@@ -50,6 +54,18 @@ class SolverConfig:
         return weights.get(group, self.posture_weight)
 
 
+def _urdf_for_placo(urdf: Path, collisions: bool) -> str:
+    """The URDF without what placo would load and never use: visual meshes always (they are drawn
+    elsewhere), collision meshes when self-collision is off (TIAGo Pro: 1.4 s → 0.01 s a solver)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(urdf).getroot()
+    for link in root.iter("link"):
+        for element in [*link.findall("visual"), *([] if collisions else link.findall("collision"))]:
+            link.remove(element)
+    return ET.tostring(root, encoding="unicode")
+
+
 class WholeBodyIK:
     """One placo solver per episode (placo state is per episode working data, like pinocchio's Data)."""
 
@@ -61,14 +77,25 @@ class WholeBodyIK:
 
         self.embodiment, self.config = embodiment, config
         spec = embodiment.spec
-        self.robot = placo.RobotWrapper(str(embodiment.urdf_path), placo.Flags.ignore_collisions)
-        if config.self_collisions and spec.collision_pairs:
+        with_collisions = bool(config.self_collisions and spec.collision_pairs)
+        self.robot = placo.RobotWrapper(str(embodiment.urdf_path), placo.Flags.ignore_collisions,
+                                        _urdf_for_placo(embodiment.urdf_path, with_collisions))
+        self.pairs = None  # the curated pairs, when self-collision is on; placo's model holds the near ones
+        if with_collisions:
+            import pinocchio as pin
+
             meshes_as_convex_hulls(self.robot.collision_model)  # placo's own model: every QP step measures it
             # placo reads the pairs from a file only: a private folder, gone once they are loaded
             with tempfile.TemporaryDirectory(prefix="umi2robot-") as folder:
                 pairs = Path(folder) / "collision_pairs.json"
                 pairs.write_text(json.dumps([list(p) for p in spec.collision_pairs]))
                 self.robot.load_collision_pairs(str(pairs))
+            geometry = self.robot.collision_model
+            self.pairs = list(geometry.collisionPairs)
+            self.spheres = BoundingSpheres.of(geometry)
+            self.pin_model = self.robot.model
+            self.pin_data, self.geometry_data = self.pin_model.createData(), pin.GeometryData(geometry)
+            self.near = np.ones(len(self.pairs), bool)
         self.q_offsets = np.array([self.robot.get_joint_offset(j) for j in embodiment.joints])
         self.solver = placo.KinematicsSolver(self.robot)
         self.solver.mask_fbase(True)
@@ -182,7 +209,9 @@ class WholeBodyIK:
             self.tcp_tasks[side].T_world_frame = T
             self._weigh_by_distance(side, T)
         failures = 0
-        for _ in range(iterations or self.config.iterations):
+        for i in range(iterations or self.config.iterations):
+            if self.pairs is not None and i % self.config.iterations == 0:
+                self._select_near_pairs()
             current = self.joints()  # step tasks damp each QP step; they never pull back
             for task, names, index in self.step_tasks:
                 task.set_joints(dict(zip(names, current[index].tolist())))
@@ -204,6 +233,20 @@ class WholeBodyIK:
                     failures += 1
                 self.robot.update_kinematics()
         return failures
+
+    def _select_near_pairs(self) -> None:
+        """Broad phase: placo's collision model keeps only the pairs whose bounding spheres are within
+        trigger + slack (placo measures every pair it holds at every QP step: 2 ms for TIAGo's 520)."""
+        import pinocchio as pin
+
+        c, geometry = self.config, self.robot.collision_model
+        pin.updateGeometryPlacements(self.pin_model, self.pin_data, geometry, self.geometry_data, self.robot.state.q)
+        near = self.spheres.lower_bounds(self.geometry_data) < c.collision_trigger + c.collision_slack
+        if not np.array_equal(near, self.near):
+            geometry.removeAllCollisionPairs()
+            for k in np.flatnonzero(near):
+                geometry.addCollisionPair(self.pairs[k])
+            self.near = near
 
     def _weigh_by_distance(self, side: str, target: np.ndarray) -> None:
         """A target further than far_target from its TCP (a tracking spike, out of reach) pulls with

@@ -63,6 +63,20 @@ def test_mimic_fingers_follow_the_gripper_joint_they_mimic(dualarm_with_mimic_fi
     assert spec["base"] == {"type": "fixed"} and spec["action_dim"] == 14
 
 
+def test_pairs_only_the_gripper_moves_are_left_to_the_gripper(dualarm_with_mimic_finger):
+    """A second finger with collision geometry, a <mimic> of the gripper joint: the two fingers come
+    close whenever the gripper closes, and only the gripper (set from the recorded aperture, not
+    solved) moves them; the solver could only fail on them, so init leaves the pair out."""
+    urdf = dualarm_with_mimic_finger / "dualarm.urdf"
+    box = '<collision><origin xyz="0 0 -0.035"/><geometry><box size="0.01 0.01 0.06"/></geometry></collision>'
+    urdf.write_text(urdf.read_text().replace('<link name="left_fingertip"/>', f'<link name="left_fingertip">{box}</link>'))
+    spec, notes = init_embodiment(urdf, TCPS, samples=200)
+    pairs = {frozenset(p) for p in spec["collision_pairs"]}
+    assert frozenset(("left_finger", "left_fingertip")) not in pairs
+    assert frozenset(("torso", "left_fingertip")) in pairs  # against links an arm moves it stays checked
+    assert any("only a gripper joint moves" in n for n in notes)
+
+
 def test_the_cli_writes_a_yaml_it_then_validates_and_never_overwrites(tmp_path):
     out = tmp_path / "robot.yaml"
     run = [sys.executable, "-m", "umi2robot.cli", "embodiment", "init", str(ASSETS / "dualarm" / "dualarm.urdf"),

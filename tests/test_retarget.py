@@ -354,3 +354,17 @@ def yaml_with(path, edit):
     out = path.with_name("edited.yaml")
     out.write_text(yaml.safe_dump(data))
     return out
+
+
+def test_the_collision_broad_phase_changes_no_joint(truth_dir):
+    """placo measures every pair its collision model holds at every QP step; the broad phase hands
+    it only those whose bounding spheres are within reach of the trigger. The joints must be those
+    of the solver that measures every pair (a slack no pair exceeds)."""
+    from retarget.pipeline import RetargetConfig
+    from retarget.solver import SolverConfig
+
+    trajectory = load_trajectory(truth_dir)
+    runs = [Retargeter(load_embodiment("x2w"), RetargetConfig(solver=SolverConfig(self_collisions=True, collision_slack=slack)))
+            .run(trajectory) for slack in (SolverConfig.collision_slack, 100.0)]
+    np.testing.assert_array_equal(runs[0].joints, runs[1].joints)
+    assert runs[0].report["collision"]["frames_in_collision"] == 0

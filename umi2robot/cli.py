@@ -77,8 +77,9 @@ def embodiment_validate(
     path: Path = typer.Argument(..., help="An embodiment YAML."),
 ) -> None:
     """Check an embodiment YAML against its URDF and its home pose: limits, clearance, both TCPs."""
+    from umi2robot.collision import min_collision_distance
     from umi2robot.embodiment import EmbodimentError, load_embodiment
-    from umi2robot.robot_model import load_robot_model, min_collision_distance
+    from umi2robot.robot_model import load_robot_model
 
     try:
         emb = load_embodiment(path)

@@ -50,10 +50,13 @@ class RobotModel:
 
 def meshes_as_convex_hulls(geometry: "pinocchio.GeometryModel") -> None:  # noqa: F821
     """Replace every mesh of a collision model by its convex hull, in place: GJK on hulls instead of
-    mesh-mesh distances (seconds per configuration on a robot of meshes), and signed inside."""
+    mesh-mesh distances (seconds per configuration on a robot of meshes), and signed inside.
+    qhull's hull, not coal's buildConvexRepresentation: that one keeps the mesh as it is, and GJK's
+    hill-climbing support search on a non-convex mesh stops at local maxima (distances found 18 cm
+    off on TIAGo Pro, depending on the previous query's cached guess)."""
     for g in geometry.geometryObjects:
-        if hasattr(g.geometry, "buildConvexRepresentation"):
-            g.geometry.buildConvexRepresentation(False)
+        if hasattr(g.geometry, "buildConvexHull"):
+            g.geometry.buildConvexHull(False, "Qt")  # Qt: triangulated facets
             g.geometry = g.geometry.convex
 
 
@@ -103,32 +106,3 @@ def arm_joints(robot: RobotModel, side: str) -> list[str]:
     others = set().union(*(chain(s) for s in spec.tcp_frames if s != side))
     own = chain(side) - others
     return [j for j in robot.embodiment.joints if model.getJointId(j) in own or j == spec.grippers[side].joint]
-
-
-def min_distances(robot: RobotModel, joints: np.ndarray) -> np.ndarray:
-    """Smallest distance (m) over the curated collision pairs for each row of joint positions (N, J)."""
-    import pinocchio as pin
-
-    if not robot.collision_model.collisionPairs:
-        return np.full(len(joints), np.inf)
-    data = robot.model.createData()
-    geom_data = pin.GeometryData(robot.collision_model)
-    out = np.empty(len(joints))
-    for k, q in enumerate(robot.q_from_joints(joints)):
-        pin.computeDistances(robot.model, data, robot.collision_model, geom_data, q)
-        out[k] = min(r.min_distance for r in geom_data.distanceResults)
-    return out
-
-
-def min_collision_distance(robot: RobotModel, q: np.ndarray) -> tuple[float, tuple[str, str]]:
-    """Smallest signed distance (m) over the curated collision pairs, and which pair it is."""
-    import pinocchio as pin
-
-    data = robot.model.createData()
-    geom_data = pin.GeometryData(robot.collision_model)
-    pin.computeDistances(robot.model, data, robot.collision_model, geom_data, q)
-    distances = [r.min_distance for r in geom_data.distanceResults]
-    k = int(np.argmin(distances))
-    pair = robot.collision_model.collisionPairs[k]
-    names = robot.collision_model.geometryObjects
-    return float(distances[k]), (names[pair.first].name, names[pair.second].name)

@@ -55,6 +55,9 @@ class SynthConfig:
     finger_tag_size: float = 0.016
     sides: tuple[str, ...] = SIDES  # the grippers recorded: both, or one (a one-gripper recording)
     mapping_seconds: float = 0.0  # > 0: the session also has a mapping video (a slow sweep of the same scene)
+    # the task's table-top layout (garments, where the hands go) scaled about the table centre, heights
+    # kept: a workspace for a robot whose arms cover less (or more) of the table than X2W's
+    workspace_scale: float = 1.0
 
     def __post_init__(self):
         if self.preset not in PRESETS:
@@ -64,6 +67,8 @@ class SynthConfig:
         object.__setattr__(self, "sides", tuple(s for s in SIDES if s in self.sides))  # always in SIDES order
         if self.seconds <= 0 or self.resolution < 64:
             raise ValueError("seconds must be positive and resolution at least 64 px")
+        if not 0.3 <= self.workspace_scale <= 2.0:
+            raise ValueError(f"workspace_scale {self.workspace_scale} must be from 0.3 to 2")
         if self.width and not self.resolution <= self.width <= 4 * self.resolution:
             raise ValueError(f"width {self.width} must be 0 (square) or from the height ({self.resolution}) to 4x it")
 
@@ -100,7 +105,8 @@ def _motion(config: SynthConfig):
     speed = 1.8 if config.preset == "fast" else 1.0
     board = (0.35 * config.seconds, 0.7 * config.seconds) if config.preset == "textureless" else None
     hands = config.preset if config.preset in ("turns", "one_hand_still") else "together"
-    return fold_motion(np.random.default_rng([config.seed, 3]), config.seconds, speed, board, hands)
+    return fold_motion(np.random.default_rng([config.seed, 3]), config.seconds, speed, board, hands,
+                       config.workspace_scale)
 
 
 def camera_poses(motion, side: str, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -143,7 +149,7 @@ class CameraRenderer:
         self.camera = fisheye_for(config.resolution, config.width)
         self.geometry = GripperGeometry()
         quads = build_scene(np.random.default_rng([config.seed, 1]), config.world_tag_spec, config.preset,
-                            config.seconds)
+                            config.seconds, config.workspace_scale)
         self.quads = quads if config.world_tag else [q for q in quads if q.layer != TAG_LAYER]
         self.motion = _motion(config)
         self.renderer = FisheyeRenderer(self.camera, THETA_MAX)

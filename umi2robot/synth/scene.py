@@ -73,7 +73,8 @@ def _box(rng, center, size, layer=STANDING_LAYER) -> list[Quad]:
     return quads
 
 
-def build_scene(rng: np.random.Generator, world_tag: dict, preset: str, duration: float) -> list[Quad]:
+def build_scene(rng: np.random.Generator, world_tag: dict, preset: str, duration: float,
+                workspace_scale: float = 1.0) -> list[Quad]:
     x0, x1, y0, y1 = ROOM
     zf, zc = FLOOR_Z, CEILING_Z
     quads = [
@@ -97,7 +98,8 @@ def build_scene(rng: np.random.Generator, world_tag: dict, preset: str, duration
                       _texture_for(table_size, 800, lambda h, w: textures.table_top(rng, h, w)), TABLE_LAYER))
     quads.append(Quad(_rect(((tx0 + tx1) / 2, ty0, -0.05), (1, 0, 0), (0, 0, -1), table_size[0] / 2, 0.05),
                       _texture_for((table_size[0], 0.1), 600, lambda h, w: textures.box_face(rng, h, w)), TABLE_LAYER))
-    for _, color, (gx, gy), (gw, gh) in GARMENTS:
+    for _, color, centre, size in GARMENTS:
+        (gx, gy), (gw, gh) = (workspace_scale * np.array(centre), workspace_scale * np.array(size))  # see fold_motion
         tex = _texture_for((gw, gh), 800, lambda h, w: textures.cloth(rng, h, w, color))
         quads.append(Quad(_rect((gx, gy, 0.002), (1, 0, 0), (0, -1, 0), gw / 2, gh / 2), tex, FLAT_LAYER))
     tag_tex = textures.aruco_tag(world_tag["dictionary"], world_tag["id"], cell_px=40)
