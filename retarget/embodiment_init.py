@@ -394,27 +394,69 @@ def _collision_pairs(urdf: Path, spec: dict, joints: dict[str, UrdfJoint], sampl
     for k, joints_k in enumerate(configs):
         pin.computeDistances(model, data, geometry, gdata, robot.q_from_joints(joints_k))
         d[k] = [r.min_distance for r in gdata.distanceResults]
-    by_links: dict[tuple[str, str], tuple[float, float]] = {}
+    columns: dict[tuple[str, str], list[int]] = {}  # link pair → its geometry pairs
     for p, (a, b) in enumerate(pairs):
-        key = tuple(sorted((link_of[a], link_of[b])))
-        near, at_home = float(d[1:, p].min()), float(d[0, p])
-        old = by_links.get(key, (np.inf, np.inf))
-        by_links[key] = (min(old[0], near), min(old[1], at_home))
+        columns.setdefault(tuple(sorted((link_of[a], link_of[b]))), []).append(p)
+    link_d = {key: d[:, cols].min(axis=1) for key, cols in columns.items()}  # (1 + samples,) per link pair
+    margin = 0.011  # the solver's collision margin (SolverConfig.collision_margin)
     # a pair moved apart only by a gripper joint (and its mimics) is the gripper's own design: the
     # solver sets the gripper from the recorded aperture and cannot move the pair apart
     solved = set(spec["joints"]) - {g["joint"] for g in spec["grippers"].values()}
-    chains = {link: set(_chain(joints, link)) for key in by_links for link in key}
-    by_gripper = {k for k in by_links if not (chains[k[0]] ^ chains[k[1]]) & solved}
-    chosen = sorted([list(k) for k, (near, at_home) in by_links.items()
-                     if near < NEAR and at_home > 0.011 and k not in by_gripper])
-    touching = sorted(k for k, (_, at_home) in by_links.items() if at_home <= 0.011 and k not in by_gripper)
-    notes = [f"collision pairs: {len(chosen)} of {len(by_links)} non-adjacent link pairs come within {NEAR * 100:.0f} cm "
-             f"in {samples} random configurations and are apart at home; {len(by_gripper)} left out that only a "
-             "gripper joint moves (within one gripper)"]
+    chains = {link: set(_chain(joints, link)) for key in link_d for link in key}
+    by_gripper = {k for k in link_d if not (chains[k[0]] ^ chains[k[1]]) & solved}
+    # near in (almost) every sample yet never within the margin: kept apart by the design (a wrist's
+    # links around its joint); as a QP constraint it would bind every step and block nothing
+    by_design = {k for k, v in link_d.items() if (v[1:] < NEAR).mean() >= 0.95 and v[1:].min() >= margin}
+    touching = sorted(k for k, v in link_d.items() if v[0] <= margin and k not in by_gripper)
+    near = [k for k, v in link_d.items() if v[1:].min() < NEAR and v[0] > margin and k not in by_gripper | by_design]
+    by_limits = _kept_apart_by_limits(urdf, robot, joints, chains, {k: [pairs[c] for c in columns[k]] for k in near})
+    chosen = sorted(list(k) for k in near if k not in by_limits)
+    notes = [f"collision pairs: {len(chosen)} of {len(link_d)} non-adjacent link pairs come within {NEAR * 100:.0f} cm "
+             f"in {samples} random configurations and are apart at home; left out: {len(by_gripper)} that only a "
+             f"gripper joint moves (within one gripper), {len(by_design)} within {NEAR * 100:.0f} cm in 95 % of the "
+             f"samples but never within {margin * 100:.1f} cm (kept apart by design), {len(by_limits)} whose meshes "
+             "never touch over a grid of the one or two joints between them (their hulls do)"]
     if touching:
-        notes.append(f"left out, closer than 1.1 cm at home: {', '.join('/'.join(k) for k in touching[:8])}"
+        notes.append(f"left out, closer than {margin * 100:.1f} cm at home: {', '.join('/'.join(k) for k in touching[:8])}"
                      + (f" and {len(touching) - 8} more" if len(touching) > 8 else ""))
     return chosen, notes
+
+
+def _kept_apart_by_limits(urdf: Path, robot, joints: dict[str, UrdfJoint], chains: dict[str, set[str]],
+                          candidates: dict[tuple[str, str], list[tuple[int, int]]], steps: int = 25) -> set:
+    """The link pairs with one or two joints between them (a wrist's links around its joint) whose
+    meshes never touch over a grid of those joints' ranges: the joint limits keep them apart. Their
+    convex hulls may still overlap (a hollow housing's hull), and as a hard constraint on the hulls
+    they would hold the wrist off poses the robot can take (TIAGo Pro: 5 % of a session's frames).
+    The pair's relative pose depends on those joints alone, so the grid covers every configuration."""
+    import pinocchio as pin
+
+    emb = robot.embodiment
+    lower, upper = robot.lower_upper()
+    meshes = None
+    kept_apart = set()
+    for key, geometry_pairs in candidates.items():
+        between = [j for j in chains[key[0]] ^ chains[key[1]] if joints[j].kind != "fixed"]
+        if not 1 <= len(between) <= 2 or any(j not in emb.joints for j in between):
+            continue
+        if meshes is None:  # the URDF's own geometry, not the hulls
+            meshes = pin.buildGeomFromUrdf(robot.model, str(urdf), pin.GeometryType.COLLISION)
+            data = robot.model.createData()
+        meshes.removeAllCollisionPairs()
+        for a, b in geometry_pairs:
+            meshes.addCollisionPair(pin.CollisionPair(a, b))
+        geometry_data = pin.GeometryData(meshes)
+        index = [emb.joints.index(j) for j in between]
+        axes = [np.linspace(max(lower[i], -np.pi), min(upper[i], np.pi), steps) for i in index]
+        closest = np.inf
+        for values in np.array(np.meshgrid(*axes)).reshape(len(index), -1).T:
+            q = emb.home_vector()
+            q[index] = values
+            pin.computeDistances(robot.model, data, meshes, geometry_data, robot.q_from_joints(q))
+            closest = min(closest, min(r.min_distance for r in geometry_data.distanceResults))
+        if closest > 0:
+            kept_apart.add(key)
+    return kept_apart
 
 
 def write_embodiment_yaml(spec: dict, notes: list[str], out: Path, source: Path) -> Path:
