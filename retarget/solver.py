@@ -91,7 +91,9 @@ class WholeBodyIK:
                 pairs.write_text(json.dumps([list(p) for p in spec.collision_pairs]))
                 self.robot.load_collision_pairs(str(pairs))
             geometry = self.robot.collision_model
-            self.pairs = list(geometry.collisionPairs)
+            # copies: the items of collisionPairs are views into the model's vector, which the broad
+            # phase rewrites (views would then name the near pairs, not the curated ones)
+            self.pairs = [pin.CollisionPair(p.first, p.second) for p in geometry.collisionPairs]
             self.spheres = BoundingSpheres.of(geometry)
             self.pin_model = self.robot.model
             self.pin_data, self.geometry_data = self.pin_model.createData(), pin.GeometryData(geometry)

@@ -368,3 +368,30 @@ def test_the_collision_broad_phase_changes_no_joint(truth_dir):
             .run(trajectory) for slack in (SolverConfig.collision_slack, 100.0)]
     np.testing.assert_array_equal(runs[0].joints, runs[1].joints)
     assert runs[0].report["collision"]["frames_in_collision"] == 0
+
+
+def test_the_broad_phase_keeps_every_pair_within_the_trigger():
+    """Whatever configurations came before, every curated pair closer than the trigger is in the
+    model placo measures (pairs once far must come back: the curated list is never lost)."""
+    import pinocchio as pin
+
+    from retarget.solver import SolverConfig, WholeBodyIK
+    from umi2robot.robot_model import load_robot_model
+
+    emb = load_embodiment("x2w")
+    ik, robot = WholeBodyIK(emb, SolverConfig(self_collisions=True)), load_robot_model(emb)
+    names = robot.collision_model.geometryObjects
+    lower, upper = robot.lower_upper()
+    data, geometry_data = robot.model.createData(), pin.GeometryData(robot.collision_model)
+    rng, checked = np.random.default_rng(0), 0
+    for joints in rng.uniform(lower, upper, (40, len(lower))):
+        ik.reset(joints, np.eye(4))
+        ik._select_near_pairs()
+        pin.computeDistances(robot.model, data, robot.collision_model, geometry_data, robot.q_from_joints(joints))
+        close = {(names[p.first].name, names[p.second].name) for p, r in
+                 zip(robot.collision_model.collisionPairs, geometry_data.distanceResults) if r.min_distance < 0.05}
+        model = ik.robot.collision_model
+        handed = {(model.geometryObjects[p.first].name, model.geometryObjects[p.second].name) for p in model.collisionPairs}
+        assert close <= handed
+        checked += len(close)
+    assert checked > 0
