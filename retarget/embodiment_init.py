@@ -278,7 +278,8 @@ def _home(urdf: Path, spec: dict, arms: dict[str, list[str]]) -> tuple[dict, lis
             want = np.array([1.0, 0.0, -1.0]) / math.sqrt(2)
             T[:3, :3] = _align(approach_now, want) @ T[:3, :3]
             targets[side] = T
-        ik = WholeBodyIK(emb, SolverConfig(self_collisions=False), tuple(arms))
+        # a posture search: the waist's speed is no reason to keep it still (waist_speed 0)
+        ik = WholeBodyIK(emb, SolverConfig(self_collisions=False, waist_speed=0.0), tuple(arms))
         joints, miss = _comfortable(ik, targets, start, lower, upper, rng)
     # off the limits by the solver's limit zone (where the range allows), so rounding cannot leave them
     zone = np.minimum(SolverConfig.limit_zone, (upper - lower) / 4)
@@ -352,6 +353,39 @@ def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return rotation.as_matrix()
 
 
+def _non_adjacent(link_of: list[str], joints: dict[str, UrdfJoint]) -> list[tuple[int, int]]:
+    """Geometry index pairs (a < b) on different rigid bodies (links joined by fixed joints are one)
+    that no joint connects directly."""
+    fixed_parent = {j.child: j.parent for j in joints.values() if j.kind == "fixed"}
+
+    def rigid(link: str) -> str:
+        while link in fixed_parent:
+            link = fixed_parent[link]
+        return link
+
+    body = [rigid(link) for link in link_of]
+    adjacent = {frozenset((rigid(j.parent), rigid(j.child))) for j in joints.values()}
+    return [(a, b) for a in range(len(link_of)) for b in range(a + 1, len(link_of))
+            if body[a] != body[b] and frozenset((body[a], body[b])) not in adjacent]
+
+
+def with_every_non_adjacent_pair(robot):
+    """The robot model with every non-adjacent geometry pair in its collision model, not only the
+    curated ones: what a check of 'no contact anywhere' measures."""
+    import dataclasses
+
+    import pinocchio as pin
+
+    from umi2robot.embodiment import _urdf_summary
+
+    geometry = robot.collision_model.copy()
+    link_of = [robot.model.frames[g.parentFrame].name for g in geometry.geometryObjects]
+    geometry.removeAllCollisionPairs()
+    for a, b in _non_adjacent(link_of, _joints(_urdf_summary(robot.embodiment.urdf_path)[0])):
+        geometry.addCollisionPair(pin.CollisionPair(a, b))
+    return dataclasses.replace(robot, collision_model=geometry)
+
+
 def _collision_pairs(urdf: Path, spec: dict, joints: dict[str, UrdfJoint], samples: int, seed: int
                      ) -> tuple[list[list[str]], list[str]]:
     """Link pairs that come within NEAR in some random configuration, apart at home, not adjacent."""
@@ -364,24 +398,8 @@ def _collision_pairs(urdf: Path, spec: dict, joints: dict[str, UrdfJoint], sampl
         robot = load_robot_model(emb)
     model = robot.model
     geometry = robot.collision_model.copy()  # every geometry of every link, meshes as convex hulls
-    body = {}  # link → the rigid body it belongs to (links joined by fixed joints are one)
-    fixed_parent = {j.child: j.parent for j in joints.values() if j.kind == "fixed"}
-
-    def rigid(link: str) -> str:
-        while link in fixed_parent:
-            link = fixed_parent[link]
-        return link
-
     link_of = [model.frames[g.parentFrame].name for g in geometry.geometryObjects]
-    for link in set(link_of):
-        body[link] = rigid(link)
-    adjacent = {frozenset((rigid(j.parent), rigid(j.child))) for j in joints.values()}
-    pairs = []
-    for a in range(len(link_of)):
-        for b in range(a + 1, len(link_of)):
-            ba, bb = body[link_of[a]], body[link_of[b]]
-            if ba != bb and frozenset((ba, bb)) not in adjacent:
-                pairs.append((a, b))
+    pairs = _non_adjacent(link_of, joints)
     geometry.removeAllCollisionPairs()
     for a, b in pairs:
         geometry.addCollisionPair(pin.CollisionPair(a, b))

@@ -39,6 +39,9 @@ class SolverConfig:
     limit_zone: float = 0.05  # rad; 0 turns the cost off
     limit_weight: float = 5e-3  # per rad², against 1 per m² of TCP position
     far_target: float = 0.05  # m: a TCP target further than this pulls less (see WholeBodyIK._weigh_by_distance)
+    # m/s or rad/s: a waist slower than this (TIAGo Pro's lift, 0.035 m/s) has its step weight raised by
+    # the square of the ratio, so the arms reach before it does (X2W's waist, 1.5 rad/s: unchanged)
+    waist_speed: float = 1.0
     iterations: int = 3  # QP steps per frame (the first frame converges fully)
     first_frame_iterations: int = 200
     dt: float = 1 / 30
@@ -125,7 +128,11 @@ class WholeBodyIK:
                 posture.set_joints({n: home[n] for n in names})
                 posture.configure(f"posture_{group}", "soft", config.posture_weight_of(group))
                 task = self.solver.add_joints_task()
-                task.configure(f"step_{group}", "soft", config.weight_of(group))
+                weight = config.weight_of(group)
+                if group == "waist":  # a slow waist steps dearer: its step counts against its velocity budget
+                    slowest = min(self.robot.model.velocityLimit[self.robot.get_joint_v_offset(n)] for n in names)
+                    weight *= max(1.0, (config.waist_speed / max(slowest, 1e-6)) ** 2)
+                task.configure(f"step_{group}", "soft", weight)
                 self.step_tasks.append((task, names, [embodiment.joints.index(n) for n in names]))
         # The head looks at the hands' midpoint with its own small solver over the head joints
         # only, so gaze never trades against hand accuracy through the waist.
