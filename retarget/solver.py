@@ -34,6 +34,7 @@ class SolverConfig:
     # m: the broad phase hands placo, once a frame, only the pairs whose bounding spheres are within
     # trigger + slack; the slack covers what two links can close in a frame (1.5 m/s at 30 Hz = 5 cm)
     collision_slack: float = 0.05
+    broad_phase_pairs: int = 64  # with fewer geometry pairs placo measuring them all costs less than the bounds
     # A revolute joint closer than limit_zone to a limit is pulled back to the zone's edge, softly:
     # where the task has redundancy the arm uses it instead of riding the limit (issue 19).
     limit_zone: float = 0.05  # rad; 0 turns the cost off
@@ -219,7 +220,8 @@ class WholeBodyIK:
             self._weigh_by_distance(side, T)
         failures = 0
         for i in range(iterations or self.config.iterations):
-            if self.pairs is not None and i % self.config.iterations == 0:
+            if self.pairs is not None and len(self.pairs) >= self.config.broad_phase_pairs \
+                    and i % self.config.iterations == 0:
                 self._select_near_pairs()
             current = self.joints()  # step tasks damp each QP step; they never pull back
             for task, names, index in self.step_tasks:

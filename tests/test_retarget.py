@@ -364,8 +364,9 @@ def test_the_collision_broad_phase_changes_no_joint(truth_dir):
     from retarget.solver import SolverConfig
 
     trajectory = load_trajectory(truth_dir)
-    runs = [Retargeter(load_embodiment("x2w"), RetargetConfig(solver=SolverConfig(self_collisions=True, collision_slack=slack)))
-            .run(trajectory) for slack in (SolverConfig.collision_slack, 100.0)]
+    runs = [Retargeter(load_embodiment("x2w"), RetargetConfig(solver=SolverConfig(  # X2W's 23 pairs: forced on
+        self_collisions=True, collision_slack=slack, broad_phase_pairs=0))).run(trajectory)
+        for slack in (SolverConfig.collision_slack, 100.0)]
     np.testing.assert_array_equal(runs[0].joints, runs[1].joints)
     assert runs[0].report["collision"]["frames_in_collision"] == 0
 
