@@ -80,7 +80,7 @@ def main() -> None:
         n = len(trajectory)
         med, base = statistics.median(ours), statistics.median(naive)
         size = (tmp / "view0.rrd").stat().st_size / 1e6
-        print(f"| episode | frames | view (all content, columnar) | row-by-row (TCPs + scalars only) | speed-up | target |")
+        print("| episode | frames | view (all content, columnar) | row-by-row (TCPs + scalars only) | speed-up | target |")
         print("|---|---|---|---|---|---|")
         print(f"| {args.seconds:g} s | {n} | {med:.2f} s ({size:.1f} MB .rrd) | {base:.2f} s | {base / med:.1f}x | "
               f"≤ 10 s: {'PASS' if med <= 10 else 'MISS'} |")

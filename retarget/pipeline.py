@@ -96,7 +96,8 @@ class Retargeter:
         placement = place_base({s: self.reach_maps[s] for s in sides}, targets, valid, trajectory.t,
                                self.config.placement, self.home_forward_reach,
                                lambda base, frames: self.reach_fraction(targets, base, frames),
-                               can_move=bool(self.embodiment.wheels))
+                               can_move=bool(self.embodiment.wheels),
+                               sideways=self.embodiment.spec.base.type != "differential")
         joints, reached, failures, seconds = self.solve(targets, trajectory, placement)
         dt = float(np.median(np.diff(trajectory.t))) if len(trajectory) > 1 else 1 / 30
         held = self.held_joints(sides)

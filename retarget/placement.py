@@ -154,11 +154,14 @@ Verifier = Callable[[np.ndarray, np.ndarray], tuple[float, float]]
 
 
 def place_base(maps: dict[str, ReachMap], targets: dict[str, np.ndarray], valid: np.ndarray, t: np.ndarray,
-               cfg: PlacementConfig, forward_reach: float, verify: Verifier, can_move: bool = True) -> Placement:
+               cfg: PlacementConfig, forward_reach: float, verify: Verifier, can_move: bool = True,
+               sideways: bool = True) -> Placement:
     """Search the base pose(s) in the UMI world (z fixed by the table height).
 
     The reach maps rank thousands of placements; `verify` (real IK on a subsample of frames)
-    decides between the few best, since the maps only approximate orientation reach."""
+    decides between the few best, since the maps only approximate orientation reach. sideways:
+    False for a differential base, whose moving stance then goes only forward and back along its
+    own heading (its wheels cannot move it sideways; the arms take up the rest)."""
     z = -cfg.table_height
     n = len(t)
     if not valid.any():
@@ -192,7 +195,11 @@ def place_base(maps: dict[str, ReachMap], targets: dict[str, np.ndarray], valid:
         if window.sum() < 3:
             continue
         here = np.concatenate([targets[s][window, :3, 3] for s in targets]).mean(axis=0)
-        wx, wy, wyaw = x + here[0] - centroid[0], y + here[1] - centroid[1], yaw  # the stance, carried along
+        shift = here[:2] - centroid[:2]
+        if not sideways:  # non-holonomic: only along the heading
+            heading = np.array([np.cos(yaw), np.sin(yaw)])
+            shift = (shift @ heading) * heading
+        wx, wy, wyaw = x + shift[0], y + shift[1], yaw  # the stance, carried along
         keys.append(k)
         poses.append((wx, wy, wyaw))
     if len(keys) < 2:

@@ -125,6 +125,11 @@ def test_tiago_pro_from_example_robot_data(tmp_path):
     from umi2robot.synth.generate import SynthConfig, synthesize
     from umi2robot.trajectory import load_trajectory
 
-    truth = synthesize(tmp_path / "session", SynthConfig(seed=1, seconds=3.0), render=False) / "ground_truth"
+    # a session in TIAGo's workspace: as wide as X2W's, less deep (bench_retarget.py runs both)
+    config = SynthConfig(seed=1, seconds=20.0, workspace_scale=(1.0, 0.7))
+    truth = synthesize(tmp_path / "session", config, render=False) / "ground_truth"
     report = Retargeter(emb, RetargetConfig(solver=SolverConfig(self_collisions=True))).run(load_trajectory(truth)).report
     assert report["collision"]["frames_in_collision"] == 0 and report["joint_limit_violations"] == 0
+    assert report["velocity_limit_violations"] == 0 and report["feasible_fraction"] >= 0.95, [(s["start_frame"], s["end_frame"], s["reasons"]) for s in report["infeasible_stretches"]] + [report["hands"]]
+    for hand in report["hands"].values():
+        assert hand["position_error_mm"]["mean"] < 1.0

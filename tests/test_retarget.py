@@ -396,3 +396,47 @@ def test_the_broad_phase_keeps_every_pair_within_the_trigger():
         assert close <= handed
         checked += len(close)
     assert checked > 0
+
+
+def test_a_differential_base_walks_without_moving_sideways(truth_dir, tmp_path):
+    """X2W with two of its wheels on one axle as a differential drive (the third a caster): a
+    demonstrator who walks mostly along the robot's heading is followed along it only (an omni
+    base would follow the sideways part too), so no frame asks the wheels to slide."""
+    import shutil
+
+    from umi2robot.geometry import invert
+
+    folder = tmp_path / "x2w"
+    shutil.copytree(load_embodiment("x2w").path.parent, folder)
+    urdf = folder / "x2w.urdf"  # wheels 0 and 1 on one axle
+    urdf.write_text(urdf.read_text().replace('<origin xyz="1.34711e-17 0.22 0.06" rpy="0 0 1.5708" />',
+                                             '<origin xyz="0 0.19 0.06" rpy="0 0 1.5708" />')
+                    .replace('<origin xyz="-0.190526 -0.11 0.06" rpy="0 0 3.66519" />',
+                             '<origin xyz="0 -0.19 0.06" rpy="0 0 1.5708" />'))
+
+    def differential(data):
+        data["base"] = {"type": "differential", "wheel_radius": 0.06, "track_width": 0.38}
+        data["wheels"], data["passive"] = ["wheel_0", "wheel_1"], ["wheel_2"]
+        data["groups"]["wheels"] = ["wheel_0", "wheel_1"]
+        data["action_dim"], data["state_dim"] = 24, 86
+
+    emb = load_embodiment(yaml_with(folder / "x2w.yaml", differential))
+    trajectory = load_trajectory(truth_dir)
+    plain = Retargeter(emb).run(trajectory)
+    forward, left = plain.T_world_base[0][:2, 0], plain.T_world_base[0][:2, 1]
+    hands = {}
+    from umi2robot.trajectory import BimanualTrajectory, HandTrack
+
+    # 1 m along the robot's heading and 10 cm to its side: the sideways part is for the arms
+    shift = np.linspace(0, 1.0, len(trajectory))[:, None] * (forward + 0.1 * left)
+    for side, hand in trajectory.hands.items():
+        T = hand.T_world_tcp.copy()
+        T[:, :2, 3] += shift
+        hands[side] = HandTrack(T, hand.aperture, hand.state, hand.aperture_confidence)
+    result = Retargeter(emb).run(BimanualTrajectory(trajectory.t, hands))
+    report = result.report
+    assert report["base"]["moving"] and report["base"]["travel_m"] > 0.8
+    lateral = [(invert(a) @ b)[1, 3] for a, b in zip(result.T_world_base[:-1], result.T_world_base[1:])]
+    assert np.abs(lateral).max() < 1e-9  # base-frame y of each step: none
+    assert all("sideways base motion" not in s["reasons"] for s in report["infeasible_stretches"])
+    assert report["feasible_fraction"] >= 0.9, report["infeasible_stretches"]

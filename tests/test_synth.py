@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 
 import numpy as np
+import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
@@ -130,6 +131,21 @@ def test_motion_speeds_are_human(tmp_path):
         assert (speed < 0.02).mean() > 0.1  # pauses
         assert pos[:, 2].min() > 0.0 and np.abs(pos[:, 0]).max() < 0.7
         assert aperture.min() < 0.015 and aperture.max() > 0.07
+
+
+def test_a_workspace_scaled_for_another_robot():
+    """workspace_scale shrinks the task into the table (y), keeps it across (x) and in height: the
+    same motion, its keyframes moved, the tremor (≤ 1.5 mm a component) kept."""
+    from umi2robot.synth.generate import _motion
+
+    t = np.arange(0, 20, 1 / 50)
+    plain, scaled = (_motion(SynthConfig(seed=4, seconds=20.0, workspace_scale=w)) for w in ((1.0, 1.0), (1.0, 0.7)))
+    for side in plain.hands:
+        p, q = plain.hands[side].evaluate(t)[0], scaled.hands[side].evaluate(t)[0]
+        np.testing.assert_allclose(q, p * [1.0, 0.7, 1.0], atol=0.005)
+        assert np.ptp(q[:, 1]) < 0.75 * np.ptp(p[:, 1])
+    with pytest.raises(ValueError, match="workspace_scale"):
+        SynthConfig(workspace_scale=(1.0, 0.1))
 
 
 def _digest(folder) -> dict[str, str]:

@@ -55,9 +55,10 @@ class SynthConfig:
     finger_tag_size: float = 0.016
     sides: tuple[str, ...] = SIDES  # the grippers recorded: both, or one (a one-gripper recording)
     mapping_seconds: float = 0.0  # > 0: the session also has a mapping video (a slow sweep of the same scene)
-    # the task's table-top layout (garments, where the hands go) scaled about the table centre, heights
-    # kept: a workspace for a robot whose arms cover less (or more) of the table than X2W's
-    workspace_scale: float = 1.0
+    # the task's table-top layout (garments, where the hands go) scaled about the table centre across
+    # the table (x) and into it (y), heights kept: a workspace for a robot whose arms cover less (or
+    # more) of the table than X2W's (TIAGo Pro's reach as wide, less deep: (1.0, 0.7))
+    workspace_scale: tuple[float, float] = (1.0, 1.0)
 
     def __post_init__(self):
         if self.preset not in PRESETS:
@@ -67,8 +68,9 @@ class SynthConfig:
         object.__setattr__(self, "sides", tuple(s for s in SIDES if s in self.sides))  # always in SIDES order
         if self.seconds <= 0 or self.resolution < 64:
             raise ValueError("seconds must be positive and resolution at least 64 px")
-        if not 0.3 <= self.workspace_scale <= 2.0:
-            raise ValueError(f"workspace_scale {self.workspace_scale} must be from 0.3 to 2")
+        if len(self.workspace_scale) != 2 or not all(0.3 <= v <= 2.0 for v in self.workspace_scale):
+            raise ValueError(f"workspace_scale {self.workspace_scale} must be (across, into the table), each from 0.3 to 2")
+        object.__setattr__(self, "workspace_scale", tuple(float(v) for v in self.workspace_scale))
         if self.width and not self.resolution <= self.width <= 4 * self.resolution:
             raise ValueError(f"width {self.width} must be 0 (square) or from the height ({self.resolution}) to 4x it")
 

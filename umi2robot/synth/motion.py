@@ -107,12 +107,12 @@ HAND_STYLES = ("together", "turns", "one_hand_still")
 
 def fold_motion(rng: np.random.Generator, seconds: float, speed: float = 1.0,
                 look_at_board: tuple[float, float] | None = None, hands: str = "together",
-                workspace_scale: float = 1.0) -> Motion:
+                workspace_scale: tuple[float, float] = (1.0, 1.0)) -> Motion:
     """Cycle through the garments: reach, grasp, lift, fold one side over, release, retreat.
     hands: both move together; or take turns (the left does each move, then the right); or the
     right steadies, still, while the left works (what defeats a clock sync by the hands' motion).
-    workspace_scale: every hand position's x, y scaled about the table centre (the tag), heights
-    and timing kept (the scene's garments scale alike)."""
+    workspace_scale: every hand position's x and y scaled about the table centre (the tag) by
+    these factors, heights and timing kept (the scene's garments scale alike)."""
     if hands not in HAND_STYLES:
         raise ValueError(f"hands {hands!r}: one of {', '.join(HAND_STYLES)}")
     b = _Builder(rng, speed, hands)
@@ -161,7 +161,7 @@ def fold_motion(rng: np.random.Generator, seconds: float, speed: float = 1.0,
     b.pause(max(0.5, seconds - b.t + 0.5))  # hold still until the end (and a little past it)
     for keys in b.keys.values():
         for key in keys:
-            key.position = key.position * [workspace_scale, workspace_scale, 1.0]
+            key.position = key.position * [*workspace_scale, 1.0]
     for s in SIDES:
         tremor = np.column_stack([rng.uniform(0.0005, 0.0015, 3), rng.uniform(0.3, 1.5, 3),
                                   rng.uniform(0, 2 * np.pi, 3), np.arange(3)])

@@ -74,7 +74,7 @@ def _box(rng, center, size, layer=STANDING_LAYER) -> list[Quad]:
 
 
 def build_scene(rng: np.random.Generator, world_tag: dict, preset: str, duration: float,
-                workspace_scale: float = 1.0) -> list[Quad]:
+                workspace_scale: tuple[float, float] = (1.0, 1.0)) -> list[Quad]:
     x0, x1, y0, y1 = ROOM
     zf, zc = FLOOR_Z, CEILING_Z
     quads = [
