@@ -182,12 +182,14 @@ class WholeBodyIK:
         self.margin_active = np.zeros(len(margin), bool)
         if config.self_collisions and spec.collision_pairs:
             # in the head's own solver too, soft there: the head must not turn into a hand, but it
-            # cannot move a hand that is already close, which a hard constraint would make infeasible
-            for solver, priority in ((self.solver, "hard"), (self.head_solver, "soft")):
+            # cannot move a hand that is already close, which a hard constraint would make infeasible.
+            # Its weight dwarfs the look-at's (1 mm inside the margin costs what 0.1 rad of gaze does):
+            # at 100, TIAGo Pro's head turned into an arm (d < 0) on 6 frames of a 60 s session
+            for solver, priority, weight in ((self.solver, "hard", 100.0), (self.head_solver, "soft", 1e6)):
                 if solver is None:
                     continue
                 constraint = solver.add_avoid_self_collisions_constraint()
-                constraint.configure("self_collisions", priority, 100.0)
+                constraint.configure("self_collisions", priority, weight)
                 constraint.self_collisions_margin = config.collision_margin
                 constraint.self_collisions_trigger = config.collision_trigger
         self.reset(embodiment.home_vector(), np.eye(4))
