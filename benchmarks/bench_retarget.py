@@ -83,8 +83,8 @@ def run_pink(emb, robot, targets, T_world_base, valid, iterations, dt, posture_w
 
     pink weighs a task by cost^2 and placo by its weight, so the costs are the square roots of
     our weights; pink's damping is linear, like our per-frame step cost on the arms."""
-    import pinocchio as pin
     import pink
+    import pinocchio as pin
     from pink.tasks import FrameTask, PostureTask
 
     configuration = pink.Configuration(robot.model, robot.model.createData(), robot.q_from_joints(emb.home_vector()))

@@ -19,7 +19,6 @@ import numpy as np
 from cotrain.data import CAMERA_SLOTS, encode_observation
 from cotrain.embodiments import DataEmbodiment
 
-
 MAX_ABS_INPUT = 1e6  # robot units (rad, m, N·m): anything larger is an error, not a state
 MAX_IMAGE_SIDE = 4096
 

@@ -19,12 +19,12 @@ from retarget.placement import Placement, PlacementConfig, ReachMap, place_base
 from retarget.report import build_report, summary_text
 from retarget.solver import SolverConfig, WholeBodyIK
 from retarget.states import EpisodeArrays, build_episode
+from umi2robot.collision import min_distances
 from umi2robot.embodiment import Embodiment
 from umi2robot.geometry import pose7_to_matrix, write_tum
 from umi2robot.outputs import claim_output
-from umi2robot.collision import min_distances
 from umi2robot.robot_model import RobotModel, arm_joints, frame_poses, load_robot_model
-from umi2robot.trajectory import SIDES, BimanualTrajectory
+from umi2robot.trajectory import SIDES, BimanualTrajectory, frame_interval
 
 _REACH_MAPS: dict[tuple, dict[str, ReachMap]] = {}  # per process: built once per embodiment
 
@@ -99,7 +99,7 @@ class Retargeter:
                                can_move=bool(self.embodiment.wheels),
                                sideways=self.embodiment.spec.base.type != "differential")
         joints, reached, failures, seconds = self.solve(targets, trajectory, placement)
-        dt = float(np.median(np.diff(trajectory.t))) if len(trajectory) > 1 else 1 / 30
+        dt = frame_interval(trajectory.t)
         held = self.held_joints(sides)
         episode = build_episode(self.robot, joints, placement.T_world_base, dt, held,
                                 tuple(s for s in SIDES if s not in sides))
@@ -144,7 +144,7 @@ class Retargeter:
         sides = tuple(targets)
         n = len(trajectory)
         # the QP's velocity budget per frame is the trajectory's own frame interval, not a fixed 1/30 s
-        dt = float(np.median(np.diff(trajectory.t))) if n > 1 else self.config.solver.dt
+        dt = frame_interval(trajectory.t, self.config.solver.dt)
         solver = dataclasses.replace(self.config.solver, dt=dt)
         ik = WholeBodyIK(emb, solver, sides, self.held_joints(sides))
         lower, upper = self.robot.lower_upper()

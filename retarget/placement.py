@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 
 from umi2robot.robot_model import RobotModel
+from umi2robot.trajectory import frame_interval
 
 
 @dataclass(frozen=True)
@@ -185,7 +186,7 @@ def place_base(maps: dict[str, ReachMap], targets: dict[str, np.ndarray], valid:
     # Moving base: the best fixed stance carried along with the hands' centroid, window by window
     # (a walk takes the hands metres away from any one stance; the hands keep their posture
     # relative to the body), then smoothed over time.
-    fps = 1.0 / np.median(np.diff(t)) if n > 1 else 30.0
+    fps = 1.0 / frame_interval(t)
     half = int(cfg.window * fps / 2)
     keys, poses = [], []
     for k in range(0, n, half):

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from umi2robot.collision import min_distances
 from umi2robot.embodiment import LIMIT_MARGIN_M, LIMIT_MARGIN_RAD, Embodiment
 from umi2robot.geometry import invert, rotation_angle
-from umi2robot.collision import min_distances
 from umi2robot.robot_model import RobotModel
+from umi2robot.trajectory import frame_interval
 
 
 def _stats(x: np.ndarray, scale: float = 1.0) -> dict:
@@ -47,7 +48,7 @@ def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict,
                  joints: np.ndarray, episode, T_world_base: np.ndarray, qp_failures: int, solve_seconds: float,
                  placement_reason: str, moving_base: bool, reach_position: float, reach_orientation_deg: float,
                  collision_margin: float) -> dict:
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1 / 30
+    dt = frame_interval(t)
     hands, ok = {}, valid.copy()
     for side in targets:
         pos = np.linalg.norm(reached[side][:, :3, 3] - targets[side][:, :3, 3], axis=1)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from umi2robot.trajectory import INTERPOLATED, LOST, runs
+from umi2robot.trajectory import INTERPOLATED, LOST, frame_interval, runs
 
 
 def _span(t: np.ndarray, a: int, b: int) -> str:
@@ -26,7 +26,7 @@ def gripper_events(grid: np.ndarray, states: np.ndarray, times: np.ndarray, inli
     for state, what in ((LOST, "lost (no pose)"), (INTERPOLATED, "interpolated across a tracking gap")):
         for a, b in runs((states == state) & recording):
             out.append(f"{what}: {_span(grid, a, b)}")
-    fps = 1 / np.median(np.diff(times)) if len(times) > 1 else 30.0
+    fps = 1 / frame_interval(times)
     shortest = max(1, int(round(min_seconds * fps)))
     if inliers is not None:
         for a, b in runs((inliers > 0) & (inliers < weak_inliers)):

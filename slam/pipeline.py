@@ -26,8 +26,8 @@ import numpy as np
 
 from slam.aperture import ApertureTrack, aperture_track
 from slam.events import gripper_events, imu_events
-from slam.frozen import repeated_frames
 from slam.frontend import FrontendConfig
+from slam.frozen import repeated_frames
 from slam.inertial import align_imu
 from slam.mapping import MappingConfig, build_map, colmap_logging, localise, registered_fraction
 from slam.observe import CameraObservations, camera_model, observe_camera
@@ -37,8 +37,7 @@ from umi2robot.geometry import apply_similarity, matrix_to_pose7, pose7_to_matri
 from umi2robot.outputs import claim_output
 from umi2robot.processes import exit_with_parent
 from umi2robot.session import Session, load_session
-from umi2robot.trajectory import (INTERPOLATED, LOST, SIDES, TRACKED, BimanualTrajectory, HandTrack, common_grid,
-                                  resample_poses, runs)
+from umi2robot.trajectory import INTERPOLATED, LOST, SIDES, TRACKED, BimanualTrajectory, HandTrack, common_grid, resample_poses, runs
 
 
 @dataclass(frozen=True)

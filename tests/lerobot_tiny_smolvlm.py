@@ -9,8 +9,7 @@ import sys
 from pathlib import Path
 
 from tokenizers import Tokenizer, models, pre_tokenizers
-from transformers import (PreTrainedTokenizerFast, SmolVLMConfig, SmolVLMImageProcessor, SmolVLMProcessor,
-                          SmolVLMVideoProcessor)
+from transformers import PreTrainedTokenizerFast, SmolVLMConfig, SmolVLMImageProcessor, SmolVLMProcessor, SmolVLMVideoProcessor
 
 out = Path(sys.argv[1])
 # SmolVLA reads fake_image_token_id and global_image_token_id off the tokenizer

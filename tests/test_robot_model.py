@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from umi2robot.assets.build_robots import ROBOTS, urdf_path
-from umi2robot.embodiment import load_embodiment
 from umi2robot.collision import min_collision_distance
+from umi2robot.embodiment import load_embodiment
 from umi2robot.robot_model import frame_poses, load_robot_model
 
 

@@ -145,8 +145,9 @@ def test_two_process_ddp_on_gloo(datasets, tmp_path):
 def test_a_dataset_from_elsewhere_image_stored_at_50_fps(datasets, tmp_path):
     """A foreign LeRobot dataset (images in the parquet, 50 fps, robot_type 'aloha'): its embodiment
     is checked before anything loads, and once named generic it reads, resampled onto 30 Hz."""
-    from cotrain.train import load_data
     from foreign_dataset import write_foreign_dataset
+
+    from cotrain.train import load_data
 
     foreign = write_foreign_dataset(tmp_path / "aloha", episodes=2, frames=50)
     entry = {"path": str(foreign), "source": "robot", "keys": {"cameras": {"head": "observation.images.cam_high"}}}
@@ -175,12 +176,12 @@ def test_cross_embodiment_co_training_learns_both_robots(datasets, tmp_path):
     normaliser per robot and source, the robot as a token; the loss falls on both, and the
     checkpoint serves each robot at its own size."""
     import torch
+    from foreign_dataset import write_foreign_dataset
 
     from cotrain.data import Normaliser, make_batch
     from cotrain.model import XR2
     from cotrain.policy import Policy
     from cotrain.train import load_data, model_config_for, train
-    from foreign_dataset import write_foreign_dataset
 
     foreign = write_foreign_dataset(tmp_path / "aloha", episodes=4, frames=75)
     entries = [{"path": str(datasets / "robot"), "source": "robot"},

@@ -200,8 +200,7 @@ def _import_raw(raw_dir: Path, out: Path, cameras: Optional[Path] = None, calibr
     from slam.gripper_range import tag_pair_rates
     from umi2robot.outputs import OutputError, check_output
     from umi2robot.umi_files import CalibrationFilesError, load_umi_calibration
-    from umi2robot.umi_import import (UmiImportError, cameras_from_tags, plan_import, read_annotations, read_cameras, scan,
-                                      write_sessions)
+    from umi2robot.umi_import import UmiImportError, cameras_from_tags, plan_import, read_annotations, read_cameras, scan, write_sessions
 
     cameras = cameras or (raw_dir / "cameras.yaml" if (raw_dir / "cameras.yaml").exists() else None)
     calibration = calibration or raw_dir / "calibration"

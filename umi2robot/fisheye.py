@@ -64,6 +64,3 @@ class Fisheye:
         s = np.where(theta_d > 1e-12, np.sin(theta) / np.maximum(theta_d, 1e-12), 1.0)
         return np.stack([x * s, y * s, np.cos(theta)], axis=1)
 
-    def fov_radius(self, theta_max: float) -> float:
-        """Image-circle radius (px, along x) of rays at angle theta_max."""
-        return float(self.params[0] * self.distort(np.array(theta_max)))

@@ -35,17 +35,11 @@ class RobotModel:
             q[..., follower] = multiplier * joints[..., leader] + offset
         return q
 
-    def joints_from_q(self, q: np.ndarray) -> np.ndarray:
-        return np.asarray(q)[self.q_index]
-
     def lower_upper(self) -> tuple[np.ndarray, np.ndarray]:
         return self.model.lowerPositionLimit[self.q_index], self.model.upperPositionLimit[self.q_index]
 
     def velocity_limits(self) -> np.ndarray:
         return self.model.velocityLimit[self.v_index]
-
-    def effort_limits(self) -> np.ndarray:
-        return self.model.effortLimit[self.v_index]
 
 
 def meshes_as_convex_hulls(geometry: "pinocchio.GeometryModel") -> None:  # noqa: F821

@@ -96,6 +96,11 @@ def runs(flags: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
 
 
+def frame_interval(t: np.ndarray, default: float = 1 / FPS) -> float:
+    """The median interval (s) between timestamps t; `default` for fewer than two."""
+    return float(np.median(np.diff(t))) if len(t) > 1 else default
+
+
 def common_grid(starts: list[float], ends: list[float], fps: float = FPS) -> np.ndarray:
     """A fixed-step grid over the union of the streams' coverage."""
     t0, t1 = min(starts), max(ends)

@@ -8,7 +8,7 @@
 """
 
 from umi2robot.dataset.assemble import assemble
-from umi2robot.dataset.features import FeatureSet, umi_features, robot_features
+from umi2robot.dataset.features import FeatureSet, robot_features, umi_features
 from umi2robot.dataset.reader import LeRobotV3
 from umi2robot.dataset.shard import ShardWriter
 

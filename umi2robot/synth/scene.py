@@ -140,16 +140,6 @@ def finger_quads(geometry: GripperGeometry, aperture: float, tag_textures: tuple
     return quads
 
 
-def tag_corners_in_camera(geometry: GripperGeometry, aperture: float, tag_size: float) -> np.ndarray:
-    """(2, 4, 3) true corners of the left and right finger tags' black squares, in the camera frame."""
-    g = geometry
-    out = []
-    for sign in (-1.0, 1.0):
-        x = sign * (aperture + g.closed_spacing) / 2
-        out.append(_rect((x, g.tag_y, g.tag_depth), (1, 0, 0), (0, 1, 0), tag_size / 2, tag_size / 2))
-    return np.array(out)
-
-
 def gripper_body(camera: Fisheye, geometry: GripperGeometry) -> np.ndarray:
     """Boolean image of the pixels the gripper body covers (rigid, bottom of the image)."""
     vv, uu = np.mgrid[0:camera.height, 0:camera.width].astype(np.float64)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from umi2robot.geometry import rotation_angle
-from umi2robot.trajectory import SIDES
+from umi2robot.trajectory import SIDES, frame_interval
 from umi2robot.view.sources import ViewData
 
 TRACKING_CODES = {"tracked": 0.0, "interpolated": 1.0, "lost": 2.0}
@@ -109,7 +109,7 @@ def log_view(view: ViewData, rec) -> dict[str, int]:
                    1000 * emb.aperture_for_joint(side, view.joints[:, j], (lower[j], upper[j])))
         margin = np.minimum(view.joints - lower, upper - view.joints)
         series("plots/limits/joint_limit_margin_rad", margin.min(axis=1))
-        dt = float(np.median(np.diff(view.t))) if n > 1 else 1 / 30
+        dt = frame_interval(view.t)
         velocity = np.gradient(view.joints, dt, axis=0) if n > 1 else np.zeros_like(view.joints)
         series("plots/limits/velocity_use", (np.abs(velocity) / model.velocity_limits()).max(axis=1))
     if view.world_tag_size:
