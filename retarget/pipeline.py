@@ -54,6 +54,7 @@ class RetargetResult:
     valid: np.ndarray
     report: dict
     embodiment: Embodiment
+    feasible: np.ndarray  # (N,) bool: the frames report.json counts feasible (the dataset's mask)
 
 
 def _held(poses: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -103,13 +104,13 @@ class Retargeter:
         held = self.held_joints(sides)
         episode = build_episode(self.robot, joints, placement.T_world_base, dt, held,
                                 tuple(s for s in SIDES if s not in sides))
-        report = build_report(self.robot, trajectory.t, targets, reached, valid, joints, episode,
+        report, feasible = build_report(self.robot, trajectory.t, targets, reached, valid, joints, episode,
                               placement.T_world_base, failures, seconds, placement.reason, placement.moving,
                               self.config.reach_position, self.config.reach_orientation_deg,
                               self.config.collision_check_margin)
         report["held_at_home"] = list(held)
         return RetargetResult(trajectory.t, joints, episode, placement.T_world_base, targets, reached, valid, report,
-                              self.embodiment)
+                              self.embodiment, feasible)
 
     def reach_fraction(self, targets, T_world_base: np.ndarray, frames: np.ndarray) -> tuple[float, float]:
         """Placement score: track the given (sub-sampled) frames with this base and count the
@@ -204,9 +205,7 @@ def write_result(result: RetargetResult, out: str | Path, trajectory_dir: str | 
 
     out = claim_output(out, "retarget", overwrite=overwrite)
     emb, ep = result.embodiment, result.episode
-    bad = np.zeros(len(result.t), bool)
-    for s in result.report["infeasible_stretches"]:
-        bad[s["start_frame"]:s["end_frame"]] = True
+    bad = ~result.feasible
     table = pa.table({
         "timestamp": pa.array(result.t - result.t[0], pa.float64()),
         "frame_index": pa.array(np.arange(len(result.t)), pa.int64()),

@@ -47,7 +47,10 @@ def _time_at_limit_entry(emb: Embodiment, joints: np.ndarray) -> dict:
 def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict, valid: np.ndarray,
                  joints: np.ndarray, episode, T_world_base: np.ndarray, qp_failures: int, solve_seconds: float,
                  placement_reason: str, moving_base: bool, reach_position: float, reach_orientation_deg: float,
-                 collision_margin: float) -> dict:
+                 collision_margin: float) -> tuple[dict, np.ndarray]:
+    """(report.json's content, the per-frame feasible flags it counts): the flags are what the
+    dataset marks, so its mask and `feasible_fraction` are one array; the stretches merge short
+    gaps for reading only."""
     dt = frame_interval(t)
     hands, ok = {}, valid.copy()
     for side in targets:
@@ -84,7 +87,7 @@ def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict,
     bad = np.any(np.stack(list(reasons.values())), axis=0)
     for side in hands:
         hands[side].pop("_hit")
-    return {
+    return ({
         "frames": int(len(t)),
         "valid_frames": int(valid.sum()),
         "duration_s": float(t[-1] - t[0]) if len(t) else 0.0,
@@ -105,7 +108,7 @@ def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict,
         "solve_ms_per_frame": float(1000 * solve_seconds / max(1, len(t))),
         "feasible_fraction": float(1 - bad.mean()) if len(t) else 0.0,
         "infeasible_stretches": stretches(bad, reasons, t),
-    }
+    }, ~bad)
 
 
 def summary_text(report: dict) -> str:

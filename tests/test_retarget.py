@@ -440,3 +440,20 @@ def test_a_differential_base_walks_without_moving_sideways(truth_dir, tmp_path):
     assert np.abs(lateral).max() < 1e-9  # base-frame y of each step: none
     assert all("sideways base motion" not in s["reasons"] for s in report["infeasible_stretches"])
     assert report["feasible_fraction"] >= 0.9, report["infeasible_stretches"]
+
+
+def test_feasibility_is_one_array_from_report_to_episode(truth_dir, tmp_path):
+    """Two lost frames, one tracked, one lost: the report's stretches merge them for reading, but
+    the per-frame flags, feasible_fraction and the written episode's `feasible` column agree."""
+    trajectory = load_trajectory(truth_dir)
+    hand = trajectory.hands["right"]
+    for k in (60, 61, 63):
+        hand.T_world_tcp[k] = np.nan
+        hand.state[k] = LOST
+    result = Retargeter(load_embodiment("x2w")).run(trajectory)
+    assert any(s["start_frame"] <= 60 and s["end_frame"] >= 64 for s in result.report["infeasible_stretches"])
+    assert result.feasible[62] and not result.feasible[[60, 61, 63]].any()
+    assert result.feasible.mean() == pytest.approx(result.report["feasible_fraction"])
+    write_result(result, tmp_path / "out")
+    column = pq.read_table(tmp_path / "out" / "episode.parquet").column("feasible").to_numpy()
+    np.testing.assert_array_equal(column, result.feasible)

@@ -143,9 +143,7 @@ def write_shard(shard_dir: Path, trajectory, result, items, steps, frames, optio
     from umi2robot.geometry import continuous_pose7
 
     t0 = time.perf_counter()
-    feasible = np.ones(len(result.t), bool)
-    for s in result.report["infeasible_stretches"]:
-        feasible[s["start_frame"]:s["end_frame"]] = False
+    feasible = result.feasible
     usable = result.valid & feasible
     cuts, dropped = cut_episodes(trajectory.t, usable, items, options.default_task, options.min_frames)
     labels = np.array(step_labels(trajectory.t, steps), dtype=object)
