@@ -1,6 +1,10 @@
 """Render nothing, just synthesize ground-truth gripper motion and retarget it onto a robot.
 
     python examples/retarget_synthetic.py [x2w|dualarm|path/to/embodiment.yaml]
+
+X2W follows ~100 % of these frames. DualArm (fixed base, 6-DoF arms whose wrist has no roll)
+follows almost none: its hands cannot take UMI's wrist rotations over this table (said in
+docs/embodiment_format.md); it is there to show a second layout, not a second capable robot.
 """
 
 import sys
