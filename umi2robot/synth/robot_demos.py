@@ -112,6 +112,17 @@ def dagger_drift(n: int, joints_in_arms: np.ndarray, rng: np.random.Generator, c
     return offset, human
 
 
+def _camera_frames(renderer, camera: str, frame: str, views: list[dict], apertures: dict[str, np.ndarray],
+                   times: np.ndarray):
+    """One camera's rendered frames, lazily, from arguments only (the writer consumes them later)."""
+    for m, t in enumerate(times):
+        T = views[m][frame]
+        if camera == "head":
+            yield renderer.head_frame(T, float(t))
+        else:
+            yield renderer.wrist_frame(T, float(apertures[camera.split("_")[0]][m]), float(t))
+
+
 def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig(), robot: str = "x2w",
                       progress=None) -> dict:
     """Write the demos (source 'robot') and DAgger rollouts (source 'dagger') into one LeRobot dataset."""
@@ -155,25 +166,17 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
             for cut in cuts:
                 k = np.arange(cut.start, cut.end)
                 n = len(k)
-                poses = [frame_poses(retargeter.robot, qs[j], list(cams.values())) for j in k]
-                world = [result.T_world_base[j] for j in k]
-
-                def frames(camera: str):
-                    for m, j in enumerate(k):
-                        T = world[m] @ poses[m][cams[camera]]
-                        if camera == "head":
-                            yield renderer.head_frame(T, float(trajectory.t[j]))
-                        else:
-                            side = camera.split("_")[0]
-                            g = gripper_index[side]
-                            aperture = float(emb.aperture_for_joint(side, joints[j, g], (lower[g], upper[g])))
-                            yield renderer.wrist_frame(T, aperture, float(trajectory.t[j]))
-
+                # each camera's pose per frame, in the world, and its gripper's aperture (wrist cameras)
+                views = [{c: result.T_world_base[j] @ p for c, p in
+                          frame_poses(retargeter.robot, qs[j], list(cams.values())).items()} for j in k]
+                apertures = {side: np.array([emb.aperture_for_joint(side, joints[j, g], (lower[g], upper[g])) for j in k])
+                             for side, g in gripper_index.items()}
                 columns = {"action": episode.action[k], "observation.state": episode.state[k],
                            ACTION_MASK: np.ones((n, emb.action.dim), bool),
                            STATE_MASK: np.ones((n, emb.state.dim), bool),
                            "annotation.step": labels[k], "source": [source] * n, "is_intervention": human[k]}
-                videos = {f"observation.images.{c}": frames(c) for c in ("head", "left_wrist", "right_wrist")}
+                videos = {f"observation.images.{c}": _camera_frames(renderer, c, cams[c], views, apertures, trajectory.t[k])
+                          for c in ("head", "left_wrist", "right_wrist")}
                 writer.add_episode(cut.task, columns, videos, extra={"source": source, "rollout": i, "seed": seed,
                                                                        "rollout_start_frame": int(cut.start)})
             if progress:
