@@ -36,6 +36,7 @@ from retarget.solver import SolverConfig
 from retarget.states import build_episode
 from umi2robot.embodiment import load_embodiment
 from umi2robot.geometry import invert, rotation_angle
+from umi2robot.robot_model import load_robot_model
 from umi2robot.synth.generate import SynthConfig, synthesize
 from umi2robot.trajectory import SIDES, load_trajectory
 
@@ -137,7 +138,7 @@ def bench_x2w(args) -> None:
                                     "at_limit": max(rep["time_at_limit"]["revolute"].values())})
                 if label == "ours":
                     base, targets, valid = result.T_world_base, result.targets, result.valid
-                    robot = Retargeter(emb).robot
+                    robot = load_robot_model(emb)
             reached, pink_s = run_pink(emb, robot, targets, base, valid, SolverConfig().iterations, 1 / 30,
                                        SolverConfig().posture_weight)
             rows["pink"].append({**errors_on_reached(targets, reached, valid), "ik_fps": n / pink_s})
@@ -193,26 +194,26 @@ def tiago_urdf() -> Path | None:
     return share / "example-robot-data" / "robots" / "tiago_pro_description" / "robots" / "tiago_pro.urdf"
 
 
-def contact_frames(robot, joints) -> tuple[int, list[str]]:
-    """Frames with any two non-adjacent links in contact (d <= 0), over every such pair; pairs in
-    contact at home (the URDF's own design, e.g. finger linkages) are left out and named."""
+def contact_model(robot):
+    """The robot with every pair of non-adjacent links in its collision model, less the pairs already
+    in contact at home (the URDF's own design, e.g. finger linkages), and those pairs' names: what
+    'no contact anywhere' is measured on."""
     import pinocchio as pin
 
     from retarget.embodiment_init import with_every_non_adjacent_pair
-    from umi2robot.collision import min_distances
 
     every = with_every_non_adjacent_pair(robot)
     geometry = every.collision_model
     data, geometry_data = every.model.createData(), pin.GeometryData(geometry)
     pin.computeDistances(every.model, data, geometry, geometry_data, every.q_from_joints(robot.embodiment.home_vector()))
-    touching = [k for k, r in enumerate(geometry_data.distanceResults) if r.min_distance <= 0]
+    touching = {k for k, r in enumerate(geometry_data.distanceResults) if r.min_distance <= 0}
     names = [f"{geometry.geometryObjects[geometry.collisionPairs[k].first].name}/"
-             f"{geometry.geometryObjects[geometry.collisionPairs[k].second].name}" for k in touching]
-    kept = [p for k, p in enumerate(geometry.collisionPairs) if k not in set(touching)]
+             f"{geometry.geometryObjects[geometry.collisionPairs[k].second].name}" for k in sorted(touching)]
+    kept = [(p.first, p.second) for k, p in enumerate(geometry.collisionPairs) if k not in touching]
     geometry.removeAllCollisionPairs()
-    for p in kept:
-        geometry.addCollisionPair(pin.CollisionPair(p.first, p.second))
-    return int((min_distances(every, joints) <= 0).sum()), names
+    for a, b in kept:
+        geometry.addCollisionPair(pin.CollisionPair(a, b))
+    return every, names
 
 
 def bench_tiago(args) -> None:
@@ -222,22 +223,23 @@ def bench_tiago(args) -> None:
         print("skipped: example-robot-data is not installed (pip install --no-deps example-robot-data==6.0.0)")
         return
     from retarget.embodiment_init import init_embodiment, write_embodiment_yaml
+    from umi2robot.collision import min_distances
 
     rows = {(1.0, 1.0): [], TIAGO_WORKSPACE: []}
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         spec, notes = init_embodiment(urdf, TIAGO_TCPS, "tiago_pro")
         emb = load_embodiment(write_embodiment_yaml(spec, notes, Path(tmp) / "tiago_pro.yaml", urdf))
-        robot = Retargeter(emb).robot
         print(f"embodiment init: {time.perf_counter() - start:.1f} s, {len(emb.joints)} joints, {len(emb.mimics)} mimic "
               f"joints followed, base {emb.spec.base.type}, {len(emb.spec.collision_pairs)} collision pairs")
+        every_pair, touching_at_home = contact_model(load_robot_model(emb))
         for seed in range(args.seeds):
             for scale in rows:
                 config = SynthConfig(seed=seed, seconds=args.seconds, workspace_scale=scale)
                 trajectory = load_trajectory(synthesize(Path(tmp) / f"s{seed}_{scale[1]}", config, render=False) / "ground_truth")
                 result, total, _, per_frame_s = run_ours(emb, trajectory, True)
                 rep = result.report
-                contacts, touching_at_home = contact_frames(robot, result.joints)
+                contacts = int((min_distances(every_pair, result.joints) <= 0).sum())
                 rows[scale].append({**errors_on_valid(result.targets, result.reached, result.valid),
                                     "feasible": rep["feasible_fraction"], "fps": len(trajectory) / per_frame_s,
                                     "fps_with_placement": len(trajectory) / total,

@@ -391,6 +391,7 @@ def _collision_pairs(urdf: Path, spec: dict, joints: dict[str, UrdfJoint], sampl
     """Link pairs that come within NEAR in some random configuration, apart at home, not adjacent."""
     import pinocchio as pin
 
+    from retarget.solver import SolverConfig
     from umi2robot.robot_model import load_robot_model
 
     with tempfile.TemporaryDirectory(prefix="umi2robot-init-") as folder:
@@ -416,7 +417,7 @@ def _collision_pairs(urdf: Path, spec: dict, joints: dict[str, UrdfJoint], sampl
     for p, (a, b) in enumerate(pairs):
         columns.setdefault(tuple(sorted((link_of[a], link_of[b]))), []).append(p)
     link_d = {key: d[:, cols].min(axis=1) for key, cols in columns.items()}  # (1 + samples,) per link pair
-    margin = 0.011  # the solver's collision margin (SolverConfig.collision_margin)
+    margin = SolverConfig.collision_margin  # what the QP keeps a pair apart by
     # a pair moved apart only by a gripper joint (and its mimics) is the gripper's own design: the
     # solver sets the gripper from the recorded aperture and cannot move the pair apart
     solved = set(spec["joints"]) - {g["joint"] for g in spec["grippers"].values()}
@@ -446,7 +447,8 @@ def _kept_apart_by_limits(urdf: Path, robot, joints: dict[str, UrdfJoint], chain
     meshes never touch over a grid of those joints' ranges: the joint limits keep them apart. Their
     convex hulls may still overlap (a hollow housing's hull), and as a hard constraint on the hulls
     they would hold the wrist off poses the robot can take (TIAGo Pro: 5 % of a session's frames).
-    The pair's relative pose depends on those joints alone, so the grid covers every configuration."""
+    The pair's relative pose depends on those joints alone, so the grid samples every configuration
+    it can take (at `steps` per joint range; a contact narrower than a step could slip through)."""
     import pinocchio as pin
 
     emb = robot.embodiment

@@ -105,9 +105,9 @@ class Retargeter:
         episode = build_episode(self.robot, joints, placement.T_world_base, dt, held,
                                 tuple(s for s in SIDES if s not in sides))
         report, feasible = build_report(self.robot, trajectory.t, targets, reached, valid, joints, episode,
-                              placement.T_world_base, failures, seconds, placement.reason, placement.moving,
-                              self.config.reach_position, self.config.reach_orientation_deg,
-                              self.config.collision_check_margin)
+                                        placement.T_world_base, failures, seconds, placement.reason,
+                                        placement.moving, self.config.reach_position,
+                                        self.config.reach_orientation_deg, self.config.collision_check_margin)
         report["held_at_home"] = list(held)
         return RetargetResult(trajectory.t, joints, episode, placement.T_world_base, targets, reached, valid, report,
                               self.embodiment, feasible)

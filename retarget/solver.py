@@ -85,6 +85,7 @@ class WholeBodyIK:
         self.robot = placo.RobotWrapper(str(embodiment.urdf_path), placo.Flags.ignore_collisions,
                                         _urdf_for_placo(embodiment.urdf_path, with_collisions))
         self.pairs = None  # the curated pairs, when self-collision is on; placo's model holds the near ones
+        self.broad_phase = False  # set below: self-collision on and enough pairs for the bounds to pay
         if with_collisions:
             import pinocchio as pin
 
@@ -102,6 +103,7 @@ class WholeBodyIK:
             self.pin_model = self.robot.model
             self.pin_data, self.geometry_data = self.pin_model.createData(), pin.GeometryData(geometry)
             self.near = np.ones(len(self.pairs), bool)
+            self.broad_phase = len(self.pairs) >= config.broad_phase_pairs
         self.q_offsets = np.array([self.robot.get_joint_offset(j) for j in embodiment.joints])
         self.solver = placo.KinematicsSolver(self.robot)
         self.solver.mask_fbase(True)
@@ -180,7 +182,7 @@ class WholeBodyIK:
             self.margin_low = np.where(wide, lo + config.limit_zone, (lo + hi) / 2)  # the zone's edges
             self.margin_high = np.where(wide, hi - config.limit_zone, (lo + hi) / 2)
         self.margin_active = np.zeros(len(margin), bool)
-        if config.self_collisions and spec.collision_pairs:
+        if with_collisions:
             # in the head's own solver too, soft there: the head must not turn into a hand, but it
             # cannot move a hand that is already close, which a hard constraint would make infeasible.
             # Its weight dwarfs the look-at's (1 mm inside the margin costs what 0.1 rad of gaze does):
@@ -222,8 +224,7 @@ class WholeBodyIK:
             self._weigh_by_distance(side, T)
         failures = 0
         for i in range(iterations or self.config.iterations):
-            if self.pairs is not None and len(self.pairs) >= self.config.broad_phase_pairs \
-                    and i % self.config.iterations == 0:
+            if self.broad_phase and i % self.config.iterations == 0:
                 self._select_near_pairs()
             current = self.joints()  # step tasks damp each QP step; they never pull back
             for task, names, index in self.step_tasks:

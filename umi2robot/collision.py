@@ -26,14 +26,14 @@ class BoundingSpheres:
     second: np.ndarray  # (P,)
 
     @classmethod
-    def of(cls, geometry: "pinocchio.GeometryModel", pairs=None) -> "BoundingSpheres":  # noqa: F821
-        """pairs: the pairs to bound (default: the model's collision pairs now)."""
+    def of(cls, geometry: "pinocchio.GeometryModel") -> "BoundingSpheres":  # noqa: F821
+        """For the model's collision pairs as they are now."""
         center, radius = [], []
         for g in geometry.geometryObjects:
             g.geometry.computeLocalAABB()
             center.append(np.array(g.geometry.aabb_center, float))
             radius.append(float(g.geometry.aabb_radius))
-        pairs = list(geometry.collisionPairs) if pairs is None else pairs
+        pairs = list(geometry.collisionPairs)
         return cls(np.array(center).reshape(-1, 3), np.array(radius), np.array([p.first for p in pairs], int),
                    np.array([p.second for p in pairs], int))
 

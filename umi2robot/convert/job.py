@@ -143,8 +143,7 @@ def write_shard(shard_dir: Path, trajectory, result, items, steps, frames, optio
     from umi2robot.geometry import continuous_pose7
 
     t0 = time.perf_counter()
-    feasible = result.feasible
-    usable = result.valid & feasible
+    usable = result.valid & result.feasible
     cuts, dropped = cut_episodes(trajectory.t, usable, items, options.default_task, options.min_frames)
     labels = np.array(step_labels(trajectory.t, steps), dtype=object)
     sides = trajectory.sides
