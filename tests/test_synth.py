@@ -144,8 +144,9 @@ def test_a_workspace_scaled_for_another_robot():
         p, q = plain.hands[side].evaluate(t)[0], scaled.hands[side].evaluate(t)[0]
         np.testing.assert_allclose(q, p * [1.0, 0.7, 1.0], atol=0.005)
         assert np.ptp(q[:, 1]) < 0.75 * np.ptp(p[:, 1])
-    with pytest.raises(ValueError, match="workspace_scale"):
-        SynthConfig(workspace_scale=(1.0, 0.1))
+    for bad in ((1.0, 0.1), 0.7):  # out of range; one number where two are meant
+        with pytest.raises(ValueError, match="workspace_scale"):
+            SynthConfig(workspace_scale=bad)
 
 
 def _digest(folder) -> dict[str, str]:

@@ -68,7 +68,8 @@ class SynthConfig:
         object.__setattr__(self, "sides", tuple(s for s in SIDES if s in self.sides))  # always in SIDES order
         if self.seconds <= 0 or self.resolution < 64:
             raise ValueError("seconds must be positive and resolution at least 64 px")
-        if len(self.workspace_scale) != 2 or not all(0.3 <= v <= 2.0 for v in self.workspace_scale):
+        scale = self.workspace_scale
+        if not isinstance(scale, (tuple, list)) or len(scale) != 2 or not all(0.3 <= v <= 2.0 for v in scale):
             raise ValueError(f"workspace_scale {self.workspace_scale} must be (across, into the table), each from 0.3 to 2")
         object.__setattr__(self, "workspace_scale", tuple(float(v) for v in self.workspace_scale))
         if self.width and not self.resolution <= self.width <= 4 * self.resolution:
