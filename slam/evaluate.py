@@ -36,6 +36,10 @@ def evaluate(session_dir: str | Path, slam_dir: str | Path, states: tuple[str, .
         truth, inside = resample_poses(t, pose7_to_matrix(pose7), estimate.t)
         hand = estimate.hands[side]
         ok = inside & np.isin(hand.state, states)
+        if ok.sum() < 3:  # nothing (or too little) in these states to score
+            out["grippers"][side] = {"frames_evaluated": int(ok.sum()), "tracked_fraction": float(np.mean(hand.state[inside] == TRACKED))}
+            truth_poses[side], masks[side] = truth, ok
+            continue
         est, ref = hand.T_world_tcp[ok], truth[ok]
         err = np.linalg.norm(est[:, :3, 3] - ref[:, :3, 3], axis=1)
         _, R, tr = umeyama(est[:, :3, 3], ref[:, :3, 3], with_scale=False)
@@ -50,7 +54,12 @@ def evaluate(session_dir: str | Path, slam_dir: str | Path, states: tuple[str, .
             "ate_sim3_rmse_mm": 1000 * _rmse(sim3),
             "rotation_rmse_deg": _rmse(rot), "scale_error_pct": 100 * abs(1 / s_sim - 1) if len(err) > 2 else None,
             "aperture_rmse_mm": 1000 * _rmse(ap_err[np.isfinite(ap_err)]),
+            "max_error_mm": 1000 * float(err.max()) if len(err) else float("nan"),
         }
+        if hand.position_sigma is not None:  # honest sigmas: the error within 2 of them on (nearly) every frame
+            sigma = hand.position_sigma[ok]
+            out["grippers"][side].update({"median_position_sigma_mm": 1000 * float(np.nanmedian(sigma)),
+                                          "within_2_sigma": float(np.mean(err <= 2 * sigma))})
         truth_poses[side], masks[side] = truth, ok
     if len(estimate.sides) < 2:
         return out  # one gripper: no relative pose, no second clock

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from umi2robot.trajectory import INTERPOLATED, LOST, frame_interval, runs
+from umi2robot.trajectory import INTERPOLATED, LOST, UNCERTAIN, frame_interval, runs
 
 
 def _span(t: np.ndarray, a: int, b: int) -> str:
@@ -13,12 +13,14 @@ def _span(t: np.ndarray, a: int, b: int) -> str:
 
 
 def gripper_events(grid: np.ndarray, states: np.ndarray, times: np.ndarray, inliers: np.ndarray | None,
-                   world_seen: np.ndarray | None, aperture_measured: np.ndarray, weak_inliers: int = 40,
-                   min_seconds: float = 0.5, world_tag_seconds: float = 5.0) -> list[str]:
+                   world_seen: np.ndarray | None, aperture_measured: np.ndarray, sigma: np.ndarray | None = None,
+                   max_sigma: float = np.inf, weak_inliers: int = 40, min_seconds: float = 0.5,
+                   world_tag_seconds: float = 5.0) -> list[str]:
     """grid/states: the output grid and its tracking states; times: the camera's own frames on the
     session clock, with per-frame PnP inliers, world-tag sightings and aperture measurements.
     Stretches shorter than min_seconds are not worth a sentence; the world tag leaves the view in
-    every demonstration, so only absences longer than world_tag_seconds are."""
+    every demonstration, so only absences longer than world_tag_seconds are. sigma: the grid's
+    position sigma (m); the `uncertain` stretches (over max_sigma) are said with their worst."""
     out = []
     recording = (grid >= times[0]) & (grid <= times[-1]) if len(times) else np.zeros(len(grid), bool)
     for a, b in runs((states == LOST) & ~recording):
@@ -26,6 +28,9 @@ def gripper_events(grid: np.ndarray, states: np.ndarray, times: np.ndarray, inli
     for state, what in ((LOST, "lost (no pose)"), (INTERPOLATED, "interpolated across a tracking gap")):
         for a, b in runs((states == state) & recording):
             out.append(f"{what}: {_span(grid, a, b)}")
+    for a, b in runs(states == UNCERTAIN):
+        out.append(f"uncertain pose (position sigma up to {1000 * np.nanmax(sigma[a:b]):.0f} mm, over the "
+                   f"{1000 * max_sigma:.0f} mm a tracked frame may have; a weak view): {_span(grid, a, b)}")
     fps = 1 / frame_interval(times)
     shortest = max(1, int(round(min_seconds * fps)))
     if inliers is not None:
@@ -69,3 +74,17 @@ def imu_events(stats: dict, max_bias: float = 1.0, max_disagreement: float = 0.0
                        "this camera's intrinsics (or T_cam_imu, or the tag's size) are likely off; positions may be "
                        "several mm wrong and the aperture too")
     return out
+
+
+def exposure_events(brightness: np.ndarray, max_ratio: float = 1.3) -> list[str]:
+    """A camera whose image brightness swings (auto exposure, or the light changing) is said: the
+    tracker sees each frame at the first one's mean brightness, and the swing is worth knowing when
+    its figures are read. Ratio of the brighter to the darker 2nd percentile."""
+    if len(brightness) < 2:
+        return []
+    low, high = np.percentile(brightness, [2, 98])
+    ratio = high / max(low, 1.0)
+    if ratio <= max_ratio:
+        return []
+    return [f"image brightness swings {ratio:.1f}x (auto exposure or changing light; tracked at a normalised "
+            "brightness)"]

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from slam.uncertainty import jackknife_sigma
+
 GRAVITY = 9.81
 
 
@@ -43,7 +45,7 @@ def _preintegrate(t: np.ndarray, R_ref_imu: Rotation, f: np.ndarray):
 
 
 def align_imu(t_cam: np.ndarray, T_map_cam: np.ndarray, imu: np.ndarray, T_cam_imu: np.ndarray,
-              step: int = 15, stride: int = 3) -> InertialAlignment | None:
+              step: int = 15, stride: int = 3, blocks: int = 8) -> InertialAlignment | None:
     """imu: (M, 7) t, acc xyz, gyro xyz on the camera's clock; triplets of posed frames `step` apart.
     None without enough posed motion."""
     ok = np.isfinite(T_map_cam).all(axis=(1, 2))
@@ -80,10 +82,24 @@ def align_imu(t_cam: np.ndarray, T_map_cam: np.ndarray, imu: np.ndarray, T_cam_i
     if len(rows) < 10:
         return None
     A, y = np.vstack(rows), np.concatenate(rhs)
+    scale, g, bias = _solve(A, y)
+    # Overlapping triplets share their IMU samples and a bias that walks: the rows are correlated in
+    # time, and a least-squares covariance over them as if independent was 8x too small (0.15 % where
+    # the scale was 1.2 % off). A delete-a-block jackknife over `blocks` stretches of the recording.
+    triplets = np.arange(len(rows))
+    spread = jackknife_sigma([_solve(*_rows(A, y, np.setdiff1d(triplets, b)))[0] for b in np.array_split(triplets, blocks)])
+    return InertialAlignment(scale, g, bias, spread / abs(scale), len(rows))
+
+
+def _rows(A: np.ndarray, y: np.ndarray, triplets: np.ndarray):
+    """The equations (3 rows each) of the given triplets."""
+    index = (3 * triplets[:, None] + np.arange(3)).ravel()
+    return A[index], y[index]
+
+
+def _solve(A: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """(scale, gravity, bias) by least squares, then |g| fixed to 9.81 and scale and bias re-solved."""
     x, *_ = np.linalg.lstsq(A, y, rcond=None)
-    g = x[1:4] / np.linalg.norm(x[1:4]) * GRAVITY  # fix |g|, re-solve scale and bias
-    A2, y2 = A[:, [0, 4, 5, 6]], y - A[:, 1:4] @ g
-    x2, *_ = np.linalg.lstsq(A2, y2, rcond=None)
-    sigma2 = float(np.sum((A2 @ x2 - y2) ** 2) / max(1, len(y2) - 4))
-    cov = sigma2 * np.linalg.inv(A2.T @ A2)
-    return InertialAlignment(float(x2[0]), g, x2[1:4], float(np.sqrt(cov[0, 0]) / abs(x2[0])), len(rows))
+    g = x[1:4] / np.linalg.norm(x[1:4]) * GRAVITY
+    x2, *_ = np.linalg.lstsq(A[:, [0, 4, 5, 6]], y - A[:, 1:4] @ g, rcond=None)
+    return float(x2[0]), g, x2[1:4]

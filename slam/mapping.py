@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from slam.frontend import Tracks
+from slam.uncertainty import pnp_covariance, point_covariances
+from umi2robot.fisheye import Fisheye
 from umi2robot.session import CameraCalibration
 
 
@@ -49,6 +51,7 @@ class LocalisedTrack:
     reprojection_error: float  # mean over the map's observations (px)
     points3d: np.ndarray  # (M, 3) map points
     map_images: int
+    covariance: np.ndarray | None = None  # (N, 6, 6) per frame, slam.uncertainty.pnp_covariance; NaN where not posed
 
 
 def colmap_logging(verbose: bool) -> None:
@@ -225,9 +228,12 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
             if p2d.has_point3D():
                 track_point[int(tracks.ids[kf][j])] = p2d.point3D_id
     xyz = {pid: p.xyz for pid, p in reconstruction.points3D.items()}
+    point_cov = point_covariances(reconstruction, calib.params[0], max(reconstruction.compute_mean_reprojection_error(), 0.3))
     camera = colmap_camera(calib)
+    lens = Fisheye(calib.width, calib.height, tuple(calib.params))
     n = len(tracks.ids)
     poses = np.full((n, 4, 4), np.nan)
+    covariance = np.full((n, 6, 6), np.nan)
     inliers = np.zeros(n, int)
     estimation = pycolmap.AbsolutePoseEstimationOptions()
     estimation.ransac.max_error = config.pnp_max_error
@@ -240,7 +246,8 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
         if len(keep) < config.min_pnp_points:
             continue
         p2d = tracks.points[f][keep].astype(np.float64)
-        p3d = np.array([xyz[track_point[int(tracks.ids[f][i])]] for i in keep])
+        pids = [track_point[int(tracks.ids[f][i])] for i in keep]
+        p3d = np.array([xyz[pid] for pid in pids])
         result = pycolmap.estimate_and_refine_absolute_pose(p2d, p3d, camera, estimation, refinement)
         if result is None:
             continue
@@ -249,6 +256,9 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
         T[:3] = cam_from_world
         poses[f] = np.linalg.inv(T)
         inliers[f] = int(result["num_inliers"])
+        used = np.asarray(result["inlier_mask"], bool)
+        covariance[f] = pnp_covariance(lens, poses[f], p3d[used], p2d[used],
+                                       np.array([point_cov[pid] for pid, u in zip(pids, used) if u]))
     points = np.array(list(xyz.values())) if xyz else np.zeros((0, 3))
     return LocalisedTrack(poses, inliers, float(reconstruction.compute_mean_reprojection_error()), points,
-                          reconstruction.num_reg_images())
+                          reconstruction.num_reg_images(), covariance)

@@ -25,6 +25,7 @@ class CameraObservations:
     world_seen: np.ndarray  # (N,) bool: frames that saw the world tag
     world_corners: dict[int, np.ndarray]  # an even spread of them: frame → (4, 2) edge-refined corner pixels
     change: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) grey-level change from the frame before
+    brightness: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) mean grey level in view (auto exposure)
     timings: dict = field(default_factory=dict)
 
     @property
@@ -57,16 +58,19 @@ def observe_camera(session: Session, side: str, config: FrontendConfig = Fronten
     frontend = KLTFrontend(mask, config)
     detector = make_detector(calib.finger_tags.dictionary)
     fingers, world_obs, crops = [], {}, {}
-    change, previous, visible = [np.inf], None, None
+    change, brightness, previous, visible = [np.inf], [], None, None
     start = time.perf_counter()
     for k, gray in enumerate(read_frames(stream.video, gray=True)):
-        frontend.process(gray)
         small = cv2.resize(gray, (gray.shape[1] // 4, gray.shape[0] // 4), interpolation=cv2.INTER_AREA)
         if previous is None:
             visible = cv2.resize(mask, small.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0
         else:
             change.append(float(cv2.absdiff(small, previous)[visible].mean()))
+        brightness.append(float(small[visible].mean()))
         previous = small
+        # KLT assumes a point keeps its grey level: under auto exposure it does only relative to the
+        # frame's, so the tracker sees every frame at the first frame's mean brightness
+        frontend.process(cv2.convertScaleAbs(gray, alpha=brightness[0] / max(brightness[-1], 1.0)))
         seen = {o.id: o for o in detect_tags(gray, camera, sizes, detector)}
         if world is not None and world.id in seen:
             world_obs[k] = seen.pop(world.id)
@@ -82,4 +86,5 @@ def observe_camera(session: Session, side: str, config: FrontendConfig = Fronten
     timings["tag_refinement_s"] = time.perf_counter() - start
     seen = np.zeros(len(fingers), bool)
     seen[list(world_obs)] = True
-    return CameraObservations(side, frontend.tracks, fingers, seen, refined, np.array(change[:len(fingers)]), timings)
+    return CameraObservations(side, frontend.tracks, fingers, seen, refined, np.array(change[:len(fingers)]),
+                              np.array(brightness), timings)

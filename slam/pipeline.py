@@ -25,19 +25,31 @@ from queue import Empty
 import numpy as np
 
 from slam.aperture import ApertureTrack, aperture_track
-from slam.events import gripper_events, imu_events
+from slam.events import exposure_events, gripper_events, imu_events
 from slam.frontend import FrontendConfig
 from slam.frozen import repeated_frames
 from slam.inertial import align_imu
 from slam.mapping import MappingConfig, build_map, colmap_logging, localise, registered_fraction
 from slam.observe import CameraObservations, camera_model, observe_camera
 from slam.sync import clock_offset
+from slam.uncertainty import tcp_position_sigma, well_posed, world_frame_sigma
 from slam.world import align_to_tag, gravity_frame
 from umi2robot.geometry import apply_similarity, matrix_to_pose7, pose7_to_matrix
 from umi2robot.outputs import claim_output
 from umi2robot.processes import exit_with_parent
 from umi2robot.session import Session, load_session
-from umi2robot.trajectory import INTERPOLATED, LOST, SIDES, TRACKED, BimanualTrajectory, HandTrack, common_grid, resample_poses, runs
+from umi2robot.trajectory import (
+    INTERPOLATED,
+    LOST,
+    SIDES,
+    TRACKED,
+    UNCERTAIN,
+    BimanualTrajectory,
+    HandTrack,
+    common_grid,
+    resample_poses,
+    runs,
+)
 
 
 @dataclass(frozen=True)
@@ -48,6 +60,9 @@ class SlamConfig:
     max_gap: int = 10  # frames: longer gaps in tracking are lost, shorter ones interpolated
     max_speed: float = 4.0  # m/s: a pose implying more than this is rejected as a bad localisation
     min_joint_fraction: float = 0.5  # of a camera's keyframes the joint map must pose to count it in
+    # m: a posed frame whose TCP position sigma (slam.uncertainty) is over this is `uncertain`, not
+    # `tracked`, and left out of the clock estimate: 2 sigma = 10 mm, the most a tracked frame may be off
+    max_tracked_sigma: float = 0.005
     fps: float = 30.0
 
 
@@ -63,6 +78,8 @@ class CameraResult:
     inliers: np.ndarray | None = None  # (N,) PnP inliers per frame
     world_seen: np.ndarray | None = None  # (N,) frames that saw the world tag
     events: list[str] = field(default_factory=list)  # what happened to its map and its frames, in sentences
+    position_sigma: np.ndarray | None = None  # (N,) m, 1-sigma RMS TCP position error per frame (slam.uncertainty)
+    well_posed: np.ndarray | None = None  # (N,) posed about as precisely as the camera's typical frame
 
 
 def _failed(session: Session, side: str, why: str, aperture: ApertureTrack | None = None, stats=None) -> CameraResult:
@@ -146,7 +163,8 @@ def _world_frame(session: Session, cameras: dict, separate_maps: bool) -> WorldF
     for s, (loc, _) in cameras.items():
         stream = session.stream(s)
         if stream.imu is not None:
-            fit = align_imu(stream.timestamps, loc.T_map_cam, stream.imu, pose7_to_matrix(np.array(stream.calibration.T_cam_imu)))
+            T_map_cam = np.where(well_posed(loc.covariance)[:, None, None], loc.T_map_cam, np.nan)  # weak views bend it
+            fit = align_imu(stream.timestamps, T_map_cam, stream.imu, pose7_to_matrix(np.array(stream.calibration.T_cam_imu)))
             if fit is not None:
                 inertial[s] = fit
     if tag is not None:
@@ -244,11 +262,24 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
                     stats["scale_source"] += " (IMU agreement in scale_agreement_imu_vs_tag)"
             else:
                 stats["scale_uncertainty"] = min(f.scale_uncertainty for f in inertial.values())
+            T_cam_tcp = pose7_to_matrix(np.array(session.stream(s).calibration.T_cam_tcp))
+            world_sigma = (world_frame_sigma(loc.T_map_cam, T_cam_tcp[:3, 3], frame.similarity, tag.leave_one_out)
+                           if tag is not None and tag.leave_one_out else None)
+            if world_sigma is not None and "scale_agreement_imu_vs_tag" in stats:
+                # the IMU and the tag disagreeing beyond their sigmas measure a map bent between where this
+                # camera works and the tag: that much more scale error, as far from the tag as the frame is
+                unexplained = np.sqrt(max(0.0, stats["scale_agreement_imu_vs_tag"] ** 2 - stats["scale_uncertainty"] ** 2
+                                          - stats["imu_scale_uncertainty"] ** 2))
+                world_sigma = np.hypot(world_sigma, unexplained * np.linalg.norm(T_world_cam[:, :3, 3]
+                                                                                  + T_world_cam[:, :3, :3] @ T_cam_tcp[:3, 3], axis=1))
+            sigma = tcp_position_sigma(loc.covariance, T_world_cam, T_cam_tcp[:3, 3], scale, R, stats["scale_uncertainty"],
+                                       world_sigma)
             points = (scale * np.asarray(loc.points3d, float).reshape(-1, 3) @ R.T + t).astype(np.float32)
             events = [] if joint or len(usable) == 1 else [
                 "map split: this camera's keyframes did not join one map with the other streams' (too few shared "
                 "views), so it shares the world frame with them only through the world tag"]
             times = session.stream(s).timestamps
+            events += exposure_events(o.brightness)
             events += [f"frozen video (each frame repeats the one before; not posed): {times[a]:.2f}-{times[b - 1]:.2f} s "
                        f"({b - a} frames)" for a, b in runs(frozen)]
             # a camera in the map whose frames PnP cannot pose (held still: its own views give no depth, and its
@@ -257,7 +288,8 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
                 f"only {int(posed.sum())} of its frames could be posed in the map (a camera held still sees no "
                 "parallax of its own, so its tracks get no map points)")
             results[s] = CameraResult(s, session.stream(s).timestamps, T_world_cam, aperture, why, stats, points,
-                                      loc.inliers, o.world_seen, events)
+                                      loc.inliers, o.world_seen, events, np.where(posed, sigma, np.nan),
+                                      posed & well_posed(loc.covariance))
     return results
 
 
@@ -299,7 +331,8 @@ def _states(t_valid: np.ndarray, grid: np.ndarray, fps: float, max_gap: int) -> 
 def align_clocks(session: Session, results: dict[str, CameraResult]) -> tuple[dict, dict, dict]:
     """The other camera's clock (a one-gripper session has none) onto the session clock: from the
     session's given offset where it has one (timecodes), refined by the hands' motion, else from the
-    motion alone. Returns (side → offset, report["time_sync"], side → events)."""
+    motion alone; only well-posed frames count. Returns (side → offset, report["time_sync"], side →
+    events)."""
     sides = [s for s in SIDES if s in session.cameras]
     clock = session.meta.annotation_clock
     offsets, sync, clock_events = {clock: 0.0}, {"method": "none (one camera)"}, {s: [] for s in sides}
@@ -312,6 +345,9 @@ def align_clocks(session: Session, results: dict[str, CameraResult]) -> tuple[di
         if results[clock].failure is None and results[other].failure is None:
             tcp = {s: results[s].T_world_cam @ pose7_to_matrix(np.array(session.cameras[s].calibration.T_cam_tcp))
                    for s in sides}
+            for s in sides:  # weak views' poses wander: their speeds would correlate with nothing
+                if results[s].well_posed is not None:
+                    tcp[s][~results[s].well_posed] = np.nan
             estimate = clock_offset(results[clock].timestamps, tcp[clock][:, :3, 3], results[other].timestamps,
                                     tcp[other][:, :3, 3], prior=prior, prior_uncertainty=entry.clock_uncertainty)
             offsets[other] = estimate.offset
@@ -361,7 +397,12 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
         confidence = np.interp(grid, session_times[s], r.aperture.confidence)
         if not r.aperture.measured.any():
             aperture[:] = np.nan
-        hands[s] = HandTrack(cam_grid @ T_cam_tcp, aperture, states, confidence)
+        sigma = np.full(len(grid), np.nan)
+        known = valid & np.isfinite(r.position_sigma) if r.position_sigma is not None else np.zeros(len(valid), bool)
+        if known.sum() >= 2:
+            sigma = np.interp(grid, session_times[s][known], r.position_sigma[known])
+        states[(states == TRACKED) & ~(sigma <= config.max_tracked_sigma)] = UNCERTAIN
+        hands[s] = HandTrack(cam_grid @ T_cam_tcp, aperture, states, confidence, sigma)
         per_side[s] = cam_grid
     trajectory = BimanualTrajectory(grid, hands)
     trajectory.save(out)
@@ -394,12 +435,13 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
     }
     for s in sides:
         r = results[s]
-        counts = {state: int((hands[s].state == state).sum()) for state in (TRACKED, INTERPOLATED, LOST)}
+        counts = {state: int((hands[s].state == state).sum()) for state in (TRACKED, UNCERTAIN, INTERPOLATED, LOST)}
         report["grippers"][s] = {"failure": r.failure, "frames_posed": int(np.isfinite(r.T_world_cam).all(axis=(1, 2)).sum()),
                                  "video_frames": int(len(r.timestamps)), "grid_states": counts,
                                  "posed_fraction": float(np.isfinite(r.T_world_cam).all(axis=(1, 2)).mean()), **r.stats,
                                  "events": gripper_events(grid, hands[s].state, session_times[s], r.inliers,
-                                                          r.world_seen, r.aperture.measured) + imu_events(r.stats)
+                                                          r.world_seen, r.aperture.measured, hands[s].position_sigma,
+                                                          config.max_tracked_sigma) + imu_events(r.stats)
                                  + r.events + clock_events[s]}
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
     return report

@@ -51,8 +51,8 @@ def clock_offset(t_a, pos_a, t_b, pos_b, rate: float = 100.0, prior: float | Non
     n = len(va) + len(vb)
     size = 1 << int(np.ceil(np.log2(n)))
     corr = np.fft.irfft(np.fft.rfft(va, size) * np.conj(np.fft.rfft(vb, size)), size)
-    lags = np.concatenate([np.arange(0, len(va)), np.arange(-len(vb) + 1, 0)])
-    corr = np.concatenate([corr[: len(va)], corr[size - len(vb) + 1:]])
+    lags = np.arange(-len(vb) + 1, len(va))  # in order, so the peak's neighbours (its refinement) are its neighbours
+    corr = np.concatenate([corr[size - len(vb) + 1:], corr[: len(va)]])
     corr = corr / (np.linalg.norm(va) * np.linalg.norm(vb) + 1e-12)
     offsets = start_a - start_b + lags / rate  # va[i] ≈ vb[i - lag]
     allowed = np.ones(len(corr), bool)
@@ -63,7 +63,7 @@ def clock_offset(t_a, pos_a, t_b, pos_b, rate: float = 100.0, prior: float | Non
             return ClockEstimate(prior, 0.0, 0.0, "given", True)
     k = int(np.flatnonzero(allowed)[np.argmax(corr[allowed])])
     shift = float(lags[k])
-    if 0 < k < len(corr) - 1 and abs(lags[k + 1] - lags[k - 1]) == 2:  # parabolic refinement of the peak
+    if 0 < k < len(corr) - 1:  # parabolic refinement of the peak
         y0, y1, y2 = corr[k - 1], corr[k], corr[k + 1]
         denom = y0 - 2 * y1 + y2
         if denom != 0:

@@ -8,11 +8,12 @@ tag, the IMU's scale and gravity give a gravity-aligned frame at the first pose.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from slam.tags import tag_object_points
+from slam.uncertainty import jackknife_sigma
 from umi2robot.fisheye import Fisheye
 from umi2robot.geometry import umeyama
 
@@ -24,7 +25,8 @@ class WorldAlignment:
     t: np.ndarray
     views: int  # frames whose tag detection was used
     corner_residual: float  # m, RMS distance of the fitted corners to the tag square
-    scale_uncertainty: float  # relative (1 sigma), from the corner residual
+    scale_uncertainty: float  # relative (1 sigma): a jackknife over stretches of views (or the corner residual)
+    leave_one_out: list = field(default_factory=list)  # the (s, R, t) fitted without each stretch of views
 
 
 def triangulate_rays(origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
@@ -53,7 +55,7 @@ def _robust_corner(origins, directions, iterations: int = 3, max_angle: float = 
 
 
 def align_to_tag(views: list[tuple[np.ndarray, dict[int, np.ndarray], Fisheye]], tag_size: float,
-                 min_views: int = 5) -> WorldAlignment | None:
+                 min_views: int = 5, blocks: int = 8) -> WorldAlignment | None:
     """views: per camera in one map, (T_map_cam (N, 4, 4), frame → (4, 2) world-tag corner pixels,
     its camera model). All cameras' rays meet in the same four corners. None when too few posed views."""
     origins, directions = [], [[] for _ in range(4)]  # per camera: ray origins, and per corner the directions
@@ -69,16 +71,39 @@ def align_to_tag(views: list[tuple[np.ndarray, dict[int, np.ndarray], Fisheye]],
     if used < min_views:
         return None
     origins = np.concatenate(origins)
-    corners_map = []
-    for c in range(4):
-        point, inliers = _robust_corner(origins, np.concatenate(directions[c]))
-        corners_map.append(point)
-        used = min(used, inliers)
-    corners_map = np.array(corners_map)
+    directions = [np.concatenate(d) for d in directions]
     target = tag_object_points(tag_size)
-    s, R, t = umeyama(corners_map, target, with_scale=True)
+
+    def fit(views: np.ndarray):
+        corners, kept = zip(*(_robust_corner(origins[views], d[views]) for d in directions))
+        s, R, t = umeyama(np.array(corners), target, with_scale=True)
+        return s, R, t, np.array(corners), min(kept)
+
+    s, R, t, corners_map, used = fit(np.arange(len(origins)))
     residual = float(np.sqrt(np.mean(np.sum((s * corners_map @ R.T + t - target) ** 2, axis=1))))
-    return WorldAlignment(s, R, t, used, residual, residual / (tag_size / np.sqrt(2)))
+    # the views' errors are correlated in time (one stretch of the map, one viewpoint), so the
+    # scale's uncertainty is a delete-a-block jackknife over `blocks` stretches of views, not the
+    # corner residual alone (which four corners fitted to a square cannot show)
+    # (with fewer than 2 views a block, or a block the rest cannot do without, the residual's alone)
+    every = np.arange(len(origins))
+    spread, rest = 0.0, []
+    if len(every) >= 2 * blocks:
+        with np.errstate(all="ignore"):
+            rest = [_fit_without(fit, every, block) for block in np.array_split(every, blocks)]
+        if all(r is not None for r in rest):
+            spread = jackknife_sigma([r[0] for r in rest])
+        else:
+            rest = []
+    return WorldAlignment(s, R, t, used, residual, max(residual / (tag_size / np.sqrt(2)), spread / s), rest)
+
+
+def _fit_without(fit, every: np.ndarray, block: np.ndarray):
+    """(s, R, t) from the views but one block; None when the rest cannot place a corner."""
+    try:
+        s, R, t, _, _ = fit(np.setdiff1d(every, block))
+    except np.linalg.LinAlgError:
+        return None
+    return (s, R, t) if np.isfinite(s) and np.isfinite(R).all() and np.isfinite(t).all() else None
 
 
 def gravity_frame(scale: float, gravity_map: np.ndarray, T_map_cam0: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:

@@ -18,7 +18,7 @@ from slam.world import align_to_tag, triangulate_rays
 from umi2robot.geometry import pose7_to_matrix
 from umi2robot.session import FingerTags, SessionError
 from umi2robot.synth.generate import SynthConfig, fisheye_for, synthesize
-from umi2robot.trajectory import INTERPOLATED, LOST, TRACKED, load_trajectory, resample_poses
+from umi2robot.trajectory import INTERPOLATED, LOST, TRACKED, UNCERTAIN, load_trajectory, resample_poses
 
 
 @pytest.fixture(scope="module")
@@ -46,11 +46,67 @@ def test_pipeline_recovers_both_grippers(slam_session):
         assert g["ate_se3_rmse_mm"] < 8.0
         assert g["rotation_rmse_deg"] < 2.0
         assert g["aperture_rmse_mm"] < 2.0
-        assert g["tracked_fraction"] > 0.95
+        # at 480 px a few frames' sigma tops the 5 mm bound: posed, but `uncertain` rather than tracked
+        assert g["tracked_fraction"] > 0.85
+        states = report["grippers"][side]["grid_states"]
+        assert states["tracked"] + states["uncertain"] >= 0.95 * report["grid"]["frames"]
     assert result["inter_gripper_rmse_mm"] < 15.0
     assert result["time_offset_error_ms"] < 30.0
     for name in ("left.tum", "right.tum", "grippers.csv", "left_frames.csv", "report.json"):
         assert (out / name).exists()
+
+
+def test_position_sigma_is_honest_and_written(slam_session):
+    """Each posed frame's TCP position sigma (PnP information, the map points' own triangulation
+    error, the scale's uncertainty): the true error within 2 sigma on (nearly) every tracked frame,
+    and not so loose it says nothing (the median sigma within 3x the RMS error)."""
+    from slam.evaluate import evaluate
+
+    session, out, _ = slam_session
+    trajectory = load_trajectory(out)
+    for side, g in evaluate(session, out)["grippers"].items():
+        assert g["within_2_sigma"] >= 0.95, (side, g)
+        assert g["median_position_sigma_mm"] < 3 * g["ate_abs_rmse_mm"], (side, g)
+        sigma = trajectory.hands[side].position_sigma
+        assert np.isfinite(sigma[trajectory.hands[side].valid]).all()
+    header = (out / "grippers.csv").read_text().splitlines()[0]
+    assert "left_position_sigma_mm" in header and "right_position_sigma_mm" in header
+
+
+@pytest.mark.parametrize("weak_view", [True, False])
+def test_a_weak_view_is_uncertain_not_tracked(weak_view, tmp_path):
+    """The left camera looks at a plain board for 2.8 s (preset textureless: as few as 6 PnP
+    inliers). Its poses there wander by up to 24 cm; they were marked tracked, and their speeds
+    broke the clock sync (3 s off). Now their sigma is over the bound: `uncertain`, said, and left
+    out of the clock estimate and the IMU fit; no frame still marked tracked is 10 mm off."""
+    from slam.evaluate import evaluate
+
+    preset = "textureless" if weak_view else "default"
+    session = synthesize(tmp_path / "s", SynthConfig(seed=1, seconds=8.0, resolution=480, preset=preset))
+    report = run_slam(session, tmp_path / "out")
+    said = [e for e in report["grippers"]["left"]["events"] if e.startswith("uncertain pose")]
+    result = evaluate(session, tmp_path / "out")
+    assert result["time_offset_error_ms"] < 5.0
+    for side, g in result["grippers"].items():
+        assert g["max_error_mm"] < 10.0, (side, g)
+    if weak_view:
+        assert said and report["grippers"]["left"]["grid_states"]["uncertain"] >= 15, report["grippers"]["left"]
+        assert abs(report["grippers"]["left"]["scale_agreement_imu_vs_tag"]) < 0.02  # was 21 %: the weak poses bent it
+    else:
+        assert report["grippers"]["left"]["grid_states"]["tracked"] > 0.9 * report["grid"]["frames"]
+
+
+def test_auto_exposure_is_tracked_through_and_said(tmp_path):
+    """Both cameras' brightness swings 0.6x-1.6x every 3 s (preset auto_exposure). KLT assumes a
+    point keeps its grey level: tracked as recorded, a quarter of the frames were uncertain and the
+    worst 6.5 mm off (8 s, 480 px); at a normalised brightness, as the default session."""
+    from slam.evaluate import evaluate
+
+    session = synthesize(tmp_path / "s", SynthConfig(seed=1, seconds=8.0, resolution=480, preset="auto_exposure"))
+    report = run_slam(session, tmp_path / "out")
+    for side, g in evaluate(session, tmp_path / "out")["grippers"].items():
+        assert g["tracked_fraction"] > 0.9 and g["max_error_mm"] < 10.0 and g["ate_abs_rmse_mm"] < 4.0, (side, g)
+        assert any(e.startswith("image brightness swings") for e in report["grippers"][side]["events"])
 
 
 def test_a_covered_camera_is_marked_lost_not_guessed(slam_session, tmp_path):
@@ -150,7 +206,9 @@ def test_a_split_map_is_said(slam_session, tmp_path):
     for side, g in report["grippers"].items():
         assert g["failure"] is None and g["map"] == "own"
         assert any(e.startswith("map split: this camera's keyframes did not join") for e in g["events"]), g["events"]
-    assert evaluate(session, tmp_path / "out")["inter_gripper_rmse_mm"] < 15.0
+    # a camera alone in its map sees the tag in few views: its frames are posed but uncertain (the
+    # scale is known to ~1 %), and both are scored
+    assert evaluate(session, tmp_path / "out", (TRACKED, UNCERTAIN))["inter_gripper_rmse_mm"] < 15.0
 
 
 def test_output_feeds_retargeting(slam_session):
@@ -227,6 +285,12 @@ def test_events_say_what_happened_to_a_gripper():
     ]
     assert gripper_events(t, np.array([TRACKED] * 300, dtype=object), t, np.full(300, 200), world | True,
                           aperture | True) == []
+    sigma = np.full(300, 0.002)
+    sigma[120:150] = np.linspace(0.006, 0.012, 30)
+    states = np.where(sigma > 0.005, UNCERTAIN, TRACKED).astype(object)
+    assert gripper_events(t, states, t, np.full(300, 200), world | True, aperture | True, sigma, 0.005) == [
+        "uncertain pose (position sigma up to 12 mm, over the 5 mm a tracked frame may have; a weak view): "
+        "4.00-4.97 s (30 frames)"]
 
 
 def _bumpy_track(times, centres, shift=0.0):

@@ -131,3 +131,9 @@ def apply_similarity(s: float, R: np.ndarray, t: np.ndarray, poses: np.ndarray) 
     out[:, :3, :3] = R @ poses[:, :3, :3]
     out[:, :3, 3] = s * poses[:, :3, 3] @ R.T + t
     return out
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """The cross-product matrix: skew(a) @ b == np.cross(a, b)."""
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])

@@ -6,8 +6,9 @@ A trajectory folder holds, on one common time grid (the session clock):
                             the grid frames that have one (a lost frame has no line, so an
                             evaluator that reads the TUM file alone never sees a made-up pose)
     left.tracked.tum, ...   the same, tracked frames only (no pose interpolated across a gap)
-    grippers.csv            every grid timestamp, then per side: state (tracked / interpolated /
-                            lost), aperture (m), aperture confidence (0..1)
+    grippers.csv            every grid timestamp, then per side: state (tracked / uncertain /
+                            interpolated / lost), aperture (m), aperture confidence (0..1), and from slam the
+                            position sigma (mm: 1-sigma RMS 3-D TCP error; empty where not posed)
 
 A one-gripper recording has one hand: one TUM file, and grippers.csv has that side's columns only.
 
@@ -29,6 +30,7 @@ from umi2robot.geometry import pose7_to_matrix, read_tum, write_tum
 
 SIDES = ("left", "right")
 TRACKED, INTERPOLATED, LOST = "tracked", "interpolated", "lost"
+UNCERTAIN = "uncertain"  # posed, but slam's position sigma is over its bound (a weak view): a pose, not a measurement to trust
 FPS = 30.0
 
 
@@ -38,6 +40,7 @@ class HandTrack:
     aperture: np.ndarray  # (N,) metres
     state: np.ndarray  # (N,) str: tracked / interpolated / lost
     aperture_confidence: np.ndarray  # (N,)
+    position_sigma: np.ndarray | None = None  # (N,) m, 1-sigma RMS 3-D TCP error (slam's; None: not estimated)
 
     @property
     def valid(self) -> np.ndarray:
@@ -67,12 +70,18 @@ class BimanualTrajectory:
             write_tum(folder / f"{side}.tracked.tum", self.t[tracked], hand.T_world_tcp[tracked])
         with open(folder / "grippers.csv", "w", newline="") as f:
             writer = csv.writer(f)
-            writer.writerow(["timestamp"] + [f"{s}_{c}" for s in self.sides for c in ("state", "aperture", "aperture_confidence")])
+            sigma = {s for s in self.sides if self.hands[s].position_sigma is not None}
+            writer.writerow(["timestamp"] + [f"{s}_{c}" for s in self.sides for c in
+                                             ("state", "aperture", "aperture_confidence")
+                                             + (("position_sigma_mm",) if s in sigma else ())])
             for k, t in enumerate(self.t):
                 row = [f"{t:.6f}"]
                 for s in self.sides:
                     h = self.hands[s]
                     row += [h.state[k], f"{h.aperture[k]:.6f}", f"{h.aperture_confidence[k]:.3f}"]
+                    if s in sigma:
+                        value = h.position_sigma[k]
+                        row.append(f"{1000 * value:.3f}" if np.isfinite(value) and h.valid[k] else "")
                 writer.writerow(row)
 
 
@@ -189,6 +198,9 @@ def load_trajectory(folder: str | Path) -> BimanualTrajectory:
         poses = np.full((len(grid), 4, 4), np.nan)
         poses[k] = pose7_to_matrix(pose7)
         poses[state == LOST] = np.nan
+        column = f"{side}_position_sigma_mm"
+        sigma = (np.array([float(r[column]) / 1000 if r[column] else np.nan for r in rows])
+                 if column in (reader.fieldnames or []) else None)
         hands[side] = HandTrack(poses, np.array([float(r[f"{side}_aperture"]) for r in rows]), state,
-                                np.array([float(r[f"{side}_aperture_confidence"]) for r in rows]))
+                                np.array([float(r[f"{side}_aperture_confidence"]) for r in rows]), sigma)
     return BimanualTrajectory(grid, hands)

@@ -30,11 +30,20 @@ from umi2robot.synth.render import FisheyeRenderer
 from umi2robot.synth.scene import TAG_LAYER, GripperGeometry, build_scene, finger_quads, gripper_body, scene_mask
 
 PRESETS = ("default", "fast", "textureless", "tag_occluded", "gripper_calibration", "mapping", "frozen_frames",
-           "miscalibrated", "turns", "one_hand_still")
+           "miscalibrated", "turns", "one_hand_still", "auto_exposure")
 # miscalibrated: calibration.yaml holds another unit's intrinsics (the renderer uses the true ones,
 # kept in ground_truth/calibration.yaml): focal +0.8 %, principal point (+4, -3) px at 960 px, k1 +0.004
 MISCALIBRATION = {"focal": 0.008, "principal_point_px_at_960": (4.0, -3.0), "k1": 0.004}
 FROZEN_FRAMES = 15  # frozen_frames: this many frames of the left video repeat the one before them
+
+
+def exposure_gain(config: "SynthConfig", side: str, t: np.ndarray) -> np.ndarray:
+    """auto_exposure: each camera's image brightness x gain(t), swinging between 0.6x and 1.6x over a
+    few seconds at its own phase (a camera adjusting as the view goes from bright to dark); 1 otherwise."""
+    if config.preset != "auto_exposure":
+        return np.ones_like(t)
+    phase = np.random.default_rng([config.seed, 19, SIDES.index(side)]).uniform(0, 2 * np.pi)
+    return np.exp(0.49 * np.sin(2 * np.pi * t / 3.0 + phase))
 T_CAM_TCP = (0.0, 0.086, 0.21965, 0.0, 0.0, 0.0, 1.0)  # UMI's camera → TCP offset
 T_CAM_IMU = (0.012, -0.008, -0.015, 0.0, 0.0, 0.7071067811865476, 0.7071067811865476)
 THETA_MAX = np.deg2rad(86.0)  # the lens' image circle
@@ -178,6 +187,8 @@ class CameraRenderer:
             images.append(self.renderer.render(invert(T), self.quads + fingers, float(ts)))
         img = images[0] if len(images) == 1 else np.mean(images, axis=0).astype(np.uint8)
         cv2.copyTo(self.body_rgb, self.body, dst=img)
+        if self.config.preset == "auto_exposure":
+            img = cv2.convertScaleAbs(img, alpha=float(exposure_gain(self.config, self.side, np.array([tau]))[0]))
         return cv2.add(img, self.noise_bank[k % 3], dtype=cv2.CV_8U)
 
 

@@ -16,7 +16,7 @@ from umi2robot.geometry import rotation_angle
 from umi2robot.trajectory import SIDES, frame_interval
 from umi2robot.view.sources import ViewData
 
-TRACKING_CODES = {"tracked": 0.0, "interpolated": 1.0, "lost": 2.0}
+TRACKING_CODES = {"tracked": 0.0, "uncertain": 0.5, "interpolated": 1.0, "lost": 2.0}
 
 
 def _quat_xyzw(R: np.ndarray) -> np.ndarray:
