@@ -52,6 +52,7 @@ class LocalisedTrack:
     points3d: np.ndarray  # (M, 3) map points
     map_images: int
     covariance: np.ndarray | None = None  # (N, 6, 6) per frame, slam.uncertainty.pnp_covariance; NaN where not posed
+    carried: np.ndarray | None = None  # (N,) posed from another camera's points carried by the flow (carry_features)
 
 
 def colmap_logging(verbose: bool) -> None:
@@ -219,14 +220,19 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
     import pycolmap
 
     track_point = {}  # track id → 3D point id
+    anchors = {}  # keyframe → its ORB features that have a 3D point: (pixels (M, 2), point ids)
     for kf, image_id in image_ids.items():
         if image_id not in reconstruction.images or not reconstruction.images[image_id].has_pose:
             continue
         image = reconstruction.images[image_id]
         klt = len(tracks.ids[kf])  # keypoints after these are the keyframe's ORB loop features
-        for j, p2d in enumerate(image.points2D[:klt]):
+        points = image.points2D
+        for j, p2d in enumerate(points[:klt]):
             if p2d.has_point3D():
                 track_point[int(tracks.ids[kf][j])] = p2d.point3D_id
+        mapped_orb = [(p.xy, p.point3D_id) for p in points[klt:] if p.has_point3D()]
+        if mapped_orb:
+            anchors[kf] = (np.array([xy for xy, _ in mapped_orb]), [pid for _, pid in mapped_orb])
     xyz = {pid: p.xyz for pid, p in reconstruction.points3D.items()}
     point_cov = point_covariances(reconstruction, calib.params[0], max(reconstruction.compute_mean_reprojection_error(), 0.3))
     camera = colmap_camera(calib)
@@ -234,6 +240,7 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
     n = len(tracks.ids)
     poses = np.full((n, 4, 4), np.nan)
     covariance = np.full((n, 6, 6), np.nan)
+    carried = np.zeros(n, bool)
     inliers = np.zeros(n, int)
     estimation = pycolmap.AbsolutePoseEstimationOptions()
     estimation.ransac.max_error = config.pnp_max_error
@@ -241,12 +248,20 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
     refinement = pycolmap.AbsolutePoseRefinementOptions()
     refinement.refine_focal_length = False
     refinement.refine_extra_params = False
+    keyframes = np.array(sorted(anchors))
     for f in range(n):
         keep = [i for i, t in enumerate(tracks.ids[f]) if int(t) in track_point]
-        if len(keep) < config.min_pnp_points:
-            continue
         p2d = tracks.points[f][keep].astype(np.float64)
         pids = [track_point[int(tracks.ids[f][i])] for i in keep]
+        if len(keep) < config.min_pnp_points and len(keyframes):
+            # A camera held still triangulates none of its own tracks (no parallax), yet its keyframes
+            # sit in the map through ORB links to the other camera's: their mapped ORB features are
+            # carried to this frame by the flow of the tracks around them
+            kf = int(keyframes[np.argmin(np.abs(keyframes - f))])
+            p2d, pids = carry_features(tracks, kf, f, *anchors[kf])
+            carried[f] = True
+        if len(pids) < config.min_pnp_points:
+            continue
         p3d = np.array([xyz[pid] for pid in pids])
         result = pycolmap.estimate_and_refine_absolute_pose(p2d, p3d, camera, estimation, refinement)
         if result is None:
@@ -257,8 +272,29 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
         poses[f] = np.linalg.inv(T)
         inliers[f] = int(result["num_inliers"])
         used = np.asarray(result["inlier_mask"], bool)
-        covariance[f] = pnp_covariance(lens, poses[f], p3d[used], p2d[used],
-                                       np.array([point_cov[pid] for pid, u in zip(pids, used) if u]))
+        if not carried[f]:  # a carried pose sat 15-26 mm off on our sessions with residuals that do not show it
+            covariance[f] = pnp_covariance(lens, poses[f], p3d[used], p2d[used],
+                                           np.array([point_cov[pid] for pid, u in zip(pids, used) if u]))
     points = np.array(list(xyz.values())) if xyz else np.zeros((0, 3))
     return LocalisedTrack(poses, inliers, float(reconstruction.compute_mean_reprojection_error()), points,
-                          reconstruction.num_reg_images(), covariance)
+                          reconstruction.num_reg_images(), covariance, carried & np.isfinite(poses).all(axis=(1, 2)))
+
+
+def carry_features(tracks: Tracks, kf: int, f: int, pixels: np.ndarray, ids: list, neighbours: int = 4,
+                   reach: float = 0.05) -> tuple[np.ndarray, list]:
+    """Keyframe kf's features at `pixels` moved to frame f by the displacement of the tracks both
+    frames share (inverse-distance weighted over the `neighbours` nearest, each within `reach`
+    image widths): (pixels in f (K, 2), their ids)."""
+    from scipy.spatial import cKDTree
+
+    shared, in_kf, in_f = np.intersect1d(tracks.ids[kf], tracks.ids[f], return_indices=True)
+    if len(shared) < neighbours:
+        return np.zeros((0, 2)), []
+    at_kf = tracks.points[kf][in_kf].astype(np.float64)
+    moved = tracks.points[f][in_f].astype(np.float64) - at_kf
+    width = float(np.ptp(at_kf[:, 0])) or 1.0
+    distance, nearest = cKDTree(at_kf).query(pixels, neighbours)
+    near = distance[:, -1] <= reach * max(width, 1.0) / 0.8  # tracks span ~80 % of the image width
+    weights = 1 / np.maximum(distance[near], 1e-3)
+    shift = np.einsum("kn,knd->kd", weights, moved[nearest[near]]) / weights.sum(axis=1, keepdims=True)
+    return pixels[near] + shift, [i for i, ok in zip(ids, near) if ok]

@@ -22,6 +22,7 @@ class ClockEstimate:
     runner_up: float  # best normalised correlation ≥ `separation` away from it (0 when none)
     source: str  # what the offset is: "correlation", "refined" (a given offset, refined) or "given"
     ambiguous: bool  # another lag correlates nearly as well (or the peak is weak): not to be trusted
+    uncertainty: float = float("nan")  # s, 1 sigma (slam.sync.lag_sigma; the given one where that is kept)
 
 
 def speed_profile(t: np.ndarray, positions: np.ndarray, rate: float) -> tuple[float, np.ndarray]:
@@ -29,8 +30,10 @@ def speed_profile(t: np.ndarray, positions: np.ndarray, rate: float) -> tuple[fl
     ok = np.isfinite(positions).all(axis=1)
     t, p = t[ok], positions[ok]
     grid = np.arange(t[0], t[-1], 1 / rate)
-    resampled = np.stack([np.interp(grid, t, p[:, i]) for i in range(3)], axis=1)
-    speed = np.linalg.norm(np.gradient(resampled, 1 / rate, axis=0), axis=1)
+    # each frame-to-frame speed belongs to the middle of its interval: resampling the positions first
+    # would date it to the interval's end, by an amount that depends on the frames' phase
+    middle = 0.5 * (t[1:] + t[:-1])
+    speed = np.interp(grid, middle, np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(t))
     kernel = np.hanning(int(rate * 0.2) | 1)
     return float(grid[0]), np.convolve(speed, kernel / kernel.sum(), mode="same")
 
@@ -42,9 +45,12 @@ def clock_offset(t_a, pos_a, t_b, pos_b, rate: float = 100.0, prior: float | Non
     lags within 3 of its sigmas (and at least 2 samples) are searched. Ambiguous: a lag `separation`
     s away reaches `max_runner_up` of the peak, or the peak is below what unrelated motions reach by
     chance over a clip this short: `min_peak`, or 2 / sqrt(n) for n = overlap / `motion_time`
-    independent stretches (0.82 for 3 s, 0.5 from 8 s on). A prior is then kept."""
+    independent stretches (0.82 for 3 s, 0.5 from 8 s on). A prior is then kept. The uncertainty is
+    the fitted lag's (lag_sigma), which cannot see a peak that is confidently wrong (hands taking
+    turns): that is what `ambiguous` and a given offset are for."""
     if min(np.isfinite(pos_a).all(axis=1).sum(), np.isfinite(pos_b).all(axis=1).sum()) < 2:
-        return ClockEstimate(prior if prior is not None else 0.0, 0.0, 0.0, "given", True)  # nothing to correlate
+        return ClockEstimate(prior if prior is not None else 0.0, 0.0, 0.0, "given", True,  # nothing to correlate
+                             prior_uncertainty if prior is not None and prior_uncertainty else float("nan"))
     start_a, va = speed_profile(t_a, pos_a, rate)
     start_b, vb = speed_profile(t_b, pos_b, rate)
     va, vb = va - va.mean(), vb - vb.mean()
@@ -60,8 +66,9 @@ def clock_offset(t_a, pos_a, t_b, pos_b, rate: float = 100.0, prior: float | Non
         window = max(3 * (prior_uncertainty or 0.0), 2 / rate)
         allowed = np.abs(offsets - prior) <= window
         if not allowed.any():
-            return ClockEstimate(prior, 0.0, 0.0, "given", True)
+            return ClockEstimate(prior, 0.0, 0.0, "given", True, prior_uncertainty or float("nan"))
     k = int(np.flatnonzero(allowed)[np.argmax(corr[allowed])])
+    inside = 0 < k < len(corr) - 1 and allowed[k - 1] and allowed[k + 1]  # a peak, not the window's edge
     shift = float(lags[k])
     if 0 < k < len(corr) - 1:  # parabolic refinement of the peak
         y0, y1, y2 = corr[k - 1], corr[k], corr[k + 1]
@@ -75,8 +82,85 @@ def clock_offset(t_a, pos_a, t_b, pos_b, rate: float = 100.0, prior: float | Non
     chance = max(min_peak, 2.0 / np.sqrt(max(overlap / motion_time, 1.0)))
     ambiguous = bool(peak < chance or runner_up >= max_runner_up * peak)
     offset = start_a - start_b + shift / rate
+    # plus each motion dating itself only to within a frame (the frames' phase is unknown: uniform over
+    # a frame interval), averaged over the clip's independent stretches
+    frame = max(float(np.median(np.diff(t_a))), float(np.median(np.diff(t_b))))
+    sampling = frame / np.sqrt(12 * max(overlap / motion_time, 1.0))
+    sigma = float(np.hypot(lag_sigma(va, vb, shift, int(round(motion_time * rate))) / rate, sampling))
     if prior is None:
-        return ClockEstimate(offset, peak, runner_up, "correlation", ambiguous)
-    if ambiguous:
-        return ClockEstimate(prior, peak, runner_up, "given", True)
-    return ClockEstimate(offset, peak, runner_up, "refined", False)
+        return ClockEstimate(offset, peak, runner_up, "correlation", ambiguous, sigma)
+    if ambiguous or not inside:
+        return ClockEstimate(prior, peak, runner_up, "given", True, prior_uncertainty or float("nan"))
+    if prior_uncertainty:  # the two estimates combined by their uncertainties: a tap's 1 ms is not replaced by 7 ms
+        w_prior, w_motion = 1 / prior_uncertainty ** 2, 1 / sigma ** 2
+        offset = (w_prior * prior + w_motion * offset) / (w_prior + w_motion)
+        sigma = float(1 / np.sqrt(w_prior + w_motion))
+    return ClockEstimate(offset, peak, runner_up, "refined", False, sigma)
+
+
+def lag_sigma(va: np.ndarray, vb: np.ndarray, lag: float, block: int) -> float:
+    """1 sigma (samples) of the lag between speed profiles va[i] ~ g vb[i - lag]. Linearised, a lag
+    error d leaves va - g vb(lag) = -g vb' d + noise, so d is a least-squares fit on the slope
+    vb'; its variance is taken with the residuals summed over `block`-sample stretches
+    (heteroscedastic and correlated in time: the noise of a still stretch carries no timing, and
+    neighbouring samples share their smoothing), var = sum_blocks (sum slope r)^2 / (sum slope^2)^2."""
+    x = np.arange(len(va)) - lag
+    ok = (x >= 0) & (x <= len(vb) - 1)
+    b = np.interp(x[ok], np.arange(len(vb)), vb)
+    a = va[ok]
+    gain = float(a @ b) / max(float(b @ b), 1e-12)
+    slope = gain * np.gradient(b)
+    information = float(slope @ slope)
+    if len(a) < 2 * block or gain <= 0 or information <= 0:
+        return float("inf")
+    sums = np.add.reduceat(slope * (a - gain * b), np.arange(0, len(a), block))
+    return float(np.sqrt(np.sum(sums ** 2)) / information)
+
+
+def impacts(imu: np.ndarray, window: float = 0.25, threshold: float = 30.0, min_noise: float = 0.02,
+            min_peak: float = 10.0, same: float = 0.05) -> list[tuple[float, float]]:
+    """Sharp impacts in one IMU (a tap, a knock): (time, peak m/s^2) where the accelerometer's vector
+    leaves its running median (over `window` s, which hand motion follows and an impact does not) by
+    more than `threshold` x the white-noise level (the median deviation, at least `min_noise`: a
+    quantised accelerometer at rest can show none) and by `min_peak` (two grippers tapped together:
+    tens of m/s^2 for ~10 ms; a hand's quickest changes of motion stayed under 5 in our sessions).
+    Flagged samples closer than `same` s are one impact; its time is the centroid of its energy, so
+    it falls between samples."""
+    from scipy.ndimage import median_filter
+
+    t = imu[:, 0]
+    size = max(3, int(round(window / float(np.median(np.diff(t))))) | 1)
+    jump = np.linalg.norm(imu[:, 1:4] - median_filter(imu[:, 1:4], size=(size, 1), mode="nearest"), axis=1)
+    noise = max(1.4826 * float(np.median(jump)), min_noise)
+    flagged = np.flatnonzero(jump > max(threshold * noise, min_peak))
+    events = []
+    for group in np.split(flagged, np.flatnonzero(np.diff(t[flagged]) >= same) + 1) if len(flagged) else []:
+        near = np.arange(max(group[0] - 2, 0), min(group[-1] + 3, len(t)))
+        energy = jump[near] ** 2
+        events.append((float(np.sum(t[near] * energy) / np.sum(energy)), float(jump[near].max())))
+    return events
+
+
+def impact_offset(imu_a: np.ndarray, imu_b: np.ndarray, tolerance: float = 0.01, max_ratio: float = 3.0,
+                  min_pairings: int = 2) -> ClockEstimate | None:
+    """The offset of clock b onto clock a from impacts both IMUs felt at the same instants (the
+    grippers tapped together, twice: evidence that needs no common motion). Each pairing of an
+    impact in a with one in b of similar strength (within `max_ratio`: one collision, equal and
+    opposite) proposes an offset; the one most pairings agree on (within `tolerance` s) wins, if at
+    least `min_pairings` do (one knock in each hand, seconds apart, pairs up just as well: two taps
+    at one offset do not happen by chance). None without such an offset; ambiguous when another is
+    as well supported. 1 sigma: each impact's time is good to a sample interval / sqrt(12), averaged
+    over the pairings."""
+    a, b = impacts(imu_a), impacts(imu_b)
+    proposals = np.array([ta - tb for ta, pa in a for tb, pb in b if max(pa, pb) <= max_ratio * min(pa, pb)])
+    if not len(proposals):
+        return None
+    support = np.array([np.sum(np.abs(proposals - p) <= tolerance) for p in proposals])
+    agree = np.abs(proposals - proposals[np.argmax(support)]) <= tolerance
+    if agree.sum() < min_pairings:
+        return None
+    rivals = support[~agree]
+    dt = max(float(np.median(np.diff(imu_a[:, 0]))), float(np.median(np.diff(imu_b[:, 0]))))
+    ambiguous = bool(len(rivals) and rivals.max() >= agree.sum())
+    return ClockEstimate(float(proposals[agree].mean()), float(agree.sum()), float(rivals.max()) if len(rivals) else 0.0,
+                         "impact", ambiguous, dt * np.sqrt(2 / 12 / agree.sum()))

@@ -10,7 +10,8 @@ proportion to its distance from the world origin (the tag, or the first pose).
 PnP takes the map points as exact, so the map's own error is added: each point's triangulation
 covariance from the rays that made it, and a frame is taken to move with the points it sees (their
 errors are correlated: a map bends, it does not jitter), so its map term is the mean, weighted as
-PnP weighs them (1/depth^2), of those points' error across the frame's line of sight. Wrong
+PnP weighs them (1/depth^2), of those points' error across the frame's line of sight, as a shift
+and as a turn over their median depth. Wrong
 intrinsics bend the whole map alike and show in neither term: slam.events' calibration checks are
 for those.
 """
@@ -56,7 +57,11 @@ def pnp_covariance(camera: Fisheye, T_map_cam: np.ndarray, points3d: np.ndarray,
     sigma2 = max(float(residual @ residual) / dof, min_sigma_px ** 2)
     cov = sigma2 * np.linalg.pinv(J.T @ J)
     if point_covariances is not None:
-        cov[3:, 3:] += np.eye(3) * map_term(points3d, point_covariances, c) ** 2 / 3
+        # the points' error moves the frame with them: shifted by it, or turned by it over their depth
+        # (a map bends as well as shifts; which one is not known, so both)
+        moved = map_term(points3d, point_covariances, c)
+        cov[3:, 3:] += np.eye(3) * moved ** 2 / 3
+        cov[:3, :3] += np.eye(3) * (moved / depth) ** 2 / 3
     return cov
 
 

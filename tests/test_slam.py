@@ -318,6 +318,11 @@ def test_clock_offset_from_speed_profiles_and_when_not_to_trust_it():
     assert kept.source == "given" and kept.offset == offset_true + 0.05
     # hands taking turns (each moves 1.2 s after the other): the free estimate is confidently wrong by
     # the turn, which speed alone cannot tell; a given offset is not replaced by it
+    # with measurement noise, the stated uncertainty holds the error (and is not vacuous)
+    for seed in range(5):
+        noise = np.random.default_rng(seed).normal(0, 0.003, (2, len(t), 3))
+        noisy = clock_offset(t, pos + noise[0], t_b, together + noise[1])
+        assert abs(noisy.offset - offset_true) <= 2 * noisy.uncertainty < 0.02, (seed, noisy)
     turns = _bumpy_track(t_b + offset_true, centres, shift=1.2)
     assert abs(clock_offset(t, pos, t_b, turns).offset - (offset_true - 1.2)) < 0.01
     assert clock_offset(t, pos, t_b, turns, prior=offset_true, prior_uncertainty=0.02).offset == offset_true
@@ -501,25 +506,50 @@ def test_clock_alignment_says_when_the_motion_cannot_tell(tag_session, tmp_path)
 
 @pytest.mark.parametrize("preset", ["one_hand_still", "turns"])
 def test_hands_that_do_not_move_alike(preset, tmp_path):
-    """One hand steadying: its camera, held still, gets no trajectory from our map (no parallax of its
-    own) and the report says so instead of posing nothing silently. Hands taking turns: the motion
-    alone would be confidently wrong by a turn, so a session that knows its offset (timecodes, as
-    import-umi writes it) keeps it, refined, never further off than it was given."""
+    """One hand steadying: its camera, held still, triangulates none of its own tracks (no parallax),
+    yet its keyframes join the map through the other camera; their mapped features, carried along by
+    the flow, pose it, though not well enough to call tracked. Hands taking turns: the motion alone would be confidently wrong by a turn, so
+    a session that knows its offset (timecodes, as import-umi writes it) keeps it, refined, never
+    further off than it was given; one that does not says so."""
     import yaml
 
     from slam.evaluate import evaluate
 
     session = synthesize(tmp_path / "s", SynthConfig(seed=4, seconds=6.0, resolution=320, preset=preset))
-    if preset == "one_hand_still":
-        report = run_slam(session, tmp_path / "out")
-        assert report["grippers"]["left"]["failure"] is None
-        assert "could be posed in the map (a camera held still" in report["grippers"]["right"]["failure"]
-        assert report["time_sync"]["method"] == "none (a camera failed)"
-        return
+    report = run_slam(session, tmp_path / "free")
+    assert any(e.startswith("clock offset not trustworthy") for e in report["grippers"]["right"]["events"]), report
     truth = yaml.safe_load((session / "ground_truth/truth.yaml").read_text())
     meta = yaml.safe_load((session / "session.yaml").read_text())
     given = -truth["clock_offsets"]["right"]["camera_minus_session"] + 0.012  # a timecode is good to a frame or so
     meta["cameras"][1].update(clock_offset=float(given), clock_uncertainty=1 / 60)
     (session / "session.yaml").write_text(yaml.safe_dump(meta))
-    run_slam(session, tmp_path / "out")
-    assert evaluate(session, tmp_path / "out")["time_offset_error_ms"] < 13.0  # never worse than what was given
+    report = run_slam(session, tmp_path / "out")
+    result = evaluate(session, tmp_path / "out", (TRACKED, UNCERTAIN))
+    assert result["time_offset_error_ms"] < 13.0  # never worse than what was given
+    if preset == "one_hand_still":  # posed, 15-35 mm off (a constant offset): uncertain, and said, not tracked
+        still = report["grippers"]["right"]
+        assert still["failure"] is None and still["grid_states"]["tracked"] == 0, still
+        assert any("posed only from the other camera's map points" in e for e in still["events"])
+        assert "imu_scale_uncertainty" not in still  # a still hand's IMU cannot scale: no fit
+        assert result["grippers"]["right"]["max_error_mm"] < 50.0, result
+
+
+@pytest.mark.parametrize("preset", ["turns", "one_hand_still"])
+def test_a_tap_of_the_grippers_sets_the_clocks(preset, tmp_path):
+    """Without timecodes and without common motion, two taps of the grippers together (sync_tap: an
+    impact both IMUs feel at the same instants) give the offset to a few ms, with its uncertainty;
+    the hands' motion then refines it only within that."""
+    from slam.evaluate import evaluate
+    from slam.sync import impact_offset
+
+    session = synthesize(tmp_path / "s", SynthConfig(seed=4, seconds=6.0, resolution=320, preset=preset, sync_tap=True))
+    report = run_slam(session, tmp_path / "out")
+    sync = report["time_sync"]
+    assert sync["method"].startswith("the IMUs' common impact") and sync["impacts"]["pairings"] == 2, sync
+    error = evaluate(session, tmp_path / "out")["time_offset_error_ms"]
+    assert error < 5.0 and error <= 2000 * sync["uncertainty_s"], (error, sync)
+    # the same motion without the taps: no impact pairs up, and the motion's estimate is said to be weak
+    imus = [np.loadtxt(session / f"cameras/{s}/imu.csv", delimiter=",", skiprows=1) for s in ("left", "right")]
+    untapped = synthesize(tmp_path / "u", SynthConfig(seed=4, seconds=6.0, resolution=320, preset=preset), render=False)
+    plain = [np.loadtxt(untapped / f"cameras/{s}/imu.csv", delimiter=",", skiprows=1) for s in ("left", "right")]
+    assert impact_offset(*imus) is not None and impact_offset(*plain) is None

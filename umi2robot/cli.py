@@ -148,6 +148,8 @@ def synth(
     grippers: str = typer.Option("both", "--grippers", help="both, or left / right: a one-gripper recording (one camera)."),
     mapping: Optional[float] = typer.Option(None, "--mapping", help="Seconds of a mapping video (a slow sweep of the same scene "
                                                                     "by the first camera) to add; 0: none. Default: 8 with --gopro, else 0."),
+    sync_tap: bool = typer.Option(False, "--sync-tap", help="Tap the grippers together twice in the first 1.5 s: an impact both "
+                                                            "IMUs feel, which slam uses to set the clocks when nothing else can."),
 ) -> None:
     """Render a synthetic UMI session (bimanual, or one gripper) with exact ground truth (in OUT_DIR/ground_truth)."""
     import time
@@ -161,7 +163,7 @@ def synth(
             raise ValueError(f"--grippers {grippers!r}: use both, left or right")
         config = SynthConfig(seed=seed, seconds=seconds, resolution=resolution, preset=preset, imu=imu,
                              world_tag=world_tag, sides=("left", "right") if grippers == "both" else (grippers,),
-                             mapping_seconds=(8.0 if gopro else 0.0) if mapping is None else mapping)
+                             mapping_seconds=(8.0 if gopro else 0.0) if mapping is None else mapping, sync_tap=sync_tap)
     except ValueError as e:
         _fail(str(e))
     start = time.perf_counter()

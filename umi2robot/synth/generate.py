@@ -64,6 +64,9 @@ class SynthConfig:
     finger_tag_size: float = 0.016
     sides: tuple[str, ...] = SIDES  # the grippers recorded: both, or one (a one-gripper recording)
     mapping_seconds: float = 0.0  # > 0: the session also has a mapping video (a slow sweep of the same scene)
+    # the grippers tapped together twice near the start (a sync gesture): a sharp impact and rebound
+    # in both IMUs at the same instants; its displacement (under 1 mm) is not rendered
+    sync_tap: bool = False
     # the task's table-top layout (garments, where the hands go) scaled about the table centre across
     # the table (x) and into it (y), heights kept: a workspace for a robot whose arms cover less (or
     # more) of the table than X2W's (TIAGo Pro's reach as wide, less deep: (1.0, 0.7))
@@ -201,6 +204,25 @@ def frozen_frames(config: SynthConfig, side: str, frames: int) -> range:
     return range(start, min(frames, start + FROZEN_FRAMES))
 
 
+TAP = {"duration": 0.012, "peak": 40.0}  # s, m/s^2: one period of a sine, impact then rebound (no net velocity)
+
+
+def tap_times(config: SynthConfig) -> np.ndarray:
+    """True times of the two sync taps (sync_tap): within the first 1.5 s, per seed."""
+    first = float(np.random.default_rng([config.seed, 23]).uniform(0.3, 0.9))
+    return np.array([first, first + 0.45])
+
+
+def tap_impulse(config: SynthConfig, side: str, t: np.ndarray) -> np.ndarray:
+    """(N, 3) specific force the taps add in an IMU's frame at true times t: the two grippers meet
+    along their x axes, so the push is opposite on the two sides."""
+    out = np.zeros((len(t), 3))
+    for start in tap_times(config):
+        phase = (t - start) / TAP["duration"]
+        out[:, 0] += np.where((phase >= 0) & (phase < 1), TAP["peak"] * np.sin(2 * np.pi * phase), 0.0)
+    return out if side == "left" else -out
+
+
 def _render_in_child(out: Path, config: SynthConfig, side: str, counter) -> None:
     exit_with_parent()
     _render_camera(out, config, side, counter)
@@ -258,6 +280,8 @@ def _write_metadata_and_truth(out: Path, config: SynthConfig) -> None:
                 return T_wi[:, :3, 3], Rotation.from_matrix(T_wi[:, :3, :3])
 
             truth = true_imu(imu_pose, t_imu)
+            if config.sync_tap:
+                truth["accel"] += tap_impulse(config, side, t_imu)
             acc, gyro, (bias_a, bias_g) = add_noise(imu_rng, truth["accel"], truth["gyro"], noise)
             write_csv(cam_dir / "imu.csv", "timestamp,ax,ay,az,gx,gy,gz",
                        np.column_stack([t_imu + clocks[side]["offset"], acc, gyro]))
