@@ -12,6 +12,15 @@ def _span(t: np.ndarray, a: int, b: int) -> str:
     return f"{t[a]:.2f}-{t[b - 1]:.2f} s ({b - a} frames)"
 
 
+def _short_gaps(flags: np.ndarray, longest: int) -> np.ndarray:
+    """The gaps of at most `longest` frames between two flagged runs: one stretch, said once."""
+    gaps = np.zeros(len(flags), bool)
+    for a, b in runs(~flags):
+        if 0 < a and b < len(flags) and b - a <= longest:
+            gaps[a:b] = True
+    return gaps
+
+
 def gripper_events(grid: np.ndarray, states: np.ndarray, times: np.ndarray, inliers: np.ndarray | None,
                    world_seen: np.ndarray | None, aperture_measured: np.ndarray, sigma: np.ndarray | None = None,
                    max_sigma: float = np.inf, weak_inliers: int = 40, min_seconds: float = 0.5,
@@ -28,9 +37,12 @@ def gripper_events(grid: np.ndarray, states: np.ndarray, times: np.ndarray, inli
     for state, what in ((LOST, "lost (no pose)"), (INTERPOLATED, "interpolated across a tracking gap")):
         for a, b in runs((states == state) & recording):
             out.append(f"{what}: {_span(grid, a, b)}")
-    for a, b in runs(states == UNCERTAIN):
-        out.append(f"uncertain pose (position sigma up to {1000 * np.nanmax(sigma[a:b]):.0f} mm, over the "
-                   f"{1000 * max_sigma:.0f} mm a tracked frame may have; a weak view): {_span(grid, a, b)}")
+    uncertain = states == UNCERTAIN
+    for a, b in runs(uncertain | _short_gaps(uncertain, int(round(min_seconds / frame_interval(grid))))):
+        worst = np.nanmax(sigma[a:b][uncertain[a:b]]) if np.isfinite(sigma[a:b][uncertain[a:b]]).any() else np.nan
+        size = f"up to {1000 * worst:.0f} mm" if np.isfinite(worst) else "not estimated"
+        out.append(f"uncertain pose (position sigma {size}, over the {1000 * max_sigma:.0f} mm a tracked frame may "
+                   f"have; a weak view): {_span(grid, a, b)}, {int(uncertain[a:b].sum())} of them uncertain")
     fps = 1 / frame_interval(times)
     shortest = max(1, int(round(min_seconds * fps)))
     if inliers is not None:

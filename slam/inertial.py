@@ -19,6 +19,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from slam.uncertainty import jackknife_sigma
+from umi2robot.trajectory import runs
 
 GRAVITY = 9.81
 
@@ -107,3 +108,50 @@ def _solve(A: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]
     g = x[1:4] / np.linalg.norm(x[1:4]) * GRAVITY
     x2, *_ = np.linalg.lstsq(A[:, [0, 4, 5, 6]], y - A[:, 1:4] @ g, rcond=None)
     return float(x2[0]), g, x2[1:4]
+
+
+def bridge_gaps(t: np.ndarray, T_world_cam: np.ndarray, imu: np.ndarray, T_cam_imu: np.ndarray,
+                gravity_world: np.ndarray, accel_bias: np.ndarray, max_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """Poses for the unposed frames of gaps up to `max_frames` long between two posed frames, from
+    the IMU: the gyro's rotation and the accelerometer's motion from the pose before the gap, each
+    corrected linearly in time so that it lands on the pose after it (which cancels the unknown
+    starting velocity and most of the bias drift). Returns (poses with the gaps filled, bridged mask).
+    imu: (M, 7) on the camera's clock; gravity_world and accel_bias from the visual-inertial fit."""
+    out, bridged = T_world_cam.copy(), np.zeros(len(t), bool)
+    posed = np.isfinite(T_world_cam).all(axis=(1, 2))
+    R_ci, lever = T_cam_imu[:3, :3], T_cam_imu[:3, 3]
+    t_imu = imu[:, 0]
+    for a, b in runs(~posed):
+        if b - a > max_frames or a == 0 or b == len(t) or t[a - 1] < t_imu[0] or t[b] > t_imu[-1]:
+            continue
+        t0, t1 = t[a - 1], t[b]
+        inner = (t_imu > t0) & (t_imu < t1)
+        ts = np.concatenate([[t0], t_imu[inner], [t1]])
+        samples = np.column_stack([np.interp(ts, t_imu, imu[:, j]) for j in range(1, 7)])
+        force, rate = samples[:, :3] - accel_bias, samples[:, 3:]
+        # the gyro's rotation from the pose before, its end error spread evenly over the gap
+        R0 = Rotation.from_matrix(T_world_cam[a - 1, :3, :3] @ R_ci)
+        steps = Rotation.from_rotvec(0.5 * (rate[1:] + rate[:-1]) * np.diff(ts)[:, None])
+        integrated = [R0]
+        for step in steps:
+            integrated.append(integrated[-1] * step)
+        integrated = Rotation.concatenate(integrated)
+        miss = (integrated[-1].inv() * Rotation.from_matrix(T_world_cam[b, :3, :3] @ R_ci)).as_rotvec()
+        s = (ts - t0) / (t1 - t0)
+        R_wi = integrated * Rotation.from_rotvec(s[:, None] * miss)
+        # the IMU's position: twice-integrated acceleration from rest, then the straight line that
+        # makes it meet the posed IMU positions at both ends
+        accel = R_wi.apply(force) + gravity_world
+        dt = np.diff(ts)[:, None]
+        velocity = np.vstack([np.zeros(3), np.cumsum(0.5 * (accel[1:] + accel[:-1]) * dt, axis=0)])
+        drift = np.vstack([np.zeros(3), np.cumsum(0.5 * (velocity[1:] + velocity[:-1]) * dt, axis=0)])
+        ends = [T_world_cam[k, :3, 3] + T_world_cam[k, :3, :3] @ lever for k in (a - 1, b)]
+        p_imu = ends[0] + s[:, None] * (ends[1] - ends[0]) + drift - s[:, None] * drift[-1]
+        for k in range(a, b):
+            rot = Slerp(ts, R_wi)([t[k]])[0].as_matrix() @ R_ci.T
+            out[k, :3, :3] = rot
+            out[k, :3, 3] = np.array([np.interp(t[k], ts, p_imu[:, j]) for j in range(3)]) - rot @ lever
+            out[k, 3] = [0, 0, 0, 1]
+        bridged[a:b] = True
+    return out, bridged
+

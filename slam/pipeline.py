@@ -31,7 +31,7 @@ from slam.aperture import ApertureTrack, aperture_track
 from slam.events import exposure_events, gripper_events, imu_events
 from slam.frontend import FrontendConfig
 from slam.frozen import repeated_frames
-from slam.inertial import align_imu
+from slam.inertial import align_imu, bridge_gaps
 from slam.mapping import MappingConfig, build_map, colmap_logging, localise, registered_fraction
 from slam.observe import CameraObservations, camera_model, observe_camera
 from slam.sync import clock_offset, impact_offset
@@ -61,6 +61,7 @@ class SlamConfig:
     mapping: MappingConfig = field(default_factory=MappingConfig)
     tag_refinements: int = 80  # world-tag sightings per camera refined on their edges (spread over the video)
     max_gap: int = 10  # frames: longer gaps in tracking are lost, shorter ones interpolated
+    max_inertial_gap: int = 30  # frames: gaps up to this long are bridged by the IMU where there is one (interpolated)
     max_speed: float = 4.0  # m/s: a pose implying more than this is rejected as a bad localisation
     min_joint_fraction: float = 0.5  # of a camera's keyframes the joint map must pose to count it in
     # m: a posed frame whose TCP position sigma (slam.uncertainty) is over this is `uncertain`, not
@@ -83,6 +84,7 @@ class CameraResult:
     events: list[str] = field(default_factory=list)  # what happened to its map and its frames, in sentences
     position_sigma: np.ndarray | None = None  # (N,) m, 1-sigma RMS TCP position error per frame (slam.uncertainty)
     well_posed: np.ndarray | None = None  # (N,) posed about as precisely as the camera's typical frame
+    bridged: np.ndarray | None = None  # (N,) posed by the IMU across a gap (slam.inertial.bridge_gaps), not seen
 
 
 def _failed(session: Session, side: str, why: str, aperture: ApertureTrack | None = None, stats=None) -> CameraResult:
@@ -167,7 +169,7 @@ def _world_frame(session: Session, cameras: dict, separate_maps: bool) -> WorldF
         stream = session.stream(s)
         if stream.imu is not None:
             T_map_cam = np.where(well_posed(loc.covariance)[:, None, None], loc.T_map_cam, np.nan)  # weak views bend it
-            fit = align_imu(stream.timestamps, T_map_cam, stream.imu, pose7_to_matrix(np.array(stream.calibration.T_cam_imu)))
+            fit = align_imu(stream.timestamps, T_map_cam, stream.imu, T_cam_imu_of(session, s))
             if fit is not None:
                 inertial[s] = fit
     if tag is not None:
@@ -256,8 +258,13 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
             T_world_cam[frozen] = np.nan  # the past shown at the wrong time: no pose beats a wrong one
             posed = _plausible(T_world_cam, session.stream(s).timestamps, config.max_speed)
             T_world_cam[~posed] = np.nan
+            bridged = np.zeros(len(posed), bool)
+            if s in inertial and session.stream(s).imu is not None:
+                T_world_cam, bridged = bridge_gaps(session.stream(s).timestamps, T_world_cam, session.stream(s).imu,
+                                                   T_cam_imu_of(session, s), R @ inertial[s].gravity_map,
+                                                   inertial[s].accel_bias, config.max_inertial_gap)
             stats.update({"frames_posed": int(posed.sum()), "frozen_frames": int(frozen.sum()),
-                          "scale_source": frame.source})
+                          "frames_bridged_by_imu": int(bridged.sum()), "scale_source": frame.source})
             if tag is not None:
                 stats.update({"scale_uncertainty": tag.scale_uncertainty, "world_tag_views": tag.views,
                               "world_tag_corner_residual_mm": tag.corner_residual * 1000})
@@ -289,6 +296,8 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
                               "their accuracy not estimated")
             events += [f"frozen video (each frame repeats the one before; not posed): {times[a]:.2f}-{times[b - 1]:.2f} s "
                        f"({b - a} frames)" for a, b in runs(frozen)]
+            events += [f"bridged by the IMU across a gap in the video's poses (interpolated): {times[a]:.2f}-"
+                       f"{times[b - 1]:.2f} s ({b - a} frames)" for a, b in runs(bridged)]
             # a camera in the map whose frames PnP cannot pose (held still: its own views give no depth, and its
             # tracks then have no map points) has no trajectory: a failure, not an empty success
             why = None if posed.sum() >= 2 else (
@@ -296,8 +305,12 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
                 "parallax of its own, so its tracks get no map points)")
             results[s] = CameraResult(s, session.stream(s).timestamps, T_world_cam, aperture, why, stats, points,
                                       loc.inliers, o.world_seen, events, np.where(posed, sigma, np.nan),
-                                      posed & well_posed(loc.covariance))
+                                      posed & well_posed(loc.covariance), bridged)
     return results
+
+
+def T_cam_imu_of(session: Session, side: str) -> np.ndarray:  # noqa: N802 (a transform's name)
+    return pose7_to_matrix(np.array(session.stream(side).calibration.T_cam_imu))
 
 
 def _frozen(stream, change: np.ndarray) -> np.ndarray:
@@ -413,6 +426,8 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
         else:
             cam_grid = np.full((len(grid), 4, 4), np.nan)
         states = _states(t_valid, grid, config.fps, config.max_gap)
+        if r.bridged is not None and r.bridged.any():  # the IMU's poses are interpolations, good as they may be
+            states[(states != LOST) & (np.interp(grid, session_times[s], r.bridged.astype(float)) > 0)] = INTERPOLATED
         cam_grid[states == LOST] = np.nan
         aperture = np.interp(grid, session_times[s], np.nan_to_num(r.aperture.aperture, nan=0.0))
         confidence = np.interp(grid, session_times[s], r.aperture.confidence)

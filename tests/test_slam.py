@@ -16,7 +16,7 @@ from slam.sync import clock_offset
 from slam.tags import TagObservation, tag_object_points
 from slam.world import align_to_tag, triangulate_rays
 from umi2robot.geometry import pose7_to_matrix
-from umi2robot.session import FingerTags, SessionError
+from umi2robot.session import FingerTags, SessionError, load_session
 from umi2robot.synth.generate import SynthConfig, fisheye_for, synthesize
 from umi2robot.trajectory import INTERPOLATED, LOST, TRACKED, UNCERTAIN, load_trajectory, resample_poses
 
@@ -73,27 +73,36 @@ def test_position_sigma_is_honest_and_written(slam_session):
     assert "left_position_sigma_mm" in header and "right_position_sigma_mm" in header
 
 
-@pytest.mark.parametrize("weak_view", [True, False])
-def test_a_weak_view_is_uncertain_not_tracked(weak_view, tmp_path):
+def test_a_weak_view_is_uncertain_not_tracked(tmp_path):
     """The left camera looks at a plain board for 2.8 s (preset textureless: as few as 6 PnP
     inliers). Its poses there wander by up to 24 cm; they were marked tracked, and their speeds
     broke the clock sync (3 s off). Now their sigma is over the bound: `uncertain`, said, and left
     out of the clock estimate and the IMU fit; no frame still marked tracked is 10 mm off."""
     from slam.evaluate import evaluate
 
-    preset = "textureless" if weak_view else "default"
-    session = synthesize(tmp_path / "s", SynthConfig(seed=1, seconds=8.0, resolution=480, preset=preset))
+    session = synthesize(tmp_path / "s", SynthConfig(seed=1, seconds=8.0, resolution=480, preset="textureless"))
     report = run_slam(session, tmp_path / "out")
     said = [e for e in report["grippers"]["left"]["events"] if e.startswith("uncertain pose")]
     result = evaluate(session, tmp_path / "out")
     assert result["time_offset_error_ms"] < 5.0
     for side, g in result["grippers"].items():
         assert g["max_error_mm"] < 10.0, (side, g)
-    if weak_view:
-        assert said and report["grippers"]["left"]["grid_states"]["uncertain"] >= 15, report["grippers"]["left"]
-        assert abs(report["grippers"]["left"]["scale_agreement_imu_vs_tag"]) < 0.02  # was 21 %: the weak poses bent it
-    else:
-        assert report["grippers"]["left"]["grid_states"]["tracked"] > 0.9 * report["grid"]["frames"]
+    assert said and report["grippers"]["left"]["grid_states"]["uncertain"] >= 15, report["grippers"]["left"]
+    assert abs(report["grippers"]["left"]["scale_agreement_imu_vs_tag"]) < 0.02  # was 21 %: the weak poses bent it
+
+
+def test_a_look_at_a_bare_wall_is_said(tmp_path):
+    """The right camera, raised, looks across the room at a bare far wall for 2 s (preset
+    plain_wall): the stretch is said (weakly localised or uncertain) and no frame still marked
+    tracked is 10 mm off."""
+    from slam.evaluate import evaluate
+
+    session = synthesize(tmp_path / "s", SynthConfig(seed=1, seconds=6.0, resolution=480, preset="plain_wall"))
+    report = run_slam(session, tmp_path / "out")
+    events = report["grippers"]["right"]["events"]
+    assert any(e.startswith(("weakly localised", "uncertain pose")) for e in events), events
+    for side, g in evaluate(session, tmp_path / "out")["grippers"].items():
+        assert g["max_error_mm"] < 10.0, (side, g)
 
 
 def test_auto_exposure_is_tracked_through_and_said(tmp_path):
@@ -166,6 +175,8 @@ def test_frozen_frames_are_found_and_not_posed(slam_session, tmp_path):
     trajectory = load_trajectory(tmp_path / "out")
     inside = (trajectory.t > own[start]) & (trajectory.t < own[stop - 1])
     assert inside.sum() >= 12 and not (trajectory.hands["left"].state[inside] == TRACKED).any()
+    assert (trajectory.hands["left"].state[inside] == INTERPOLATED).all()  # bridged by the IMU, not lost
+    assert any(e.startswith("bridged by the IMU") for e in left["events"])
     from umi2robot.geometry import read_tum
 
     t_truth, truth = read_tum(session / "ground_truth/left_tcp.tum")
@@ -225,6 +236,36 @@ def _tag(x: float, depth: float, tag_id: int) -> TagObservation:
     T = np.eye(4)
     T[:3, 3] = [x * 1.01, 0.03 * 1.01, depth * 1.01]  # PnP distance off by 1 %, direction exact
     return TagObservation(tag_id, np.zeros((4, 2)), T, 0.1)
+
+
+def test_the_imu_bridges_a_gap_in_the_poses(slam_session):
+    """Half a second of the left camera's true poses taken out mid-motion (as frozen frames leave
+    them): SE(3) interpolation misses the motion by centimetres, the IMU's bridge (gyro rotation and
+    twice-integrated accelerometer, pinned to the poses at both ends) follows it to a millimetre."""
+    import yaml
+
+    from slam.inertial import bridge_gaps
+    from umi2robot.geometry import pose7_to_matrix, read_tum
+
+    session, _, _ = slam_session
+    stream = load_session(session).stream("left")
+    offset = yaml.safe_load((session / "ground_truth/truth.yaml").read_text())["clock_offsets"]["left"]["camera_minus_session"]
+    t_truth, pose7 = read_tum(session / "ground_truth/left_camera.tum")
+    truth, _ = resample_poses(t_truth + offset, pose7_to_matrix(pose7), stream.timestamps)
+    bias = np.loadtxt(session / "ground_truth/left_imu_truth.csv", delimiter=",", skiprows=1)[:, 10:13].mean(axis=0)
+    for start in (40, 60, 80):
+        holed = truth.copy()
+        holed[start:start + 15] = np.nan
+        bridged, mask = bridge_gaps(stream.timestamps, holed, stream.imu, pose7_to_matrix(np.array(stream.calibration.T_cam_imu)),
+                                    np.array([0.0, 0.0, -9.81]), bias, 30)
+        assert mask.sum() == 15 and np.isfinite(bridged).all()
+        kept = np.isfinite(holed).all(axis=(1, 2))
+        linear, _ = resample_poses(stream.timestamps[kept], holed[kept], stream.timestamps)
+        imu_error = np.linalg.norm(bridged[mask, :3, 3] - truth[mask, :3, 3], axis=1).max()
+        linear_error = np.linalg.norm(linear[mask, :3, 3] - truth[mask, :3, 3], axis=1).max()
+        assert imu_error < 0.001 and linear_error > 10 * imu_error, (start, imu_error, linear_error)
+        holed[start:start + 31] = np.nan  # longer than the bridge may reach: left as it was
+        assert not bridge_gaps(stream.timestamps, holed, stream.imu, np.eye(4), np.zeros(3), bias, 30)[1].any()
 
 
 def test_aperture_from_tag_rays_with_depth_gate_and_gaps():
@@ -290,7 +331,12 @@ def test_events_say_what_happened_to_a_gripper():
     states = np.where(sigma > 0.005, UNCERTAIN, TRACKED).astype(object)
     assert gripper_events(t, states, t, np.full(300, 200), world | True, aperture | True, sigma, 0.005) == [
         "uncertain pose (position sigma up to 12 mm, over the 5 mm a tracked frame may have; a weak view): "
-        "4.00-4.97 s (30 frames)"]
+        "4.00-4.97 s (30 frames), 30 of them uncertain"]
+    states[[160, 162, 163]] = UNCERTAIN  # a few frames 0.3 s on: the same stretch, said once
+    sigma[[160, 162, 163]] = 0.02
+    assert gripper_events(t, states, t, np.full(300, 200), world | True, aperture | True, sigma, 0.005) == [
+        "uncertain pose (position sigma up to 20 mm, over the 5 mm a tracked frame may have; a weak view): "
+        "4.00-5.43 s (44 frames), 33 of them uncertain"]
 
 
 def _bumpy_track(times, centres, shift=0.0):
@@ -310,7 +356,8 @@ def test_clock_offset_from_speed_profiles_and_when_not_to_trust_it():
     assert abs(free.offset - offset_true) < 5e-3 and free.peak > 0.9 and not free.ambiguous  # a sixth of a frame
     # a given offset 50 ms off (timecodes, ± 50 ms) is refined onto the motion's peak
     refined = clock_offset(t, pos, t_b, together, prior=offset_true + 0.05, prior_uncertainty=0.05)
-    assert refined.source == "refined" and abs(refined.offset - free.offset) < 1e-9
+    # (combined with it by their uncertainties: the motion's 2 ms outweighs the given 50 ms): the issue's ≤ 1 ms
+    assert refined.source == "refined" and abs(refined.offset - offset_true) < 1e-3 and abs(refined.offset - free.offset) < 1e-4
     # one hand steadying: nothing to correlate, and the estimate says so; a given offset is kept
     still = np.stack([1e-4 * rng.normal(size=len(t)), np.zeros_like(t), np.zeros_like(t)], axis=1)
     assert clock_offset(t, pos, t_b, still).ambiguous

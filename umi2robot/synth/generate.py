@@ -30,7 +30,7 @@ from umi2robot.synth.render import FisheyeRenderer
 from umi2robot.synth.scene import TAG_LAYER, GripperGeometry, build_scene, finger_quads, gripper_body, scene_mask
 
 PRESETS = ("default", "fast", "textureless", "tag_occluded", "gripper_calibration", "mapping", "frozen_frames",
-           "miscalibrated", "turns", "one_hand_still", "auto_exposure")
+           "miscalibrated", "turns", "one_hand_still", "auto_exposure", "plain_wall")
 # miscalibrated: calibration.yaml holds another unit's intrinsics (the renderer uses the true ones,
 # kept in ground_truth/calibration.yaml): focal +0.8 %, principal point (+4, -3) px at 960 px, k1 +0.004
 MISCALIBRATION = {"focal": 0.008, "principal_point_px_at_960": (4.0, -3.0), "k1": 0.004}
@@ -120,8 +120,9 @@ def _motion(config: SynthConfig):
     speed = 1.8 if config.preset == "fast" else 1.0
     board = (0.35 * config.seconds, 0.7 * config.seconds) if config.preset == "textureless" else None
     hands = config.preset if config.preset in ("turns", "one_hand_still") else "together"
+    wall = (0.3 * config.seconds, 0.7 * config.seconds) if config.preset == "plain_wall" else None
     return fold_motion(np.random.default_rng([config.seed, 3]), config.seconds, speed, board, hands,
-                       config.workspace_scale)
+                       config.workspace_scale, wall)
 
 
 def camera_poses(motion, side: str, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -107,12 +107,14 @@ HAND_STYLES = ("together", "turns", "one_hand_still")
 
 def fold_motion(rng: np.random.Generator, seconds: float, speed: float = 1.0,
                 look_at_board: tuple[float, float] | None = None, hands: str = "together",
-                workspace_scale: tuple[float, float] = (1.0, 1.0)) -> Motion:
+                workspace_scale: tuple[float, float] = (1.0, 1.0), look_at_wall: tuple[float, float] | None = None) -> Motion:
     """Cycle through the garments: reach, grasp, lift, fold one side over, release, retreat.
     hands: both move together; or take turns (the left does each move, then the right); or the
     right steadies, still, while the left works (what defeats a clock sync by the hands' motion).
     workspace_scale: every hand position's x and y scaled about the table centre (the tag) by
-    these factors, heights and timing kept (the scene's garments scale alike)."""
+    these factors, heights and timing kept (the scene's garments scale alike). look_at_board /
+    look_at_wall: within that time range, once, the left camera stares at a plain board close by /
+    the right one raised to look across the room at its far wall for 2 s."""
     if hands not in HAND_STYLES:
         raise ValueError(f"hands {hands!r}: one of {', '.join(HAND_STYLES)}")
     b = _Builder(rng, speed, hands)
@@ -153,6 +155,13 @@ def fold_motion(rng: np.random.Generator, seconds: float, speed: float = 1.0,
             b.move({"left": board})
             b.pause(2.0)
             b.move({"left": (REST["left"], b._rot("left", 0.6), 0.08)})
+        if look_at_wall and look_at_wall[0] <= b.t < look_at_wall[1]:
+            # Hard case: the right camera, raised, looks level across the room at the plain far wall
+            wall = (np.array([0.3, 0.0, 0.4]), orientation(0.0, np.pi / 2, 0.0), 0.08)
+            b.move({"right": wall})
+            b.pause(2.0)
+            b.move({"right": (REST["right"], b._rot("right", 0.6), 0.08)})
+            look_at_wall = None
         b.pause(rng.uniform(0.2, 0.6))
         steps.append((t_step, b.t, "retreat"))
         motion.items.append((start, b.t, f"fold the {name}"))

@@ -91,6 +91,8 @@ def build_scene(rng: np.random.Generator, world_tag: dict, preset: str, duration
     ]
     for (cx, cy), u, half in walls:
         tex = _texture_for((2 * half, zc - zf), 250, lambda h, w: textures.painted_wall(rng, h, w, posters=8))
+        if preset == "plain_wall" and cy == y1:  # the far wall, bare, for the right camera's look across the room
+            tex = textures.plain_wall(*tex.shape[:2])
         quads.append(Quad(_rect((cx, cy, (zf + zc) / 2), u, (0, 0, -1), half, (zc - zf) / 2), tex, ROOM_LAYER))
     tx0, tx1, ty0, ty1 = TABLE
     table_size = (tx1 - tx0, ty1 - ty0)
