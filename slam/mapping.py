@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from slam.frontend import Tracks
+from slam.shutter import ShutterEvidence, point_flows, row_offsets
 from slam.uncertainty import pnp_covariance, point_covariances
 from umi2robot.fisheye import Fisheye
 from umi2robot.session import CameraCalibration
@@ -53,6 +54,7 @@ class LocalisedTrack:
     map_images: int
     covariance: np.ndarray | None = None  # (N, 6, 6) per frame, slam.uncertainty.pnp_covariance; NaN where not posed
     carried: np.ndarray | None = None  # (N,) posed from another camera's points carried by the flow (carry_features)
+    shutter: ShutterEvidence | None = None  # PnP residuals against row x flow, for the rolling-shutter readout
 
 
 def colmap_logging(verbose: bool) -> None:
@@ -241,6 +243,7 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
     poses = np.full((n, 4, 4), np.nan)
     covariance = np.full((n, 6, 6), np.nan)
     carried = np.zeros(n, bool)
+    shutter = ShutterEvidence()
     inliers = np.zeros(n, int)
     estimation = pycolmap.AbsolutePoseEstimationOptions()
     estimation.ransac.max_error = config.pnp_max_error
@@ -272,12 +275,16 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
         poses[f] = np.linalg.inv(T)
         inliers[f] = int(result["num_inliers"])
         used = np.asarray(result["inlier_mask"], bool)
+        if not carried[f]:
+            index = np.array(keep)[used]
+            shutter.add(row_offsets(p2d[used], calib.height), point_flows(tracks, f)[index],
+                        lens.project((p3d[used] - poses[f][:3, 3]) @ poses[f][:3, :3]) - p2d[used])
         if not carried[f]:  # a carried pose sat 15-26 mm off on our sessions with residuals that do not show it
             covariance[f] = pnp_covariance(lens, poses[f], p3d[used], p2d[used],
                                            np.array([point_cov[pid] for pid, u in zip(pids, used) if u]))
     points = np.array(list(xyz.values())) if xyz else np.zeros((0, 3))
     return LocalisedTrack(poses, inliers, float(reconstruction.compute_mean_reprojection_error()), points,
-                          reconstruction.num_reg_images(), covariance, carried & np.isfinite(poses).all(axis=(1, 2)))
+                          reconstruction.num_reg_images(), covariance, carried & np.isfinite(poses).all(axis=(1, 2)), shutter)
 
 
 def carry_features(tracks: Tracks, kf: int, f: int, pixels: np.ndarray, ids: list, neighbours: int = 4,

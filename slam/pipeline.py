@@ -21,7 +21,7 @@ import json
 import multiprocessing as mp
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from queue import Empty
 
@@ -34,6 +34,7 @@ from slam.frozen import repeated_frames
 from slam.inertial import align_imu, bridge_gaps
 from slam.mapping import MappingConfig, build_map, colmap_logging, localise, registered_fraction
 from slam.observe import CameraObservations, camera_model, observe_camera
+from slam.shutter import corrected
 from slam.sync import clock_offset, impact_offset
 from slam.uncertainty import tcp_position_sigma, well_posed, world_frame_sigma
 from slam.world import align_to_tag, gravity_frame
@@ -50,6 +51,7 @@ from umi2robot.trajectory import (
     BimanualTrajectory,
     HandTrack,
     common_grid,
+    frame_interval,
     resample_poses,
     runs,
 )
@@ -67,6 +69,7 @@ class SlamConfig:
     # m: a posed frame whose TCP position sigma (slam.uncertainty) is over this is `uncertain`, not
     # `tracked`, and left out of the clock estimate: 2 sigma = 10 mm, the most a tracked frame may be off
     max_tracked_sigma: float = 0.005
+    min_readout: float = 0.003  # s: a rolling-shutter readout under this is left uncorrected (slam.shutter)
     fps: float = 30.0
 
 
@@ -240,6 +243,10 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
             o, aperture, stats = usable[s]
             loc = located[s]
             stats["timings"].update({"mapping_s": mapping_s, "localise_s": localise_s, "world_s": world_s})
+            if loc.shutter is not None:
+                k, k_sigma = loc.shutter.readout()
+                interval = frame_interval(session.stream(s).timestamps)
+                stats.update({"rolling_shutter_readout_ms": 1000 * k * interval, "rolling_shutter_sigma_ms": 1000 * k_sigma * interval})
             stats.update({"map": "joint" if joint else "own", "map_keyframes": loc.map_images,
                           "map_points": int(len(loc.points3d)), "reprojection_error_px": loc.reprojection_error,
                           "keyframes_in_map": registered_fraction(reconstruction, ids[s])})
@@ -311,6 +318,48 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
 
 def T_cam_imu_of(session: Session, side: str) -> np.ndarray:  # noqa: N802 (a transform's name)
     return pose7_to_matrix(np.array(session.stream(side).calibration.T_cam_imu))
+
+
+def _locate_through_rolling_shutter(session: Session, observations: dict, config: SlamConfig):
+    """locate, with each camera's points moved to their frame's middle-row instant (slam.shutter)
+    by the readout its calibration gives, else by the one measured where its PnP residuals show one
+    (over `config.min_readout` and 5 sigma). The poses absorb most of a readout (15 ms shows as
+    ~2), so what the residuals show after a trial correction gives their ratio and the readout
+    (a secant step), and the map and poses are made once more with it. Returns (results, side → events)."""
+    def located(readouts: dict[str, float]) -> dict:  # readout in s per side
+        return locate(session, {s: replace(o, tracks=corrected(o.tracks, readouts[s] / frame_interval(session.stream(s).timestamps),
+                                                                  session.stream(s).calibration.height))
+                                if s in readouts else o for s, o in observations.items()}, config)
+
+    def shown(results: dict, side: str) -> tuple[float, float]:  # (readout the residuals show, its sigma) in s
+        stats = results[side].stats
+        return stats.get("rolling_shutter_readout_ms", 0.0) / 1000, stats.get("rolling_shutter_sigma_ms", np.inf) / 1000
+
+    given = {s: session.stream(s).calibration.readout_s for s, o in observations.items()
+             if not isinstance(o, str) and session.stream(s).calibration.readout_s}
+    results = located(given)
+    events = {s: [f"rolling shutter: rows read over {1000 * given[s]:.1f} ms (calibration), tracked at the middle row's instant"]
+              for s in given}
+    first = {s: shown(results, s)[0] for s, r in results.items() if s not in given and r.failure is None
+             and shown(results, s)[0] > max(config.min_readout / 8, 5 * shown(results, s)[1])}
+    if not first:
+        return results, events
+    trial = {**given, **{s: min(8 * k, 0.05) for s, k in first.items()}}
+    after = located(trial)
+    readouts = dict(given)
+    for s, k0 in first.items():
+        if after[s].failure is None:
+            ratio = (k0 - shown(after, s)[0]) / trial[s]  # shown ≈ ratio x (true - applied)
+            if ratio > 0 and config.min_readout <= k0 / ratio <= 0.05:
+                readouts[s] = k0 / ratio
+    if readouts == given:
+        return results, events
+    results = located(readouts)
+    for s in set(readouts) - set(given):
+        events[s] = [f"rolling shutter: rows read over {1000 * readouts[s]:.1f} ms (measured from the PnP residuals; give "
+                     "readout_s in calibration.yaml if known), tracked at the middle row's instant"]
+        results[s].stats["rolling_shutter_corrected_ms"] = 1000 * readouts[s]
+    return results, events
 
 
 def _frozen(stream, change: np.ndarray) -> np.ndarray:
@@ -409,7 +458,8 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
     colmap_logging(verbose)
     sides = [s for s in SIDES if s in session.cameras]
     streams = sides + (["mapping"] if session.mapping is not None else [])
-    results = locate(session, observe_all(session, streams, config, workers), config)
+    observations = observe_all(session, streams, config, workers)
+    results, shutter_events = _locate_through_rolling_shutter(session, observations, config)
     mapping = results.pop("mapping", None)
     clock = session.meta.annotation_clock
     offsets, sync, clock_events = align_clocks(session, results)
@@ -478,6 +528,6 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
                                  "events": gripper_events(grid, hands[s].state, session_times[s], r.inliers,
                                                           r.world_seen, r.aperture.measured, hands[s].position_sigma,
                                                           config.max_tracked_sigma) + imu_events(r.stats)
-                                 + r.events + clock_events[s]}
+                                 + r.events + clock_events[s] + shutter_events.get(s, [])}
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
     return report

@@ -91,6 +91,20 @@ def test_a_weak_view_is_uncertain_not_tracked(tmp_path):
     assert abs(report["grippers"]["left"]["scale_agreement_imu_vs_tag"]) < 0.02  # was 21 %: the weak poses bent it
 
 
+def test_a_rolling_shutter_is_measured_and_undone(slam_session, tmp_path):
+    """Rows read top to bottom over 15 ms (preset rolling_shutter). The poses absorb most of it, so
+    the PnP residuals show ~2 ms; a trial correction gives their ratio and the readout, and the
+    points are moved to their frame's middle-row instant. A global-shutter session shows none."""
+    _, _, normal = slam_session
+    assert not any("rolling shutter" in e for g in normal["grippers"].values() for e in g["events"])
+    session = synthesize(tmp_path / "s", SynthConfig(seed=1, seconds=4.0, resolution=480, preset="rolling_shutter"))
+    report = run_slam(session, tmp_path / "out")
+    for side, g in report["grippers"].items():
+        assert 9.0 < g.get("rolling_shutter_corrected_ms", 0.0) < 21.0, (side, g.get("rolling_shutter_corrected_ms"))
+        assert any(e.startswith("rolling shutter: rows read over") for e in g["events"])
+        assert abs(g["rolling_shutter_readout_ms"]) < 5 * g["rolling_shutter_sigma_ms"] + 0.5  # none left to see
+
+
 def test_a_look_at_a_bare_wall_is_said(tmp_path):
     """The right camera, raised, looks across the room at a bare far wall for 2 s (preset
     plain_wall): the stretch is said (weakly localised or uncertain) and no frame still marked

@@ -138,7 +138,7 @@ def synth(
     seed: int = typer.Option(0, help="Random seed: same seed, same files."),
     seconds: float = typer.Option(10.0, help="Session length in seconds."),
     resolution: int = typer.Option(960, help="Image height in pixels (960 is the real UMI crop); square, or 4:3 with --gopro."),
-    preset: str = typer.Option("default", help="Scene/motion preset: default, fast (motion blur), textureless, tag_occluded, gripper_calibration, mapping (a slow sweep of the scene), frozen_frames (15 repeated frames in the left video), miscalibrated (calibration.yaml has another unit's intrinsics), turns (the hands take turns), one_hand_still (the right hand steadies), auto_exposure (each image's brightness swings 0.6x-1.6x), plain_wall (the right camera looks across the room at a bare wall for 2 s)."),
+    preset: str = typer.Option("default", help="Scene/motion preset: default, fast (motion blur), textureless, tag_occluded, gripper_calibration, mapping (a slow sweep of the scene), frozen_frames (15 repeated frames in the left video), miscalibrated (calibration.yaml has another unit's intrinsics), turns (the hands take turns), one_hand_still (the right hand steadies), auto_exposure (each image's brightness swings 0.6x-1.6x), plain_wall (the right camera looks across the room at a bare wall for 2 s), rolling_shutter (rows read top to bottom over 15 ms)."),
     imu: bool = typer.Option(True, "--imu/--no-imu", help="Write the 200 Hz IMU streams."),
     world_tag: bool = typer.Option(True, "--world-tag/--no-world-tag", help="Put the 160 mm world tag on the table."),
     workers: int = typer.Option(2, help="Processes (one camera each at most)."),

@@ -130,6 +130,7 @@ class CameraCalibration(_Strict):
     mask: str  # PNG, same size as the video: 255 where the scene is visible, 0 on the gripper / outside the lens
     finger_tag_spacing_closed: float = Field(ge=0, le=0.5)  # tag-centre distance (m) when the gripper is closed
     imu_noise: ImuNoiseSpec | None = None
+    readout_s: float | None = Field(None, ge=0, le=0.1)  # rolling shutter: first to last row (None: global or unknown)
 
     @model_validator(mode="after")
     def _plausible(self):

@@ -30,7 +30,8 @@ from umi2robot.synth.render import FisheyeRenderer
 from umi2robot.synth.scene import TAG_LAYER, GripperGeometry, build_scene, finger_quads, gripper_body, scene_mask
 
 PRESETS = ("default", "fast", "textureless", "tag_occluded", "gripper_calibration", "mapping", "frozen_frames",
-           "miscalibrated", "turns", "one_hand_still", "auto_exposure", "plain_wall")
+           "miscalibrated", "turns", "one_hand_still", "auto_exposure", "plain_wall", "rolling_shutter")
+ROLLING_SHUTTER = {"readout_s": 0.015, "bands": 8}  # rolling_shutter: top to bottom row read 15 ms apart, drawn in 8 bands
 # miscalibrated: calibration.yaml holds another unit's intrinsics (the renderer uses the true ones,
 # kept in ground_truth/calibration.yaml): focal +0.8 %, principal point (+4, -3) px at 960 px, k1 +0.004
 MISCALIBRATION = {"focal": 0.008, "principal_point_px_at_960": (4.0, -3.0), "k1": 0.004}
@@ -182,14 +183,36 @@ class CameraRenderer:
 
     def frame(self, k: int) -> np.ndarray:
         tau = self.times[k]
+        if self.config.preset == "rolling_shutter":
+            return self._finish(self._rolling(tau), tau, k)
         blur = self.config.preset == "fast"  # average sub-frames over an 8 ms exposure
         sub_times = tau + np.linspace(-0.004, 0.004, 4) if blur else np.array([tau])
-        _, T_world_cam, aperture = camera_poses(self.motion, self.side, sub_times)
+        images = self._render_at(sub_times)
+        img = images[0] if len(images) == 1 else np.mean(images, axis=0).astype(np.uint8)
+        return self._finish(img, tau, k)
+
+    def _render_at(self, times: np.ndarray) -> list[np.ndarray]:
+        _, T_world_cam, aperture = camera_poses(self.motion, self.side, times)
         images = []
-        for T, a, ts in zip(T_world_cam, aperture, sub_times):
+        for T, a, ts in zip(T_world_cam, aperture, times):
             fingers = finger_quads(self.geometry, float(a), self.tag_textures, self.config.finger_tag_size, self.padding)
             images.append(self.renderer.render(invert(T), self.quads + fingers, float(ts)))
-        img = images[0] if len(images) == 1 else np.mean(images, axis=0).astype(np.uint8)
+        return images
+
+    def _rolling(self, tau: float) -> np.ndarray:
+        """Rows read out top to bottom over ROLLING_SHUTTER's readout, the frame's time at its middle
+        row: drawn at `bands` + 1 instants, each row blended from the two nearest."""
+        bands, readout = ROLLING_SHUTTER["bands"], ROLLING_SHUTTER["readout_s"]
+        at = np.linspace(-0.5, 0.5, bands + 1)  # row position (0: middle) of each instant
+        images = np.array(self._render_at(tau + at * readout), np.float32)
+        row = (np.arange(self.camera.height) + 0.5) / self.camera.height - 0.5
+        position = np.clip((row + 0.5) * bands, 0, bands - 1e-6)
+        lower = position.astype(int)
+        weight = (position - lower)[:, None, None]
+        img = images[lower, np.arange(len(row))] * (1 - weight) + images[lower + 1, np.arange(len(row))] * weight
+        return img.astype(np.uint8)
+
+    def _finish(self, img: np.ndarray, tau: float, k: int) -> np.ndarray:
         cv2.copyTo(self.body_rgb, self.body, dst=img)
         if self.config.preset == "auto_exposure":
             img = cv2.convertScaleAbs(img, alpha=float(exposure_gain(self.config, self.side, np.array([tau]))[0]))
