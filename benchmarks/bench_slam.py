@@ -2,6 +2,8 @@
 
     python benchmarks/bench_slam.py                                  # 3 seeds x 60 s, default preset
     python benchmarks/bench_slam.py --seeds 1 --seconds 60 --baseline-seconds 15 --presets default fast
+    python benchmarks/bench_slam.py --seconds 20 --baseline-seconds 0 --presets default fast textureless \
+        tag_occluded frozen_frames miscalibrated turns+tap one_hand_still+tap auto_exposure plain_wall rolling_shutter
 
 Per seed and preset: ATE (absolute, world = tag frame; and after SE(3) alignment), rotation,
 scale, inter-gripper, aperture and time-offset errors on tracked frames, frames posed, and the
@@ -146,20 +148,29 @@ def main() -> None:
 
         for preset in args.presets:
             for seed in range(args.seeds):
-                session = session_for(f"{preset}{seed}", SynthConfig(seed=seed, seconds=args.seconds, preset=preset))
+                # "<preset>+tap": the grippers also tapped together twice (the clock sync without timecodes)
+                config = SynthConfig(seed=seed, seconds=args.seconds, preset=preset.removesuffix("+tap"),
+                                     sync_tap=preset.endswith("+tap"))
+                session = session_for(f"{preset.replace('+', '_')}{seed}", config)
                 out = Path(tmp) / f"{preset}{seed}_slam"
                 start = time.perf_counter()
                 report = run_slam(session, out, workers=2)
                 seconds = time.perf_counter() - start
                 ev = evaluate(session, out)
                 g = ev["grippers"]
+
+                def worst(key: str, pick=max) -> float:  # over the hands; NaN where a hand has no tracked frame
+                    return pick(g[s].get(key, float("nan")) for s in g)
+
                 row = {"preset": preset, "seed": seed, "wall_s": seconds,
-                       "ate_abs": max(g[s]["ate_abs_rmse_mm"] for s in g), "ate_se3": max(g[s]["ate_se3_rmse_mm"] for s in g),
-                       "rot_deg": max(g[s]["rotation_rmse_deg"] for s in g),
-                       "scale_pct": max(g[s]["scale_error_pct"] for s in g), "inter_mm": ev["inter_gripper_rmse_mm"],
-                       "aperture_mm": max(g[s]["aperture_rmse_mm"] for s in g),
+                       "ate_abs": worst("ate_abs_rmse_mm"), "ate_se3": worst("ate_se3_rmse_mm"),
+                       "max_tracked_mm": worst("max_error_mm"), "rot_deg": worst("rotation_rmse_deg"),
+                       "scale_pct": worst("scale_error_pct"), "inter_mm": ev.get("inter_gripper_rmse_mm", float("nan")),
+                       "aperture_mm": worst("aperture_rmse_mm"),
                        "posed": min(report["grippers"][s]["posed_fraction"] for s in g),
-                       "tracked": min(g[s]["tracked_fraction"] for s in g), "offset_ms": ev["time_offset_error_ms"]}
+                       "tracked": worst("tracked_fraction", min), "within_2sigma": worst("within_2_sigma", min),
+                       "offset_ms": ev["time_offset_error_ms"],
+                       "offset_sigma_ms": 1000 * report["time_sync"].get("uncertainty_s", float("nan"))}
                 rows.append(row)
                 print(f"{preset:12s} seed {seed}: " + ", ".join(f"{k} {v:.3f}" for k, v in row.items()
                                                                 if k not in ("preset", "seed")), flush=True)
@@ -180,6 +191,13 @@ def main() -> None:
                 continue
             med = {k: statistics.median(r[k] for r in sub) for k in sub[0] if k not in ("preset", "seed")}
             print(f"\nmedian over seeds, {preset}: " + ", ".join(f"{k} {v:.3f}" for k, v in med.items()))
+            cases = {"ATE abs <= 3 mm on tracked frames": med["ate_abs"] <= 3,
+                     "no tracked frame over 10 mm (every seed)": max(r["max_tracked_mm"] for r in sub) <= 10,
+                     "error within 2 sigma on >= 95 % of tracked frames": med["within_2sigma"] >= 0.95}
+            if preset.endswith("+tap"):
+                cases["clock offset <= 5 ms, none given"] = med["offset_ms"] <= 5
+            for name, ok in cases.items():
+                print(f"  {'PASS' if ok else 'MISS'}  {name}")
             if preset == "default":
                 checks = {"ATE abs <= 3 mm": med["ate_abs"] <= 3, "ATE SE3 <= 2 mm": med["ate_se3"] <= 2,
                           "rotation <= 0.3 deg": med["rot_deg"] <= 0.3, "scale <= 0.3 %": med["scale_pct"] <= 0.3,
