@@ -46,11 +46,9 @@ def _preintegrate(t: np.ndarray, R_ref_imu: Rotation, f: np.ndarray):
 
 
 def align_imu(t_cam: np.ndarray, T_map_cam: np.ndarray, imu: np.ndarray, T_cam_imu: np.ndarray,
-              step: int = 15, stride: int = 3, blocks: int = 8,
-              max_scale_uncertainty: float = 0.1) -> InertialAlignment | None:
+              step: int = 15, stride: int = 3, blocks: int = 8) -> InertialAlignment | None:
     """imu: (M, 7) t, acc xyz, gyro xyz on the camera's clock; triplets of posed frames `step` apart.
-    None without enough posed motion, or when the scale would be uncertain by more than
-    `max_scale_uncertainty` (relative)."""
+    None without enough posed motion."""
     ok = np.isfinite(T_map_cam).all(axis=(1, 2))
     if ok.sum() < 3 * step or imu is None or len(imu) < 10:
         return None
@@ -91,8 +89,6 @@ def align_imu(t_cam: np.ndarray, T_map_cam: np.ndarray, imu: np.ndarray, T_cam_i
     # the scale was 1.2 % off). A delete-a-block jackknife over `blocks` stretches of the recording.
     triplets = np.arange(len(rows))
     spread = jackknife_sigma([_solve(*_rows(A, y, np.setdiff1d(triplets, b)))[0] for b in np.array_split(triplets, blocks)])
-    if not spread / abs(scale) <= max_scale_uncertainty:
-        return None  # too little acceleration to fix the scale (a hand held still): no fit, rather than a wild one
     return InertialAlignment(scale, g, bias, spread / abs(scale), len(rows))
 
 

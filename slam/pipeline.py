@@ -158,7 +158,7 @@ class WorldFrame:
     failure: str | None = None
 
 
-def _world_frame(session: Session, cameras: dict, separate_maps: bool) -> WorldFrame:
+def _world_frame(session: Session, cameras: dict, separate_maps: bool, max_imu_uncertainty: float = 0.1) -> WorldFrame:
     """Scale and the world frame of one map from its cameras {side: (LocalisedTrack, CameraObservations)}:
     the world tag seen from all of them, else the IMU's gravity and scale at the first pose."""
     world = session.calibration.world_tag
@@ -176,6 +176,8 @@ def _world_frame(session: Session, cameras: dict, separate_maps: bool) -> WorldF
             if fit is not None:
                 inertial[s] = fit
     if tag is not None:
+        # beside the tag, an IMU that cannot fix the scale (a hand held still: ±50 %) only adds noise
+        inertial = {s: f for s, f in inertial.items() if f.scale_uncertainty <= max_imu_uncertainty}
         return WorldFrame((tag.scale, tag.R, tag.t), "world tag", tag, inertial)
     if inertial:
         # one map, one scale: the cameras' estimates combined by their uncertainties
