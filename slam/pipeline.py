@@ -5,13 +5,16 @@
 2. One COLMAP map over both cameras' keyframes, and the session's mapping video's when it has one
    (`slam.mapping.build_map`); every frame of each camera is posed in it by PnP. A camera the
    joint map leaves out gets a map of its own. The mapping video's world-tag views count in step 3.
+   Where the PnP residuals show a rolling shutter (or the calibration gives its readout), the
+   tracks are moved to their frames' middle-row instants and step 2 runs again (`slam.shutter`).
 3. World frame and metric scale for each map: the world tag's corners triangulated from every
    camera that saw it, and the IMU (visual-inertial alignment), reported against each other;
    without the tag, the IMU's gravity and scale at the first pose.
 4. Each posed frame's TCP position sigma (`slam.uncertainty`); frames over the bound are
    `uncertain`. Frames posed far less precisely than the camera's typical one sit out the IMU fit
-   (step 3) and the clock sync (step 5).
-5. The cameras' clocks are aligned and both trajectories resampled (SE(3)) onto the session
+   (step 3) and the clock sync (step 5). Gaps of up to a second are bridged by the IMU.
+5. The cameras' clocks are aligned (a given offset, else a tap both IMUs felt, refined by the
+   hands' motion, else the motion alone) and both trajectories resampled (SE(3)) onto the session
    clock's grid, with tracking states.
 """
 
@@ -28,6 +31,7 @@ from queue import Empty
 import numpy as np
 
 from slam.aperture import ApertureTrack, aperture_track
+from slam.clocks import align_clocks
 from slam.events import exposure_events, gripper_events, imu_events
 from slam.frontend import FrontendConfig
 from slam.frozen import repeated_frames
@@ -35,7 +39,6 @@ from slam.inertial import align_imu, bridge_gaps
 from slam.mapping import MappingConfig, build_map, colmap_logging, localise, registered_fraction
 from slam.observe import CameraObservations, camera_model, observe_camera
 from slam.shutter import corrected
-from slam.sync import clock_offset, impact_offset
 from slam.uncertainty import tcp_position_sigma, well_posed, world_frame_sigma
 from slam.world import align_to_tag, gravity_frame
 from umi2robot.geometry import apply_similarity, matrix_to_pose7, pose7_to_matrix
@@ -397,56 +400,6 @@ def _states(t_valid: np.ndarray, grid: np.ndarray, fps: float, max_gap: int) -> 
     states[(gap > 1.6 / fps) & (gap <= max_gap / fps)] = INTERPOLATED
     states[(grid < t_valid[0]) | (grid > t_valid[-1])] = LOST
     return states
-
-
-def align_clocks(session: Session, results: dict[str, CameraResult]) -> tuple[dict, dict, dict]:
-    """The other camera's clock (a one-gripper session has none) onto the session clock: from the
-    session's given offset where it has one (timecodes), else from an impact both IMUs felt (a tap),
-    either refined by the hands' motion; else from the motion alone; only well-posed frames count. Returns (side → offset, report["time_sync"], side →
-    events)."""
-    sides = [s for s in SIDES if s in session.cameras]
-    clock = session.meta.annotation_clock
-    offsets, sync, clock_events = {clock: 0.0}, {"method": "none (one camera)"}, {s: [] for s in sides}
-    for other in (s for s in sides if s != clock):
-        entry = session.camera_entry(other)
-        prior = entry.clock_offset if entry.clock_uncertainty is not None else None
-        prior_sigma, given = entry.clock_uncertainty, "the given offset"
-        offsets[other] = entry.clock_offset
-        sync = {"method": "given" if prior is not None else "none (a camera failed)", "given_offset_s": prior,
-                "given_uncertainty_s": entry.clock_uncertainty}
-        imus = [session.cameras[s].imu for s in (clock, other)]
-        impact = impact_offset(*imus) if prior is None and all(i is not None for i in imus) else None
-        if impact is not None:
-            sync["impacts"] = {"offset_s": impact.offset, "pairings": int(impact.peak), "rival_pairings": int(impact.runner_up),
-                               "ambiguous": impact.ambiguous, "uncertainty_s": impact.uncertainty}
-            if not impact.ambiguous:  # as good as a timecode: the motion may only refine it
-                prior, prior_sigma, given = impact.offset, impact.uncertainty, "the IMUs' common impact (a tap)"
-                offsets[other] = prior
-                sync.update({"method": given, "uncertainty_s": prior_sigma})
-        if results[clock].failure is None and results[other].failure is None:
-            tcp = {s: results[s].T_world_cam @ pose7_to_matrix(np.array(session.cameras[s].calibration.T_cam_tcp))
-                   for s in sides}
-            for s in sides:  # weak views' poses wander: their speeds would correlate with nothing
-                if results[s].well_posed is not None:
-                    tcp[s][~results[s].well_posed] = np.nan
-            estimate = clock_offset(results[clock].timestamps, tcp[clock][:, :3, 3], results[other].timestamps,
-                                    tcp[other][:, :3, 3], prior=prior, prior_uncertainty=prior_sigma)
-            offsets[other] = estimate.offset
-            sync.update({"method": {"correlation": "cross-correlation of the two hands' speed profiles",
-                                    "refined": f"{given}, refined by the hands' speed correlation within 3 sigma",
-                                    "given": f"{given} (the speed correlation found no clear peak near it)"}
-                         [estimate.source], "peak": estimate.peak, "runner_up": estimate.runner_up,
-                         "ambiguous": estimate.ambiguous, "uncertainty_s": estimate.uncertainty})
-            if prior is None and estimate.ambiguous:
-                clock_events[other].append(
-                    f"clock offset not trustworthy: the hands' speeds correlate at {estimate.peak:.2f} and "
-                    f"{estimate.runner_up:.2f} elsewhere (the hands may not move together); give this camera's "
-                    "clock_offset and clock_uncertainty in session.yaml (timecodes), or tap the grippers together "
-                    "once while recording (both IMUs feel it)")
-        if impact is not None and impact.ambiguous:
-            clock_events[other].append(f"the IMUs felt impacts at {int(impact.peak)} instants that pair up as well at another "
-                                       "offset: not used for the clock")
-    return offsets, sync, clock_events
 
 
 def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = SlamConfig(), workers: int = 2,

@@ -531,7 +531,8 @@ def test_clock_alignment_says_when_the_motion_cannot_tell(tag_session, tmp_path)
     import yaml
 
     from slam.aperture import ApertureTrack
-    from slam.pipeline import CameraResult, align_clocks
+    from slam.clocks import align_clocks
+    from slam.pipeline import CameraResult
     from umi2robot.geometry import read_tum
     from umi2robot.session import load_session
 
