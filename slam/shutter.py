@@ -27,6 +27,8 @@ class ShutterEvidence:
     count: int = 0
 
     def add(self, row: np.ndarray, flow: np.ndarray, residual: np.ndarray) -> None:
+        finite = np.isfinite(residual).all(axis=1)  # a point the lens model cannot take
+        row, flow, residual = row[finite], flow[finite], residual[finite]
         g = row[:, None] * flow
         self.cross += float(np.sum(g * -residual))
         self.energy += float(np.sum(g * g))

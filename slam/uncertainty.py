@@ -53,9 +53,16 @@ def pnp_covariance(camera: Fisheye, T_map_cam: np.ndarray, points3d: np.ndarray,
         d[k] = steps[k]
         R_k = Rotation.from_rotvec(d[:3]).as_matrix() @ R
         J[:, k] = ((_project(camera, R_k, c + d[3:], points3d) - base).ravel()) / steps[k]
+    finite = np.isfinite(J).all(axis=1) & np.isfinite(residual)  # a point the lens model cannot take: left out
+    J, residual = J[finite], residual[finite]
+    if len(residual) < 12:
+        return np.full((6, 6), np.nan)
     dof = max(len(residual) - 6, 1)
     sigma2 = max(float(residual @ residual) / dof, min_sigma_px ** 2)
-    cov = sigma2 * np.linalg.pinv(J.T @ J)
+    try:
+        cov = sigma2 * np.linalg.pinv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return np.full((6, 6), np.nan)
     if point_covariances is not None:
         # the points' error moves the frame with them: shifted by it, or turned by it over their depth
         # (a map bends as well as shifts; which one is not known, so both)
