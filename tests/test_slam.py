@@ -252,6 +252,32 @@ def _tag(x: float, depth: float, tag_id: int) -> TagObservation:
     return TagObservation(tag_id, np.zeros((4, 2)), T, 0.1)
 
 
+def test_pnp_covariance_matches_its_scatter_and_skips_what_the_lens_cannot_see():
+    """The centre's covariance from 50 points seen with 0.5 px noise predicts the scatter of the
+    true PnP solutions (cv2's, over 200 noise draws) within 30 %; a point behind the lens (NaN
+    projection: it stopped a benchmark session) is left out instead of failing the SVD."""
+    import cv2
+
+    from slam.uncertainty import pnp_covariance
+
+    camera = fisheye_for(480)
+    rng = np.random.default_rng(0)
+    points = rng.uniform([-1, -1, 1], [1, 1, 3], (50, 3))
+    pixels = camera.project(points)
+    undistorted = lambda uv: cv2.fisheye.undistortPoints(uv.reshape(-1, 1, 2), camera.K, camera.D)  # noqa: E731
+    centres = []
+    for _ in range(200):
+        noisy = pixels + rng.normal(0, 0.5, pixels.shape)
+        ok, rvec, tvec = cv2.solvePnP(points, undistorted(noisy), np.eye(3), None, flags=cv2.SOLVEPNP_ITERATIVE)
+        R = cv2.Rodrigues(rvec)[0]
+        centres.append(-R.T @ tvec.ravel())
+    scatter = np.sqrt(np.sum(np.var(centres, axis=0)))
+    noisy = pixels + rng.normal(0, 0.5, pixels.shape)
+    with_behind = pnp_covariance(camera, np.eye(4), np.vstack([points, [[0, 0, -1.0]]]), np.vstack([noisy, [[240, 240]]]))
+    predicted = np.sqrt(np.trace(with_behind[3:, 3:]))
+    assert np.isfinite(with_behind).all() and 0.7 < predicted / scatter < 1.3, (predicted, scatter)
+
+
 def test_the_imu_bridges_a_gap_in_the_poses(slam_session):
     """Half a second of the left camera's true poses taken out mid-motion (as frozen frames leave
     them): SE(3) interpolation misses the motion by centimetres, the IMU's bridge (gyro rotation and
