@@ -151,3 +151,34 @@ def bridge_gaps(t: np.ndarray, T_world_cam: np.ndarray, imu: np.ndarray, T_cam_i
         bridged[a:b] = True
     return out, bridged
 
+
+
+def attitude_residual(t: np.ndarray, R_world_cam: np.ndarray, imu: np.ndarray, R_cam_imu: np.ndarray,
+                      iterations: int = 5) -> np.ndarray:
+    """(N,) rad: how far each posed frame's rotation is from the gyro's. The visual rotations times
+    the gyro's integrated rotation (inverse) should be one constant rotation, drifting linearly with
+    the gyro's bias; a robust line through their rotation vectors leaves each frame's own rotation
+    error. A view that posed a frame wrongly turns it by a degree where the gyro says nothing
+    happened. NaN where a frame has no pose or lies outside the IMU's recording."""
+    out = np.full(len(t), np.nan)
+    posed = np.isfinite(R_world_cam).all(axis=(1, 2)) & (t > imu[0, 0]) & (t < imu[-1, 0])
+    if posed.sum() < 10:
+        return out
+    t_imu, rate = imu[:, 0], imu[:, 4:7]
+    steps = Rotation.from_rotvec(0.5 * (rate[1:] + rate[:-1]) * np.diff(t_imu)[:, None])
+    gyro = [Rotation.identity()]
+    for step in steps:
+        gyro.append(gyro[-1] * step)
+    gyro = Slerp(t_imu, Rotation.concatenate(gyro))(t[posed])
+    constant = Rotation.from_matrix(R_world_cam[posed] @ R_cam_imu) * gyro.inv()
+    v = (constant[0].inv() * constant).as_rotvec()
+    X = np.column_stack([np.ones(posed.sum()), t[posed] - t[posed][0]])
+    # reweighted from a start the wrong frames cannot bend (the median, no drift)
+    residual = np.linalg.norm(v - np.median(v, axis=0), axis=1)
+    weights = 1 / np.maximum(residual / (3 * 1.4826 * np.median(residual) + 1e-9), 1)
+    for _ in range(iterations):
+        coefficients = np.linalg.lstsq(X * weights[:, None], v * weights[:, None], rcond=None)[0]
+        residual = np.linalg.norm(v - X @ coefficients, axis=1)
+        weights = 1 / np.maximum(residual / (3 * 1.4826 * np.median(residual) + 1e-9), 1)
+    out[posed] = residual
+    return out

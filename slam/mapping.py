@@ -55,6 +55,7 @@ class LocalisedTrack:
     covariance: np.ndarray | None = None  # (N, 6, 6) per frame, slam.uncertainty.pnp_covariance; NaN where not posed
     carried: np.ndarray | None = None  # (N,) posed from another camera's points carried by the flow (carry_features)
     shutter: ShutterEvidence | None = None  # PnP residuals against row x flow, for the rolling-shutter readout
+    depth: np.ndarray | None = None  # (N,) median distance (map units) of each posed frame's inlier points
 
 
 def colmap_logging(verbose: bool) -> None:
@@ -244,6 +245,7 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
     covariance = np.full((n, 6, 6), np.nan)
     carried = np.zeros(n, bool)
     shutter = ShutterEvidence()
+    depth = np.full(n, np.nan)
     inliers = np.zeros(n, int)
     estimation = pycolmap.AbsolutePoseEstimationOptions()
     estimation.ransac.max_error = config.pnp_max_error
@@ -274,6 +276,7 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
         T[:3] = cam_from_world
         poses[f] = np.linalg.inv(T)
         inliers[f] = int(result["num_inliers"])
+        depth[f] = float(np.median(np.linalg.norm(p3d - poses[f][:3, 3], axis=1)))
         used = np.asarray(result["inlier_mask"], bool)
         if not carried[f]:
             index = np.array(keep)[used]
@@ -284,7 +287,8 @@ def localise(tracks: Tracks, calib: CameraCalibration, reconstruction, image_ids
                                            np.array([point_cov[pid] for pid, u in zip(pids, used) if u]))
     points = np.array(list(xyz.values())) if xyz else np.zeros((0, 3))
     return LocalisedTrack(poses, inliers, float(reconstruction.compute_mean_reprojection_error()), points,
-                          reconstruction.num_reg_images(), covariance, carried & np.isfinite(poses).all(axis=(1, 2)), shutter)
+                          reconstruction.num_reg_images(), covariance, carried & np.isfinite(poses).all(axis=(1, 2)), shutter,
+                          depth)
 
 
 def carry_features(tracks: Tracks, kf: int, f: int, pixels: np.ndarray, ids: list, neighbours: int = 4,

@@ -35,7 +35,7 @@ from slam.clocks import align_clocks
 from slam.events import exposure_events, gripper_events, imu_events
 from slam.frontend import FrontendConfig
 from slam.frozen import repeated_frames
-from slam.inertial import align_imu, bridge_gaps
+from slam.inertial import align_imu, attitude_residual, bridge_gaps
 from slam.mapping import MappingConfig, build_map, colmap_logging, localise, registered_fraction
 from slam.observe import CameraObservations, camera_model, observe_camera
 from slam.shutter import corrected
@@ -72,7 +72,10 @@ class SlamConfig:
     # m: a posed frame whose TCP position sigma (slam.uncertainty) is over this is `uncertain`, not
     # `tracked`, and left out of the clock estimate: 2 sigma = 10 mm, the most a tracked frame may be off
     max_tracked_sigma: float = 0.005
+    uncertain_margin: int = 6  # frames either side of an uncertain stretch that are uncertain too
     min_readout: float = 0.003  # s: a rolling-shutter readout under this is left uncorrected (slam.shutter)
+    # rad: a frame's rotation this far from the gyro's (and 3x the camera's typical) is a wrong pose
+    min_gyro_disagreement: float = float(np.radians(0.3))
     fps: float = 30.0
 
 
@@ -296,6 +299,17 @@ def locate(session: Session, observations: dict, config: SlamConfig = SlamConfig
                                                                                   + T_world_cam[:, :3, :3] @ T_cam_tcp[:3, 3], axis=1))
             sigma = tcp_position_sigma(loc.covariance, T_world_cam, T_cam_tcp[:3, 3], scale, R, stats["scale_uncertainty"],
                                        world_sigma)
+            if session.stream(s).imu is not None and loc.depth is not None:
+                # a rotation the gyro disagrees with, on a pose that still fits its points, came with a
+                # move of about that angle times the points' depth (PnP trades one for the other)
+                turn = attitude_residual(session.stream(s).timestamps, T_world_cam[:, :3, :3], session.stream(s).imu,
+                                         T_cam_imu_of(session, s)[:3, :3])
+                limit = max(config.min_gyro_disagreement, 3 * float(np.nanmedian(turn)))
+                wrong = np.zeros(len(turn), bool)
+                for a, b in runs(turn > limit / 2):  # hysteresis: a wrong stretch's edges ramp up to it
+                    wrong[a:b] = (turn[a:b] > limit).any()
+                sigma[wrong] = np.hypot(sigma[wrong], turn[wrong] * scale * loc.depth[wrong])
+                stats["frames_gyro_disagrees"] = int(wrong.sum())
             points = (scale * np.asarray(loc.points3d, float).reshape(-1, 3) @ R.T + t).astype(np.float32)
             events = [] if joint or len(usable) == 1 else [
                 "map split: this camera's keyframes did not join one map with the other streams' (too few shared "
@@ -443,6 +457,9 @@ def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = Slam
         if known.sum() >= 2:
             sigma = np.interp(grid, session_times[s][known], r.position_sigma[known])
         states[(states == TRACKED) & ~(sigma <= config.max_tracked_sigma)] = UNCERTAIN
+        # a weak stretch's edges are where its error ramps up, before its sigma does
+        near = np.convolve((states == UNCERTAIN).astype(float), np.ones(2 * config.uncertain_margin + 1), "same") > 0
+        states[(states == TRACKED) & near] = UNCERTAIN
         hands[s] = HandTrack(cam_grid @ T_cam_tcp, aperture, states, confidence, sigma)
         per_side[s] = cam_grid
     trajectory = BimanualTrajectory(grid, hands)
