@@ -175,7 +175,7 @@ def main() -> None:
                 print(f"{preset:12s} seed {seed}: " + ", ".join(f"{k} {v:.3f}" for k, v in row.items()
                                                                 if k not in ("preset", "seed")), flush=True)
                 cross = {s: evo_ate_se3(session, out, s) for s in g}
-                if all(v is not None for v in cross.values()):
+                if all(v is not None for v in cross.values()) and all("ate_se3_rmse_mm" in g[s] for s in g):
                     print("   evo cross-check, TCP ATE after SE(3) on every posed frame: " + ", ".join(
                         f"{s} evo {cross[s]:.3f} mm / ours (tracked) {g[s]['ate_se3_rmse_mm']:.3f} mm" for s in g))
                 for s, gr in report["grippers"].items():
