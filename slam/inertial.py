@@ -106,6 +106,16 @@ def _solve(A: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]
     return float(x2[0]), g, x2[1:4]
 
 
+def gyro_rotations(t: np.ndarray, rate: np.ndarray) -> Rotation:
+    """The rotations (first sample's frame ← each sample's) from angular rates (N, 3) at times t,
+    integrated by the trapezoid rule."""
+    steps = Rotation.from_rotvec(0.5 * (rate[1:] + rate[:-1]) * np.diff(t)[:, None])
+    out = [Rotation.identity()]
+    for step in steps:
+        out.append(out[-1] * step)
+    return Rotation.concatenate(out)
+
+
 def bridge_gaps(t: np.ndarray, T_world_cam: np.ndarray, imu: np.ndarray, T_cam_imu: np.ndarray,
                 gravity_world: np.ndarray, accel_bias: np.ndarray, max_frames: int) -> tuple[np.ndarray, np.ndarray]:
     """Poses for the unposed frames of gaps up to `max_frames` long between two posed frames, from
@@ -126,12 +136,7 @@ def bridge_gaps(t: np.ndarray, T_world_cam: np.ndarray, imu: np.ndarray, T_cam_i
         samples = np.column_stack([np.interp(ts, t_imu, imu[:, j]) for j in range(1, 7)])
         force, rate = samples[:, :3] - accel_bias, samples[:, 3:]
         # the gyro's rotation from the pose before, its end error spread evenly over the gap
-        R0 = Rotation.from_matrix(T_world_cam[a - 1, :3, :3] @ R_ci)
-        steps = Rotation.from_rotvec(0.5 * (rate[1:] + rate[:-1]) * np.diff(ts)[:, None])
-        integrated = [R0]
-        for step in steps:
-            integrated.append(integrated[-1] * step)
-        integrated = Rotation.concatenate(integrated)
+        integrated = Rotation.from_matrix(T_world_cam[a - 1, :3, :3] @ R_ci) * gyro_rotations(ts, rate)
         miss = (integrated[-1].inv() * Rotation.from_matrix(T_world_cam[b, :3, :3] @ R_ci)).as_rotvec()
         s = (ts - t0) / (t1 - t0)
         R_wi = integrated * Rotation.from_rotvec(s[:, None] * miss)
@@ -164,12 +169,7 @@ def attitude_residual(t: np.ndarray, R_world_cam: np.ndarray, imu: np.ndarray, R
     posed = np.isfinite(R_world_cam).all(axis=(1, 2)) & (t > imu[0, 0]) & (t < imu[-1, 0])
     if posed.sum() < 10:
         return out
-    t_imu, rate = imu[:, 0], imu[:, 4:7]
-    steps = Rotation.from_rotvec(0.5 * (rate[1:] + rate[:-1]) * np.diff(t_imu)[:, None])
-    gyro = [Rotation.identity()]
-    for step in steps:
-        gyro.append(gyro[-1] * step)
-    gyro = Slerp(t_imu, Rotation.concatenate(gyro))(t[posed])
+    gyro = Slerp(imu[:, 0], gyro_rotations(imu[:, 0], imu[:, 4:7]))(t[posed])
     constant = Rotation.from_matrix(R_world_cam[posed] @ R_cam_imu) * gyro.inv()
     v = (constant[0].inv() * constant).as_rotvec()
     X = np.column_stack([np.ones(posed.sum()), t[posed] - t[posed][0]])
