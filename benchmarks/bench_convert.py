@@ -24,13 +24,13 @@ from pathlib import Path
 from common import cached_session, header
 
 from umi2robot.convert.batch import convert_batch
-from umi2robot.convert.job import ConvertOptions
+from umi2robot.pipeline import PipelineConfig, VideoSettings
 from umi2robot.session import load_session
 from umi2robot.synth.generate import SynthConfig
 from umi2robot.video import VideoWriter, read_frames
 
 
-def timed(sessions, out: Path, options: ConvertOptions, workers: int) -> tuple[float, list[dict]]:
+def timed(sessions, out: Path, options: PipelineConfig, workers: int) -> tuple[float, list[dict]]:
     shutil.rmtree(out, ignore_errors=True)
     shutil.rmtree(out.with_name(out.name + ".work"), ignore_errors=True)
     start = time.perf_counter()
@@ -83,7 +83,8 @@ def main() -> None:
         print("| trajectory | one session (s) | stages of one session (s) | two, --workers 2 (s) | ratio to 2x one | target |")
         print("|---|---|---|---|---|---|")
         for label, gt in modes:
-            options = ConvertOptions(from_ground_truth=gt, resolution=args.dataset_resolution, codec=args.codec)
+            options = PipelineConfig(trajectory="ground_truth" if gt else "slam",
+                                     video=VideoSettings(resolution=args.dataset_resolution, codec=args.codec))
             one, converted = timed(sessions[:1], tmp / "one", options, workers=1)
             two = float("nan") if args.single else timed(sessions, tmp / "two", options, workers=2)[0]
             stages = ", ".join(f"{k} {v:.1f}" for k, v in converted[0]["timing_s"].items())

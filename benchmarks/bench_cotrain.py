@@ -24,12 +24,12 @@ from pathlib import Path
 
 from common import header
 
-from cotrain.closed_loop import ClosedLoopConfig, evaluate_closed_loop
 from cotrain.policy import Policy
 from cotrain.train import train
 from cotrain.train_config import load_train_config
+from umi2robot.closed_loop import ClosedLoopConfig, evaluate_closed_loop
 from umi2robot.convert.batch import convert_batch
-from umi2robot.convert.job import ConvertOptions
+from umi2robot.pipeline import PipelineConfig, VideoSettings
 from umi2robot.synth.generate import SynthConfig, synthesize
 from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
 
@@ -42,7 +42,7 @@ def make_data(root: Path, robot_amounts: list[int], umi_sessions: int, seconds: 
         write_robot_demos(root / f"robot{n}", RobotDemoConfig(episodes=n, seconds=seconds, resolution=SIZE, seed=1, codec="h264"))
     sessions = [synthesize(root / "sessions" / f"s{i}", SynthConfig(seed=100 + i, seconds=seconds, resolution=320))
                 for i in range(umi_sessions)]
-    convert_batch(sessions, root / "umi", ConvertOptions(from_ground_truth=True, codec="h264", resolution=SIZE), workers=2)
+    convert_batch(sessions, root / "umi", PipelineConfig(trajectory="ground_truth", video=VideoSettings(codec="h264", resolution=SIZE)), workers=2)
     shutil.rmtree(root / "sessions")
 
 

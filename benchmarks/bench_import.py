@@ -145,7 +145,7 @@ def main() -> None:
         results = {}
         for name, folder in folders.items():
             out = args.work / f"slam-{name.replace(' ', '_').replace(',', '')}-{tag}"
-            report = run_slam(folder, out, overwrite=True)
+            report = run_slam(folder, out, overwrite=True).report
             assert name != "imported" or report["mapping_video"]["used"], report["mapping_video"]
             results[name] = {**worst(evaluate(folder, out)), "slam_s": report["seconds"]}
         rows.append((seed, results))

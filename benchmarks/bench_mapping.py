@@ -42,7 +42,7 @@ def main() -> None:
             results = {}
             for name, folder in (("with", session), ("without", without_mapping(session, args.work / f"nomap-{tag}"))):
                 out = args.work / f"slam-mapping-{name}-{tag}"
-                report = run_slam(folder, out, overwrite=True)
+                report = run_slam(folder, out, overwrite=True).report
                 worst = {k: max(g[k] for g in evaluate(folder, out)["grippers"].values()) for k in KEYS}
                 results[name] = {**worst, "slam_s": report["seconds"],
                                  "joined": (report.get("mapping_video") or {}).get("used")}

@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 from common import header
 
-from cotrain.closed_loop import ClosedLoopConfig, KinematicX2W, evaluate_closed_loop, references
 from cotrain.policy import Policy
 from cotrain.runtime import RealTimeRunner, RuntimeConfig, interval_errors
+from umi2robot.closed_loop import ClosedLoopConfig, KinematicX2W, evaluate_closed_loop, references
 
 SIZE = 64
 

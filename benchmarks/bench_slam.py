@@ -154,7 +154,7 @@ def main() -> None:
                 session = session_for(f"{preset.replace('+', '_')}{seed}", config)
                 out = Path(tmp) / f"{preset}{seed}_slam"
                 start = time.perf_counter()
-                report = run_slam(session, out, workers=2)
+                report = run_slam(session, out, workers=2).report
                 seconds = time.perf_counter() - start
                 ev = evaluate(session, out)
                 g = ev["grippers"]

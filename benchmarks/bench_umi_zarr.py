@@ -101,9 +101,9 @@ def main() -> None:
     import subprocess
 
     import umi2robot.umi_zarr as umi_zarr
-    from umi2robot.convert.job import ConvertOptions
     from umi2robot.convert.pose_source import convert_pose_source
     from umi2robot.outputs import remove_own
+    from umi2robot.pipeline import PipelineConfig, VideoSettings
 
     args.work.mkdir(parents=True, exist_ok=True)
     if not path.with_suffix(".done").exists():  # built in another process: its memory is not the conversion's
@@ -127,7 +127,7 @@ def main() -> None:
             resident.append(int(open("/proc/self/statm").read().split()[1]) * resource.getpagesize() / 2**20)
 
     start = time.perf_counter()
-    result = convert_pose_source(buffer, out, ConvertOptions(codec=args.codec), {"fps": umi_zarr.UMI_FPS},
+    result = convert_pose_source(buffer, out, PipelineConfig(video=VideoSettings(codec=args.codec)), {"fps": umi_zarr.UMI_FPS},
                                  lambda k: f"episode {k}", on_event=after_episode)
     total = time.perf_counter() - start
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10

@@ -10,15 +10,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal, Optional
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, model_validator
+
+from umi2robot.config_files import ConfigError, StrictModel, load_config
+
+__all__ = ["ConfigError", "TrainConfig", "load_train_config"]
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class KeyMap(_Strict):
+class KeyMap(StrictModel):
     """Where a dataset keeps each thing (LeRobot feature names); None: the dataset does not have it."""
 
     action: str = "action"
@@ -32,7 +31,7 @@ class KeyMap(_Strict):
                                                              "right_wrist": "observation.images.right_wrist"})
 
 
-class DatasetEntry(_Strict):
+class DatasetEntry(StrictModel):
     path: str
     source: Literal["robot", "umi", "dagger"]
     keys: KeyMap = Field(default_factory=KeyMap)
@@ -41,13 +40,13 @@ class DatasetEntry(_Strict):
     max_episodes: Optional[int] = Field(None, ge=1, description="use only the first N episodes")
 
 
-class MixtureConfig(_Strict):
+class MixtureConfig(StrictModel):
     umi_share: float = Field(0.0, ge=0.0, lt=1.0, description="share of samples drawn from UMI trajectories")
     dagger_to_expert: float = Field(1.0, gt=0.0, description="DAgger : expert ratio by trajectory count")
     subtask_weights: dict[str, float] = Field(default_factory=dict, description="DAgger per-sub-task weights")
 
 
-class NormalisationConfig(_Strict):
+class NormalisationConfig(StrictModel):
     low: str = "q01"
     high: str = "q99"
     min_range: float = Field(1e-3, gt=0, description="a dimension whose q99 - q01 is smaller is only centred")
@@ -55,14 +54,14 @@ class NormalisationConfig(_Strict):
                                                "pooled over its sources (same physical action, same normalised value)")
 
 
-class ModelSection(_Strict):
+class ModelSection(StrictModel):
     preset: Literal["tiny", "mini", "small", "paper"] = "tiny"
     backbone: dict = Field(default_factory=dict)
     expert: dict = Field(default_factory=dict)
     flow: dict = Field(default_factory=dict)
 
 
-class OptimiserConfig(_Strict):
+class OptimiserConfig(StrictModel):
     lr: float = Field(3e-4, gt=0)
     weight_decay: float = Field(0.01, ge=0)
     warmup_steps: int = Field(20, ge=0)
@@ -70,14 +69,14 @@ class OptimiserConfig(_Strict):
     grad_clip: float = Field(1.0, gt=0)
 
 
-class EvalConfig(_Strict):
+class EvalConfig(StrictModel):
     dataset: Optional[DatasetEntry] = Field(None, description="a held-out dataset evaluated whole (e.g. robot test demos)")
     held_out_episodes: int = Field(2, ge=0, description="last N episodes of each robot dataset, never trained on")
     every: int = Field(0, ge=0, description="evaluate every N steps (0: at the end only)")
     max_frames: int = Field(64, ge=1, description="frames per held-out episode evaluated")
 
 
-class TrainConfig(_Strict):
+class TrainConfig(StrictModel):
     datasets: list[DatasetEntry] = Field(min_length=1)
     mixture: MixtureConfig = Field(default_factory=MixtureConfig)
     normalisation: NormalisationConfig = Field(default_factory=NormalisationConfig)
@@ -106,43 +105,6 @@ class TrainConfig(_Strict):
         return self
 
 
-class ConfigError(ValueError):
-    pass
-
-
-def _set(tree: dict, dotted: str, value) -> None:
-    keys = dotted.split(".")
-    node = tree
-    for k in keys[:-1]:
-        if k.isdigit() and isinstance(node, list):
-            node = node[int(k)]
-        else:
-            node = node.setdefault(k, {})
-    last = keys[-1]
-    if last.isdigit() and isinstance(node, list):
-        node[int(last)] = value
-    else:
-        node[last] = value
-
-
 def load_train_config(path: str | Path | None, overrides: list[str] = (), data: dict | None = None) -> TrainConfig:
     """YAML file (or a dict) + `key.path=value` overrides (values parsed as YAML) → TrainConfig."""
-    where = str(path) if path else "config"
-    if data is None:
-        try:
-            data = yaml.safe_load(Path(path).read_text()) or {}
-        except (OSError, yaml.YAMLError) as e:
-            raise ConfigError(f"{where}: {e}") from None
-    for item in overrides:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ConfigError(f"--set {item!r}: write key.path=value, e.g. --set steps=200")
-        try:
-            _set(data, key, yaml.safe_load(value))
-        except (IndexError, AttributeError, TypeError) as e:
-            raise ConfigError(f"--set {item!r}: {e}") from None
-    try:
-        return TrainConfig.model_validate(data)
-    except ValidationError as e:
-        problems = "; ".join(f"{'.'.join(str(p) for p in err['loc']) or '(top)'}: {err['msg']}" for err in e.errors())
-        raise ConfigError(f"{where}: {problems}") from None
+    return load_config(TrainConfig, path, overrides, data)

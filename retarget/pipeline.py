@@ -31,16 +31,11 @@ _REACH_MAPS: dict[tuple, dict[str, ReachMap]] = {}  # per process: built once pe
 
 @dataclass(frozen=True)
 class RetargetConfig:
-    solver: SolverConfig = field(default_factory=lambda: SolverConfig(self_collisions=True))
+    solver: SolverConfig = field(default_factory=SolverConfig)
     placement: PlacementConfig = field(default_factory=PlacementConfig)
     reach_position: float = 0.01  # m: a frame is reached below this error ...
     reach_orientation_deg: float = 5.0  # ... and below this one
     collision_check_margin: float = 0.01  # m: closer than this counts as a self-collision violation
-
-    @classmethod
-    def from_settings(cls, self_collisions: bool = True, table_height: float = 0.75) -> "RetargetConfig":
-        """The two settings a user chooses (retarget's and convert's flags), the rest as default."""
-        return cls(solver=SolverConfig(self_collisions=self_collisions), placement=PlacementConfig(table_height=table_height))
 
 
 @dataclass

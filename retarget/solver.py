@@ -28,7 +28,7 @@ class SolverConfig:
     posture_weights: dict | None = None  # group → posture weight where it differs (default below)
     step_weights: dict | None = None  # group → weight of its per-frame step (default below)
     look_at_weight: float = 1.0  # in the head's own solver: it never competes with the hands
-    self_collisions: bool = False
+    self_collisions: bool = True  # avoid self-collision on the embodiment's curated pairs (collision_margin)
     collision_margin: float = 0.011  # m, hard: a little over the 1 cm that the report checks
     collision_trigger: float = 0.05  # m, pairs closer than this enter the QP
     # m: the broad phase hands placo, once a frame, only the pairs whose bounding spheres are within

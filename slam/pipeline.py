@@ -416,90 +416,126 @@ def _states(t_valid: np.ndarray, grid: np.ndarray, fps: float, max_gap: int) -> 
     return states
 
 
+@dataclass
+class SlamResult:
+    """What slam measured for one session, before anything is written (`write_slam` writes it)."""
+
+    session: Session
+    trajectory: BimanualTrajectory  # both TCPs on the session clock's grid, with per-frame states and sigmas
+    time_offset_s: dict[str, float]  # per camera: add to its own timestamps for session time
+    T_world_cam: dict[str, np.ndarray]  # per camera, on the grid: (N, 4, 4), NaN where lost
+    map_points: dict[str, np.ndarray | None]  # per camera: the sparse map it was posed in (world frame)
+    report: dict  # what report.json holds
+
+    @property
+    def failures(self) -> dict[str, str]:
+        return {s: g["failure"] for s, g in self.report["grippers"].items() if g["failure"]}
+
+
 def run_slam(session_dir: str | Path, out: str | Path, config: SlamConfig = SlamConfig(), workers: int = 2,
-             verbose: bool = False, overwrite: bool = False) -> dict:
-    """Process a session; writes <side>.tum per camera, grippers.csv, <side>_frames.csv and report.json
-    into `out` (new, empty or an earlier slam output: umi2robot.outputs). The same session and
-    config give the same bytes."""
-    start = time.perf_counter()
+             verbose: bool = False, overwrite: bool = False) -> SlamResult:
+    """`slam_session` on a session folder, written into `out` (new, empty or an earlier slam output:
+    umi2robot.outputs) by `write_slam`."""
     session = load_session(session_dir)
     out = claim_output(out, "slam", overwrite=overwrite)
+    result = slam_session(session, config, workers, verbose)
+    write_slam(result, out)
+    return result
+
+
+def slam_session(session: Session, config: SlamConfig = SlamConfig(), workers: int = 2, verbose: bool = False) -> SlamResult:
+    """Both wrist cameras (or the one) → TCP trajectories and apertures on one grid. The same
+    session and config give the same numbers."""
+    start = time.perf_counter()
     colmap_logging(verbose)
     sides = [s for s in SIDES if s in session.cameras]
     streams = sides + (["mapping"] if session.mapping is not None else [])
     observations = observe_all(session, streams, config, workers)
     results, shutter_events = _locate_through_rolling_shutter(session, observations, config)
     mapping = results.pop("mapping", None)
-    clock = session.meta.annotation_clock
     offsets, sync, clock_events = align_clocks(session, results)
     session_times = {s: results[s].timestamps + offsets[s] for s in sides}
     grid = common_grid([session_times[s][0] for s in sides], [session_times[s][-1] for s in sides], config.fps)
-    hands, per_side = {}, {}
+    hands, cam_grids = {}, {}
     for s in sides:
-        r = results[s]
         T_cam_tcp = pose7_to_matrix(np.array(session.cameras[s].calibration.T_cam_tcp))
-        valid = np.isfinite(r.T_world_cam).all(axis=(1, 2))
-        t_valid = session_times[s][valid]
-        if valid.sum() >= 2:
-            cam_grid, _ = resample_poses(t_valid, r.T_world_cam[valid], grid)
-        else:
-            cam_grid = np.full((len(grid), 4, 4), np.nan)
-        states = _states(t_valid, grid, config.fps, config.max_gap)
-        if r.bridged is not None and r.bridged.any():  # the IMU's poses are interpolations, good as they may be
-            states[(states != LOST) & (np.interp(grid, session_times[s], r.bridged.astype(float)) > 0)] = INTERPOLATED
-        cam_grid[states == LOST] = np.nan
-        aperture = np.interp(grid, session_times[s], np.nan_to_num(r.aperture.aperture, nan=0.0))
-        confidence = np.interp(grid, session_times[s], r.aperture.confidence)
-        if not r.aperture.measured.any():
-            aperture[:] = np.nan
-        sigma = np.full(len(grid), np.nan)
-        known = valid & np.isfinite(r.position_sigma) if r.position_sigma is not None else np.zeros(len(valid), bool)
-        if known.sum() >= 2:
-            sigma = np.interp(grid, session_times[s][known], r.position_sigma[known])
-        states[(states == TRACKED) & ~(sigma <= config.max_tracked_sigma)] = UNCERTAIN
-        # a weak stretch's edges are where its error ramps up, before its sigma does
-        near = np.convolve((states == UNCERTAIN).astype(float), np.ones(2 * config.uncertain_margin + 1), "same") > 0
-        states[(states == TRACKED) & near] = UNCERTAIN
-        hands[s] = HandTrack(cam_grid @ T_cam_tcp, aperture, states, confidence, sigma)
-        per_side[s] = cam_grid
-    trajectory = BimanualTrajectory(grid, hands)
+        hands[s], cam_grids[s] = _hand_on_grid(results[s], session_times[s], grid, T_cam_tcp, config)
+    report = {
+        "session": session.id,
+        "session_dir": str(session.root.resolve()),
+        "grid": {"fps": config.fps, "frames": len(grid), "clock": f"{session.meta.annotation_clock} camera"},
+        "time_offset_s": {s: offsets[s] for s in sides},
+        "time_sync": sync,
+        "grippers": {s: _gripper_report(results[s], hands[s], grid, session_times[s], config,
+                                        clock_events[s] + shutter_events.get(s, [])) for s in sides},
+        "mapping_video": None if mapping is None else _mapping_report(session, mapping),
+        "config": json.loads(json.dumps(asdict(config))),
+    }
+    report["seconds"] = time.perf_counter() - start
+    return SlamResult(session, BimanualTrajectory(grid, hands), {s: float(offsets[s]) for s in sides}, cam_grids,
+                      {s: results[s].map_points for s in sides}, report)
+
+
+def _hand_on_grid(r: CameraResult, session_times: np.ndarray, grid: np.ndarray, T_cam_tcp: np.ndarray,
+                  config: SlamConfig) -> tuple[HandTrack, np.ndarray]:
+    """One camera's poses, aperture and sigma resampled onto the grid, with each frame's state."""
+    valid = np.isfinite(r.T_world_cam).all(axis=(1, 2))
+    t_valid = session_times[valid]
+    if valid.sum() >= 2:
+        cam_grid, _ = resample_poses(t_valid, r.T_world_cam[valid], grid)
+    else:
+        cam_grid = np.full((len(grid), 4, 4), np.nan)
+    states = _states(t_valid, grid, config.fps, config.max_gap)
+    if r.bridged is not None and r.bridged.any():  # the IMU's poses are interpolations, good as they may be
+        states[(states != LOST) & (np.interp(grid, session_times, r.bridged.astype(float)) > 0)] = INTERPOLATED
+    cam_grid[states == LOST] = np.nan
+    aperture = np.interp(grid, session_times, np.nan_to_num(r.aperture.aperture, nan=0.0))
+    confidence = np.interp(grid, session_times, r.aperture.confidence)
+    if not r.aperture.measured.any():
+        aperture[:] = np.nan
+    sigma = np.full(len(grid), np.nan)
+    known = valid & np.isfinite(r.position_sigma) if r.position_sigma is not None else np.zeros(len(valid), bool)
+    if known.sum() >= 2:
+        sigma = np.interp(grid, session_times[known], r.position_sigma[known])
+    states[(states == TRACKED) & ~(sigma <= config.max_tracked_sigma)] = UNCERTAIN
+    # a weak stretch's edges are where its error ramps up, before its sigma does
+    near = np.convolve((states == UNCERTAIN).astype(float), np.ones(2 * config.uncertain_margin + 1), "same") > 0
+    states[(states == TRACKED) & near] = UNCERTAIN
+    return HandTrack(cam_grid @ T_cam_tcp, aperture, states, confidence, sigma), cam_grid
+
+
+def _gripper_report(r: CameraResult, hand: HandTrack, grid: np.ndarray, session_times: np.ndarray, config: SlamConfig,
+                    more_events: list[str]) -> dict:
+    posed = np.isfinite(r.T_world_cam).all(axis=(1, 2))
+    counts = {state: int((hand.state == state).sum()) for state in (TRACKED, UNCERTAIN, INTERPOLATED, LOST)}
+    events = gripper_events(grid, hand.state, session_times, r.inliers, r.world_seen, r.aperture.measured,
+                            hand.position_sigma, config.max_tracked_sigma) + imu_events(r.stats) + r.events + more_events
+    return {"failure": r.failure, "frames_posed": int(posed.sum()), "video_frames": int(len(r.timestamps)),
+            "grid_states": counts, "posed_fraction": float(posed.mean()), **r.stats, "events": events}
+
+
+def _mapping_report(session: Session, mapping: CameraResult) -> dict:
+    return {"video": str(session.mapping.video), "recorded_with": f"{session.mapping.side} camera",
+            "used": mapping.failure is None, "failure": mapping.failure,
+            **{k: mapping.stats[k] for k in ("frames", "keyframes", "world_tag_frames", "keyframes_in_map", "map")
+               if k in mapping.stats}}
+
+
+def write_slam(result: SlamResult, out: Path) -> None:
+    """<side>.tum (and .tracked.tum), grippers.csv, <side>_frames.csv, <side>_map_points.csv and
+    report.json into `out`, a folder the caller has claimed."""
+    trajectory = result.trajectory
     trajectory.save(out)
-    for s in sides:
-        cam7 = matrix_to_pose7(np.where(np.isfinite(per_side[s]), per_side[s], np.eye(4)))
-        rows = np.column_stack([grid, hands[s].aperture, hands[s].aperture_confidence, cam7])
+    for s, hand in trajectory.hands.items():
+        cam = result.T_world_cam[s]
+        cam7 = matrix_to_pose7(np.where(np.isfinite(cam), cam, np.eye(4)))
+        rows = np.column_stack([trajectory.t, hand.aperture, hand.aperture_confidence, cam7])
         header = "timestamp,state,aperture,aperture_confidence,cam_tx,cam_ty,cam_tz,cam_qx,cam_qy,cam_qz,cam_qw"
         with open(out / f"{s}_frames.csv", "w") as f:
             f.write(header + "\n")
-            for row, state in zip(rows, hands[s].state):
+            for row, state in zip(rows, hand.state):
                 f.write(f"{row[0]:.6f},{state}," + ",".join(f"{v:.6f}" for v in row[1:]) + "\n")
-    for s in sides:
-        if results[s].map_points is not None:
-            np.savetxt(out / f"{s}_map_points.csv", results[s].map_points, delimiter=",", header="x,y,z", comments="",
+        if result.map_points[s] is not None:
+            np.savetxt(out / f"{s}_map_points.csv", result.map_points[s], delimiter=",", header="x,y,z", comments="",
                        fmt="%.5f")
-    report = {
-        "session": session.id,
-        "session_dir": str(Path(session_dir).resolve()),
-        "grid": {"fps": config.fps, "frames": len(grid), "clock": f"{clock} camera"},
-        "time_offset_s": {s: offsets[s] for s in sides},
-        "time_sync": sync,
-        "grippers": {},
-        "mapping_video": None if mapping is None else {
-            "video": str(session.mapping.video), "recorded_with": f"{session.mapping.side} camera",
-            "used": mapping.failure is None, "failure": mapping.failure,
-            **{k: mapping.stats[k] for k in ("frames", "keyframes", "world_tag_frames", "keyframes_in_map", "map")
-               if k in mapping.stats}},
-        "seconds": time.perf_counter() - start,
-        "config": json.loads(json.dumps(asdict(config))),
-    }
-    for s in sides:
-        r = results[s]
-        counts = {state: int((hands[s].state == state).sum()) for state in (TRACKED, UNCERTAIN, INTERPOLATED, LOST)}
-        report["grippers"][s] = {"failure": r.failure, "frames_posed": int(np.isfinite(r.T_world_cam).all(axis=(1, 2)).sum()),
-                                 "video_frames": int(len(r.timestamps)), "grid_states": counts,
-                                 "posed_fraction": float(np.isfinite(r.T_world_cam).all(axis=(1, 2)).mean()), **r.stats,
-                                 "events": gripper_events(grid, hands[s].state, session_times[s], r.inliers,
-                                                          r.world_seen, r.aperture.measured, hands[s].position_sigma,
-                                                          config.max_tracked_sigma) + imu_events(r.stats)
-                                 + r.events + clock_events[s] + shutter_events.get(s, [])}
-    (out / "report.json").write_text(json.dumps(report, indent=1, default=float))
-    return report
+    (out / "report.json").write_text(json.dumps(result.report, indent=1, default=float))

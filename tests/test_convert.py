@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from umi2robot.convert.batch import convert_batch
-from umi2robot.convert.job import ConvertOptions
 from umi2robot.dataset import LeRobotV3
+from umi2robot.pipeline import EpisodeSettings, PipelineConfig, VideoSettings
 
-OPTIONS = ConvertOptions(from_ground_truth=True, codec="h264", resolution=96)
+OPTIONS = PipelineConfig(trajectory="ground_truth", video=VideoSettings(codec="h264", resolution=96))
+LONGER_EPISODES = OPTIONS.model_copy(update={"episodes": EpisodeSettings(min_frames=30)})
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +74,7 @@ def test_episodes_match_the_ground_truth(local_run, sessions):
     truth = from_ground_truth(sessions[0][0] / "ground_truth")
     k0 = int(np.argmin(np.abs(truth.t - meta["umi2robot/session_start_s"])))
     n = meta["length"]
-    assert n >= OPTIONS.min_frames
+    assert n >= OPTIONS.episodes.min_frames
     # the UMI-native TCP poses are the ground truth on the grid
     np.testing.assert_allclose(pose7_to_matrix(ep["umi.left.tcp_pose"])[:, :3, 3],
                                truth.hands["left"].T_world_tcp[k0:k0 + n, :3, 3], atol=1e-5)
@@ -177,7 +178,6 @@ def _convert_one(session, out, options=OPTIONS):
 
 
 def test_resume_reuses_a_shard_only_for_the_same_files_settings_and_version(sessions, tmp_path, monkeypatch):
-    from dataclasses import replace
 
     from umi2robot.convert import identity
 
@@ -190,12 +190,12 @@ def test_resume_reuses_a_shard_only_for_the_same_files_settings_and_version(sess
     result, said = _convert_one(b, out)
     assert said and said[0][1] == "changed" and "files changed" in said[0][2]
     assert {e["umi2robot/session"] for e in LeRobotV3(out).episodes} == {"synth-default-1"}  # b's episodes, not a's
-    _, said = _convert_one(b, out, replace(OPTIONS, min_frames=30))
+    _, said = _convert_one(b, out, LONGER_EPISODES)
     assert said[0][1] == "changed" and "settings changed" in said[0][2] and "min_frames" in said[0][2]
     monkeypatch.setattr(identity, "toolkit_version", lambda: "99.0")
-    _, said = _convert_one(b, out, replace(OPTIONS, min_frames=30))
+    _, said = _convert_one(b, out, LONGER_EPISODES)
     assert said[0][1] == "changed" and "changed version" in said[0][2] and "umi2robot" in said[0][2]
-    _, said = _convert_one(b, out, replace(OPTIONS, min_frames=30))
+    _, said = _convert_one(b, out, LONGER_EPISODES)
     assert [e[1] for e in said] == ["skipped"]
 
 
@@ -311,12 +311,10 @@ def test_a_busy_child_ends_with_its_killed_parent(tmp_path):
 
 
 def test_with_slam_two_uninterrupted_runs_write_the_same_dataset(tmp_path):
-    from dataclasses import replace
-
     from umi2robot.synth.generate import SynthConfig, synthesize
 
     session = synthesize(tmp_path / "s", SynthConfig(seed=2, seconds=3.0, resolution=480))  # enough pixels for slam
-    with_slam = replace(OPTIONS, from_ground_truth=False)
+    with_slam = OPTIONS.model_copy(update={"trajectory": "slam"})
     first = convert_batch([session], tmp_path / "first", with_slam, workers=1)
     assert not first.failed, first.failed
     assert not convert_batch([session], tmp_path / "second", with_slam, workers=1).failed

@@ -75,15 +75,15 @@ def test_a_spec_that_does_not_fit_is_one_sentence(ee_dataset, tmp_path):
 
 
 def test_poses_without_images_make_a_pose_only_dataset(ee_dataset, tmp_path):
-    from umi2robot.convert.job import ConvertOptions
     from umi2robot.convert.pose_source import convert_pose_source
     from umi2robot.ee_dataset import EeSpec, open_ee_dataset
+    from umi2robot.pipeline import PipelineConfig, VideoSettings
 
     path, *_ = ee_dataset
     spec = EeSpec(hands={"left": {"position": "observation.state[0:3]", "rotation": "observation.state[3:6]",
                                   "width": "observation.state[6]"}}, units="mm")
     source = open_ee_dataset(path, spec)
-    result = convert_pose_source(source, tmp_path / "ds", ConvertOptions(codec="h264"), {}, lambda k: f"episode {k}")
+    result = convert_pose_source(source, tmp_path / "ds", PipelineConfig(video=VideoSettings(codec="h264")), {}, lambda k: f"episode {k}")
     assert result.info is not None and not result.failed
     ds = LeRobotV3(tmp_path / "ds")
     assert ds.video_keys == [] and "umi.left.tcp_pose" in ds.features and len(ds.episodes) == 1

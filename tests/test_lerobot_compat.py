@@ -68,12 +68,12 @@ def _lerobot_python() -> Path:
 
 def test_lerobot_reads_our_dataset(small_session, tmp_path):
     from umi2robot.convert.batch import convert_batch
-    from umi2robot.convert.job import ConvertOptions
     from umi2robot.dataset.reader import LeRobotV3
+    from umi2robot.pipeline import PipelineConfig, VideoSettings
 
     python = _lerobot_python()
     out = tmp_path / "dataset"
-    result = convert_batch([small_session], out, ConvertOptions(from_ground_truth=True, resolution=64), workers=1)
+    result = convert_batch([small_session], out, PipelineConfig(trajectory="ground_truth", video=VideoSettings(resolution=64)), workers=1)
     assert not result.failed
     ours = LeRobotV3(out)
     run = subprocess.run([str(python), "-c", READ, str(out)], capture_output=True, text=True, timeout=600,
@@ -90,7 +90,7 @@ def test_lerobot_reads_our_dataset(small_session, tmp_path):
 def written(tmp_path_factory):
     """What our writers produce: `convert` (bimanual and one-gripper) and `synth-robot` (with DAgger)."""
     from umi2robot.convert.batch import convert_batch
-    from umi2robot.convert.job import ConvertOptions
+    from umi2robot.pipeline import PipelineConfig, VideoSettings
     from umi2robot.synth.generate import SynthConfig, synthesize
     from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
 
@@ -99,7 +99,7 @@ def written(tmp_path_factory):
     # the bimanual one as long as a default session: episodes a policy's chunk fits in (lerobot-doctor checks)
     for name, sides, seconds in (("convert", ("left", "right"), 10.0), ("convert-one-gripper", ("right",), 4.0)):
         session = synthesize(root / f"{name}-session", SynthConfig(seed=3, seconds=seconds, resolution=320, sides=sides))
-        result = convert_batch([session], root / name, ConvertOptions(from_ground_truth=True, resolution=64), workers=1)
+        result = convert_batch([session], root / name, PipelineConfig(trajectory="ground_truth", video=VideoSettings(resolution=64)), workers=1)
         assert not result.failed
         out[name] = root / name
     write_robot_demos(root / "synth-robot", RobotDemoConfig(episodes=1, dagger_rollouts=1, seconds=6.0, resolution=64))

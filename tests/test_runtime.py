@@ -121,8 +121,8 @@ def test_wall_clock_runner_sends_every_command_on_time():
 
 
 def test_closed_loop_replay_succeeds_and_holding_still_fails():
-    from cotrain.closed_loop import ClosedLoopConfig, ReplayPolicy, evaluate_closed_loop, references
     from retarget.pipeline import Retargeter
+    from umi2robot.closed_loop import ClosedLoopConfig, ReplayPolicy, evaluate_closed_loop, references
     from umi2robot.embodiment import load_embodiment
 
     config = ClosedLoopConfig(seeds=(99000,), seconds=6.0, resolution=32)

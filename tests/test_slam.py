@@ -25,7 +25,7 @@ from umi2robot.trajectory import INTERPOLATED, LOST, TRACKED, UNCERTAIN, load_tr
 def slam_session(tmp_path_factory):
     root = tmp_path_factory.mktemp("slam")
     session = synthesize(root / "s", SynthConfig(seed=2, seconds=4.0, resolution=480))
-    report = run_slam(session, root / "out", workers=2)
+    report = run_slam(session, root / "out", workers=2).report
     return session, root / "out", report
 
 
@@ -81,7 +81,7 @@ def test_a_weak_view_is_uncertain_not_tracked(tmp_path):
     from slam.evaluate import evaluate
 
     session = synthesize(tmp_path / "s", SynthConfig(seed=1, seconds=8.0, resolution=480, preset="textureless"))
-    report = run_slam(session, tmp_path / "out")
+    report = run_slam(session, tmp_path / "out").report
     said = [e for e in report["grippers"]["left"]["events"] if e.startswith("uncertain pose")]
     result = evaluate(session, tmp_path / "out")
     assert result["time_offset_error_ms"] < 5.0
@@ -98,7 +98,7 @@ def test_a_rolling_shutter_is_measured_and_undone(slam_session, tmp_path):
     _, _, normal = slam_session
     assert not any("rolling shutter" in e for g in normal["grippers"].values() for e in g["events"])
     session = synthesize(tmp_path / "s", SynthConfig(seed=1, seconds=4.0, resolution=480, preset="rolling_shutter"))
-    report = run_slam(session, tmp_path / "out")
+    report = run_slam(session, tmp_path / "out").report
     for side, g in report["grippers"].items():
         assert 9.0 < g.get("rolling_shutter_corrected_ms", 0.0) < 21.0, (side, g.get("rolling_shutter_corrected_ms"))
         assert any(e.startswith("rolling shutter: rows read over") for e in g["events"])
@@ -112,7 +112,7 @@ def test_a_look_at_a_bare_wall_is_said(tmp_path):
     from slam.evaluate import evaluate
 
     session = synthesize(tmp_path / "s", SynthConfig(seed=1, seconds=6.0, resolution=480, preset="plain_wall"))
-    report = run_slam(session, tmp_path / "out")
+    report = run_slam(session, tmp_path / "out").report
     events = report["grippers"]["right"]["events"]
     assert any(e.startswith(("weakly localised", "uncertain pose")) for e in events), events
     for side, g in evaluate(session, tmp_path / "out")["grippers"].items():
@@ -126,7 +126,7 @@ def test_auto_exposure_is_tracked_through_and_said(tmp_path):
     from slam.evaluate import evaluate
 
     session = synthesize(tmp_path / "s", SynthConfig(seed=1, seconds=8.0, resolution=480, preset="auto_exposure"))
-    report = run_slam(session, tmp_path / "out")
+    report = run_slam(session, tmp_path / "out").report
     for side, g in evaluate(session, tmp_path / "out")["grippers"].items():
         assert g["tracked_fraction"] > 0.9 and g["max_error_mm"] < 10.0 and g["ate_abs_rmse_mm"] < 4.0, (side, g)
         assert any(e.startswith("image brightness swings") for e in report["grippers"][side]["events"])
@@ -145,7 +145,7 @@ def test_a_covered_camera_is_marked_lost_not_guessed(slam_session, tmp_path):
     with VideoWriter(covered / "cameras/left/video.mp4", 30) as writer:
         for k, frame in enumerate(frames):
             writer.write(np.zeros_like(frame) if 50 <= k < 65 else frame)
-    report = run_slam(covered, tmp_path / "out")
+    report = run_slam(covered, tmp_path / "out").report
     left = report["grippers"]["left"]
     assert left["failure"] is None and report["grippers"]["right"]["failure"] is None
     trajectory = load_trajectory(tmp_path / "out")
@@ -180,7 +180,7 @@ def test_frozen_frames_are_found_and_not_posed(slam_session, tmp_path):
     _, _, normal = slam_session
     assert all(g["frozen_frames"] == 0 for g in normal["grippers"].values())
     session = synthesize(tmp_path / "frozen", SynthConfig(seed=2, seconds=4.0, resolution=480, preset="frozen_frames"))
-    report = run_slam(session, tmp_path / "out")
+    report = run_slam(session, tmp_path / "out").report
     left = report["grippers"]["left"]
     assert left["frozen_frames"] == 15 and report["grippers"]["right"]["frozen_frames"] == 0
     assert any(e.startswith("frozen video (each frame repeats the one before; not posed)") for e in left["events"])
@@ -214,7 +214,7 @@ def test_intrinsics_of_another_unit_are_said(slam_session, tmp_path):
     given = yaml.safe_load((session / "calibration.yaml").read_text())["cameras"]["left"]["params"]
     true = yaml.safe_load((session / "ground_truth/calibration.yaml").read_text())["cameras"]["left"]["params"]
     assert given[0] == pytest.approx(true[0] * 1.008) and given[4] == pytest.approx(true[4] + 0.004)
-    report = run_slam(session, tmp_path / "out")
+    report = run_slam(session, tmp_path / "out").report
     said = [e for g in report["grippers"].values() for e in g["events"] if "disagree on scale" in e]
     assert said and all("intrinsics (or T_cam_imu, or the tag's size) are likely off" in e for e in said)
 
@@ -227,7 +227,7 @@ def test_a_split_map_is_said(slam_session, tmp_path):
     from slam.pipeline import SlamConfig
 
     session, _, _ = slam_session
-    report = run_slam(session, tmp_path / "out", SlamConfig(mapping=MappingConfig(cross_pairs=0)))
+    report = run_slam(session, tmp_path / "out", SlamConfig(mapping=MappingConfig(cross_pairs=0))).report
     for side, g in report["grippers"].items():
         assert g["failure"] is None and g["map"] == "own"
         assert any(e.startswith("map split: this camera's keyframes did not join") for e in g["events"]), g["events"]
@@ -506,7 +506,7 @@ def test_without_world_tag_the_imu_makes_one_metric_gravity_aligned_frame(tmp_pa
     from umi2robot.geometry import read_tum, umeyama
 
     session = synthesize(tmp_path / "notag", SynthConfig(seed=4, seconds=3.0, resolution=480, world_tag=False))
-    report = run_slam(session, tmp_path / "o")
+    report = run_slam(session, tmp_path / "o").report
     for g in report["grippers"].values():
         assert g["failure"] is None and g["map"] == "joint"
         assert g["scale_source"].startswith("IMU")
@@ -604,14 +604,14 @@ def test_hands_that_do_not_move_alike(preset, tmp_path):
     from slam.evaluate import evaluate
 
     session = synthesize(tmp_path / "s", SynthConfig(seed=4, seconds=6.0, resolution=320, preset=preset))
-    report = run_slam(session, tmp_path / "free")
+    report = run_slam(session, tmp_path / "free").report
     assert any(e.startswith("clock offset not trustworthy") for e in report["grippers"]["right"]["events"]), report
     truth = yaml.safe_load((session / "ground_truth/truth.yaml").read_text())
     meta = yaml.safe_load((session / "session.yaml").read_text())
     given = -truth["clock_offsets"]["right"]["camera_minus_session"] + 0.012  # a timecode is good to a frame or so
     meta["cameras"][1].update(clock_offset=float(given), clock_uncertainty=1 / 60)
     (session / "session.yaml").write_text(yaml.safe_dump(meta))
-    report = run_slam(session, tmp_path / "out")
+    report = run_slam(session, tmp_path / "out").report
     result = evaluate(session, tmp_path / "out", (TRACKED, UNCERTAIN))
     assert result["time_offset_error_ms"] < 13.0  # never worse than what was given
     if preset == "one_hand_still":  # posed, 15-35 mm off (a constant offset): uncertain, and said, not tracked
@@ -631,7 +631,7 @@ def test_a_tap_of_the_grippers_sets_the_clocks(preset, tmp_path):
     from slam.sync import impact_offset
 
     session = synthesize(tmp_path / "s", SynthConfig(seed=4, seconds=6.0, resolution=320, preset=preset, sync_tap=True))
-    report = run_slam(session, tmp_path / "out")
+    report = run_slam(session, tmp_path / "out").report
     sync = report["time_sync"]
     assert sync["method"].startswith("the IMUs' common impact") and sync["impacts"]["pairings"] == 2, sync
     error = evaluate(session, tmp_path / "out")["time_offset_error_ms"]

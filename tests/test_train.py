@@ -18,7 +18,7 @@ sys.path.insert(0, str(Path(__file__).parent))  # tests/foreign_dataset.py
 @pytest.fixture(scope="module")
 def datasets(tmp_path_factory):
     from umi2robot.convert.batch import convert_batch
-    from umi2robot.convert.job import ConvertOptions
+    from umi2robot.pipeline import PipelineConfig, VideoSettings
     from umi2robot.synth.generate import SynthConfig, synthesize
     from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
 
@@ -26,7 +26,7 @@ def datasets(tmp_path_factory):
     write_robot_demos(root / "robot", RobotDemoConfig(episodes=2, dagger_rollouts=1, seconds=5.0, resolution=32,
                                                       codec="h264"))
     session = synthesize(root / "session", SynthConfig(seed=4, seconds=5.0, resolution=160))
-    result = convert_batch([session], root / "umi", ConvertOptions(from_ground_truth=True, codec="h264", resolution=32),
+    result = convert_batch([session], root / "umi", PipelineConfig(trajectory="ground_truth", video=VideoSettings(codec="h264", resolution=32)),
                            workers=1)
     assert not result.failed
     return root

@@ -94,7 +94,7 @@ def test_slam_on_the_imported_session_meets_the_native_bounds(imported, tmp_path
     session = tmp_path / "session"
     shutil.copytree(session_dir, session)
     shutil.copytree(raw / "ground_truth", session / "ground_truth")  # for the evaluation only
-    report = run_slam(session, tmp_path / "slam")
+    report = run_slam(session, tmp_path / "slam").report
     assert all(g["failure"] is None for g in report["grippers"].values())
     mapping = report["mapping_video"]  # its keyframes joined the demo cameras' map
     assert mapping["used"] and mapping["map"] == "joint" and mapping["keyframes_in_map"] > 0.8, mapping

@@ -20,6 +20,30 @@ def _fail(message: str) -> None:
     raise typer.Exit(code=1)
 
 
+def _config_option():
+    return typer.Option(None, "--config", help="Pipeline settings, YAML (umi2robot.pipeline.PipelineConfig; "
+                                               "examples/pipeline.yaml); the flags and --set override it.")
+
+
+def _set_option():
+    return typer.Option([], "--set", help="key.path=value over the pipeline settings, e.g. "
+                                          "--set slam.max_gap=5; repeatable.")
+
+
+def _pipeline_config(path: Optional[Path], overrides: list[str], flags: dict):
+    """The file, then the flags that were given (None: not given), then --set."""
+    import json
+
+    from umi2robot.config_files import ConfigError
+    from umi2robot.pipeline import load_pipeline_config
+
+    given = [f"{key}={json.dumps(value)}" for key, value in flags.items() if value is not None]
+    try:
+        return load_pipeline_config(path, given + list(overrides))
+    except ConfigError as e:
+        _fail(str(e))
+
+
 @app.command()
 def validate(
     session: Path = typer.Argument(..., help="Session folder (see docs/session_format.md)."),
@@ -273,6 +297,8 @@ def _closed_spacing(plan, calib, side: str) -> tuple[float, str]:
 def slam(
     session_dir: Path = typer.Argument(..., help="Session folder (see docs/session_format.md)."),
     out: Path = typer.Option(Path("slam_out"), "--out", help="Output folder: new, empty, or an earlier slam output."),
+    config: Optional[Path] = _config_option(),
+    overrides: list[str] = _set_option(),
     workers: int = typer.Option(2, help="Processes (one camera each at most)."),
     verbose: bool = typer.Option(False, "--verbose", help="Show COLMAP's own log lines."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace another umi2robot output in OUT (never a folder umi2robot did not write)."),
@@ -284,8 +310,9 @@ def slam(
     from umi2robot.outputs import OutputError
     from umi2robot.session import SessionError
 
+    settings = _pipeline_config(config, overrides, {})
     try:
-        report = run_slam(session_dir, out, workers=workers, verbose=verbose, overwrite=overwrite)
+        report = run_slam(session_dir, out, settings.slam, workers=workers, verbose=verbose, overwrite=overwrite).report
     except (SessionError, OutputError) as e:
         _fail(str(e))
     for side, g in report["grippers"].items():
@@ -306,35 +333,44 @@ def slam(
 @app.command("retarget")
 def retarget_cmd(
     traj_dir: Path = typer.Argument(..., help="slam output (left.tum, right.tum, grippers.csv) or a synthetic session's ground_truth/."),
-    robot: str = typer.Option("x2w", "--robot", help="Shipped robot (x2w, dualarm) or an embodiment YAML."),
+    robot: Optional[str] = typer.Option(None, "--robot", help="Shipped robot (x2w, dualarm) or an embodiment YAML [default: x2w]."),
     out: Path = typer.Option(Path("retarget_out"), "--out", help="Output folder: new, empty, or an earlier retarget output."),
-    self_collisions: bool = typer.Option(True, "--self-collisions/--no-self-collisions",
-                                         help="Avoid self-collision on the embodiment's curated pairs (1 cm margin)."),
-    table_height: float = typer.Option(0.75, help="Height (m) of the UMI world's z = 0 (the table tag) above the robot's floor."),
+    config: Optional[Path] = _config_option(),
+    overrides: list[str] = _set_option(),
+    self_collisions: Optional[bool] = typer.Option(None, "--self-collisions/--no-self-collisions",
+                                                   help="Avoid self-collision on the embodiment's curated pairs (1 cm margin) [default: on]."),
+    table_height: Optional[float] = typer.Option(None, help="Height (m) of the UMI world's z = 0 (the table tag) above the robot's floor [default: 0.75]."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace another umi2robot output in OUT (never a folder umi2robot did not write)."),
 ) -> None:
     """Map both gripper trajectories through whole-body IK onto robot actions and states, with a feasibility report."""
-    _retarget(traj_dir, robot, out, self_collisions, table_height, overwrite)
-
-
-def _retarget(traj_dir: Path, robot: str, out: Path, self_collisions: bool = True, table_height: float = 0.75,
-              overwrite: bool = False) -> None:
-    from retarget.pipeline import RetargetConfig, Retargeter, write_result
-    from umi2robot.embodiment import EmbodimentError, load_embodiment
-    from umi2robot.outputs import OutputError, check_output
     from umi2robot.trajectory import load_trajectory
+
+    settings = _pipeline_config(config, overrides, {"robot": robot, "retarget.solver.self_collisions": self_collisions,
+                                                    "retarget.placement.table_height": table_height})
+    try:
+        trajectory = load_trajectory(traj_dir)
+    except (FileNotFoundError, ValueError) as e:
+        _fail(str(e))
+    _retarget(trajectory, settings, out, traj_dir, overwrite)
+
+
+def _retarget(trajectory, settings, out: Path, traj_dir: Optional[Path], overwrite: bool = False) -> None:
+    from retarget.pipeline import write_result
+    from umi2robot.embodiment import EmbodimentError
+    from umi2robot.outputs import OutputError, check_output
+    from umi2robot.pipeline import SessionFailed, retarget_trajectory, retargeter_for
 
     try:
         check_output(out, "retarget", overwrite)  # before the solve: a refused folder costs nothing
-        embodiment = load_embodiment(robot)
-        trajectory = load_trajectory(traj_dir)
+        retargeter = retargeter_for(settings)
     except (EmbodimentError, FileNotFoundError, ValueError, OutputError) as e:
         _fail(str(e))
-    if len(trajectory) < 2:
-        _fail(f"{traj_dir}: the trajectory has {len(trajectory)} frame(s); retargeting needs at least 2")
-    config = RetargetConfig.from_settings(self_collisions, table_height)
-    typer.echo(f"retargeting {len(trajectory)} frames ({trajectory.t[-1] - trajectory.t[0]:.1f} s) onto {embodiment.name}")
-    result = Retargeter(embodiment, config).run(trajectory)
+    typer.echo(f"retargeting {len(trajectory)} frames ({trajectory.t[-1] - trajectory.t[0]:.1f} s) "
+               f"onto {retargeter.embodiment.name}" if len(trajectory) else "retargeting an empty trajectory")
+    try:
+        result = retarget_trajectory(trajectory, settings, retargeter)
+    except SessionFailed as e:
+        _fail(f"{traj_dir or 'the trajectory'}: {e}")
     write_result(result, out, traj_dir, overwrite=overwrite)
     typer.echo((out / "summary.txt").read_text(), nl=False)
     typer.echo(f"wrote {out}/episode.parquet, report.json, summary.txt")
@@ -344,17 +380,19 @@ def _retarget(traj_dir: Path, robot: str, out: Path, self_collisions: bool = Tru
 def convert(
     sessions: list[Path] = typer.Argument(..., help="Session folders (see docs/session_format.md), or UMI recording folders of GoPro MP4s (imported first, into OUT.work/imported), or one UMI replay buffer (dataset.zarr.zip)."),
     out: Path = typer.Option(..., "--out", help="Dataset folder (LeRobot); its work folder is OUT.work."),
-    robot: str = typer.Option("x2w", "--robot", help="Shipped robot (x2w, dualarm) or an embodiment YAML."),
+    config: Optional[Path] = _config_option(),
+    overrides: list[str] = _set_option(),
+    robot: Optional[str] = typer.Option(None, "--robot", help="Shipped robot (x2w, dualarm) or an embodiment YAML [default: x2w]."),
     workers: int = typer.Option(2, help="Sessions converted at the same time."),
     executor: str = typer.Option("local", help="local (a process pool) or ray."),
     address: Optional[str] = typer.Option(None, help="Ray cluster address (default: start a local Ray instance)."),
-    dataset_format: str = typer.Option("v3", "--format", help="v3 (LeRobot v3.0) or v2.1 (what openpi reads)."),
-    resolution: int = typer.Option(0, help="Square image size of the stored videos; 0 keeps the sessions' (e.g. 960)."),
-    codec: str = typer.Option("av1", help="Video codec: av1 (what LeRobot writes) or h264."),
+    dataset_format: Optional[str] = typer.Option(None, "--format", help="v3 (LeRobot v3.0) or v2.1 (what openpi reads) [default: v3]."),
+    resolution: Optional[int] = typer.Option(None, help="Square image size of the stored videos; 0 keeps the sessions' (e.g. 960) [default: 0]."),
+    codec: Optional[str] = typer.Option(None, help="Video codec: av1 (what LeRobot writes) or h264 [default: av1]."),
     from_ground_truth: bool = typer.Option(False, "--from-ground-truth",
-                                           help="Synthetic sessions: use ground_truth/ instead of running slam."),
-    min_frames: int = typer.Option(24, help="Episode pieces shorter than this are dropped."),
-    task: str = typer.Option("bimanual manipulation", help="Task text for sessions without annotated items."),
+                                           help="Synthetic sessions: use ground_truth/ instead of running slam (= --set trajectory=ground_truth)."),
+    min_frames: Optional[int] = typer.Option(None, help="Episode pieces shorter than this are dropped [default: 24]."),
+    task: Optional[str] = typer.Option(None, help="Task text for sessions without annotated items [default: bimanual manipulation]."),
     verbose: bool = typer.Option(False, "--verbose", help="Show COLMAP's own log lines."),
     umi_side: str = typer.Option("right", "--umi-side", help="UMI replay buffer of one gripper: the arm it drives (left or right)."),
     umi_fps: float = typer.Option(60000 / 1001, "--umi-fps", help="UMI replay buffer: the rate its rows were recorded at "
@@ -368,20 +406,20 @@ def convert(
     from umi2robot.convert.batch import work_dir
     from umi2robot.convert.cli_view import run_convert
     from umi2robot.outputs import OutputError, claim_output
+    from umi2robot.pipeline import RunSettings
 
     if executor not in ("local", "ray"):
         _fail(f"--executor {executor!r}: use local or ray")
-    if dataset_format not in ("v3", "v2.1"):
-        _fail(f"--format {dataset_format!r}: use v3 or v2.1")
-    if codec not in ("av1", "h264"):
-        _fail(f"--codec {codec!r}: use av1 or h264")
+    settings = _pipeline_config(config, overrides, {
+        "robot": robot, "trajectory": "ground_truth" if from_ground_truth else None, "dataset.format": dataset_format,
+        "video.resolution": resolution, "video.codec": codec, "episodes.min_frames": min_frames,
+        "episodes.default_task": task})
     from umi2robot.convert.pose_source import is_replay_buffer
 
     if ee_spec is not None or any(is_replay_buffer(p) for p in sessions):
         if len(sessions) > 1:
             _fail("give a UMI replay buffer (or an end-effector dataset with --ee-spec) on its own: it makes one dataset")
-        _convert_pose_source(sessions[0], out, robot, dataset_format, resolution, codec, min_frames, task, umi_side,
-                             umi_fps, ee_spec)
+        _convert_pose_source(sessions[0], out, settings, umi_side, umi_fps, ee_spec)
         return
     expanded = []
     for path in sessions:  # a recording folder (GoPro files, no session.yaml) is imported first
@@ -394,24 +432,19 @@ def convert(
             expanded += _import_raw(path, imported)
         else:
             expanded.append(path)
-    code = run_convert(expanded, out, robot=robot, workers=workers, executor=executor, address=address,
-                       dataset_format=dataset_format, resolution=resolution, codec=codec,
-                       from_ground_truth=from_ground_truth, min_frames=min_frames, task=task, verbose=verbose)
+    code = run_convert(expanded, out, settings, workers=workers, executor=executor, address=address,
+                       run=RunSettings(verbose=verbose))
     raise typer.Exit(code=code)
 
 
-def _convert_pose_source(path: Path, out: Path, robot: str, dataset_format: str, resolution: int, codec: str,
-                         min_frames: int, task: str, side: str, fps: float, ee_spec: Optional[Path]) -> None:
+def _convert_pose_source(path: Path, out: Path, settings, side: str, fps: float, ee_spec: Optional[Path]) -> None:
     """convert's path for poses measured elsewhere: a UMI replay buffer, or a LeRobot dataset of
     end-effector poses named by --ee-spec."""
-    from umi2robot.convert.job import ConvertOptions
     from umi2robot.convert.pose_source import convert_pose_source
     from umi2robot.ee_dataset import EeDatasetError, open_ee_dataset
     from umi2robot.embodiment import EmbodimentError
     from umi2robot.outputs import OutputError
     from umi2robot.umi_zarr import UmiZarrError, open_replay_buffer
-
-    options = ConvertOptions(robot=robot, codec=codec, resolution=resolution, min_frames=min_frames, default_task=task)
 
     def said(key: str, kind: str, detail: str) -> None:
         if kind in ("done", "skipped", "failed"):
@@ -427,7 +460,7 @@ def _convert_pose_source(path: Path, out: Path, robot: str, dataset_format: str,
             reading = {"one_arm_side": side, "fps": fps}
             describe = lambda k: (f"UMI replay buffer {path.name}, episode {k} (rows {source.episodes[k][0]}-"  # noqa: E731
                                   f"{source.episodes[k][1]}, taken as {fps:.3f} fps; robot0 = {source.sides[0]})")
-        result = convert_pose_source(source, out, options, reading, describe, dataset_format, said)
+        result = convert_pose_source(source, out, settings, reading, describe, said)
     except (UmiZarrError, EeDatasetError, OutputError, EmbodimentError) as e:
         _fail(str(e))
     if result.info is None:
@@ -650,9 +683,9 @@ def evaluate(
     """Closed-loop evaluation in the kinematic X2W simulation: success per sub-task under injected latency."""
     import json
 
-    from cotrain.closed_loop import ClosedLoopConfig, evaluate_closed_loop
     from cotrain.policy import CheckpointError, Policy
     from cotrain.runtime import RuntimeConfig
+    from umi2robot.closed_loop import ClosedLoopConfig, evaluate_closed_loop
 
     if latency_ms < 0:
         _fail(f"--latency-ms {latency_ms:g}: a latency cannot be negative")
@@ -716,14 +749,19 @@ def demo(
     out_dir: Path = typer.Argument(Path("demo_out"), help="Where the demo writes its session and results."),
     seconds: float = typer.Option(10.0, help="Length of the synthetic session."),
     resolution: int = typer.Option(960, help="Image size of the synthetic session."),
+    config: Optional[Path] = _config_option(),
+    overrides: list[str] = _set_option(),
     verbose: bool = typer.Option(False, "--verbose", help="Show COLMAP's own log lines."),
 ) -> None:
     """The main job on built-in data: synthesize a session, validate it, run slam on its videos, retarget onto X2W."""
-    from slam.pipeline import run_slam
-    from umi2robot.outputs import OutputError, check_output
-    from umi2robot.session import validate_session
+    from retarget.pipeline import write_result
+    from slam.pipeline import write_slam
+    from umi2robot.outputs import OutputError, check_output, claim_output
+    from umi2robot.pipeline import RunSettings, SessionFailed, process_session
+    from umi2robot.session import load_session, validate_session
     from umi2robot.synth.generate import SynthConfig, synthesize
 
+    settings = _pipeline_config(config, overrides, {})
     session_dir = out_dir / "session"
     try:  # all three before the first: a refused folder costs nothing
         for folder, kind in ((session_dir, "synth"), (out_dir / "slam", "slam"), (out_dir / "retarget", "retarget")):
@@ -736,14 +774,25 @@ def demo(
     problems = validate_session(session_dir)
     if problems:
         _fail("the synthetic session is invalid: " + "; ".join(problems))
-    typer.echo("[3/4] recovering both grippers' trajectories and apertures from the wrist videos (slam)")
-    report = run_slam(session_dir, out_dir / "slam", verbose=verbose)
-    failed = {s: g["failure"] for s, g in report["grippers"].items() if g["failure"]}
-    if failed:
-        _fail(f"slam failed: {failed}")
-    typer.echo(f"      done in {report['seconds']:.0f} s; {out_dir / 'slam'}/left.tum, right.tum, report.json")
-    typer.echo("[4/4] retargeting them onto X2W")
-    _retarget(out_dir / "slam", "x2w", out_dir / "retarget")
+
+    def said(stage: str) -> None:
+        if stage == "slam":
+            typer.echo("[3/4] recovering both grippers' trajectories and apertures from the wrist videos (slam)")
+        elif stage == "retarget":
+            typer.echo(f"[4/4] retargeting them onto {settings.robot}")
+
+    timing = {}
+    try:
+        result = process_session(load_session(session_dir), settings, RunSettings(verbose=verbose), said, timing)
+    except SessionFailed as e:
+        _fail(str(e))
+    typer.echo("      " + ", ".join(f"{stage} {seconds:.0f} s" for stage, seconds in timing.items()))
+    if result.slam is not None:
+        write_slam(result.slam, claim_output(out_dir / "slam", "slam"))
+        typer.echo(f"wrote {out_dir / 'slam'}/" + ", ".join(f"{s}.tum" for s in result.trajectory.sides) + ", report.json")
+    write_result(result.retargeted, out_dir / "retarget", out_dir / "slam" if result.slam is not None else None)
+    typer.echo((out_dir / "retarget" / "summary.txt").read_text(), nl=False)
+    typer.echo(f"wrote {out_dir / 'retarget'}/episode.parquet, report.json, summary.txt")
 
 
 def main() -> None:

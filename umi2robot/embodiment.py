@@ -20,7 +20,9 @@ from typing import Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, model_validator
+
+from umi2robot.config_files import StrictModel
 
 ASSETS = Path(__file__).parent / "assets"
 POSE_ITEMS = ("x", "y", "z", "qx", "qy", "qz", "qw")
@@ -38,11 +40,7 @@ class EmbodimentError(ValueError):
 # ---- the YAML schema -------------------------------------------------------------------------
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class OmniBase(_Strict):
+class OmniBase(StrictModel):
     """Omni wheels on a circle, each rolling along its tangent; omni3: exactly three."""
 
     type: Literal["omni", "omni3"]
@@ -59,7 +57,7 @@ class OmniBase(_Strict):
         return np.stack([-np.sin(a), np.cos(a), np.full(len(a), self.base_radius)], axis=1) / self.wheel_radius
 
 
-class MecanumBase(_Strict):
+class MecanumBase(StrictModel):
     """Four mecanum wheels, rollers at 45° (an X seen from above); `wheels` in the order front-left,
     front-right, rear-left, rear-right, at (±half_length, ±half_width) from the base origin."""
 
@@ -77,7 +75,7 @@ class MecanumBase(_Strict):
         return np.array([[1, -1, -k], [1, 1, k], [1, 1, -k], [1, -1, k]]) / self.wheel_radius
 
 
-class DifferentialBase(_Strict):
+class DifferentialBase(StrictModel):
     """Two wheels on one axle (`wheels`: left, right) track_width apart: no sideways motion
     (non-holonomic), a base twist's vy must be 0."""
 
@@ -93,19 +91,19 @@ class DifferentialBase(_Strict):
         return np.array([[1, 0, -half], [1, 0, half]]) / self.wheel_radius
 
 
-class FixedBase(_Strict):
+class FixedBase(StrictModel):
     type: Literal["fixed"]
 
 
 WHEEL_COUNT = {"omni3": 3, "mecanum": 4, "differential": 2, "fixed": 0}  # omni: len(wheel_angles)
 
 
-class GripperSpec(_Strict):
+class GripperSpec(StrictModel):
     joint: str
     aperture_range: tuple[float, float]  # metres at the joint's lower and upper limit
 
 
-class BlockSpec(_Strict):
+class BlockSpec(StrictModel):
     kind: Literal[
         "joint_position", "joint_velocity", "joint_effort",
         "wheel_position", "wheel_velocity", "wheel_effort", "ee_pose",
@@ -119,7 +117,7 @@ class BlockSpec(_Strict):
         return self
 
 
-class EmbodimentSpec(_Strict):
+class EmbodimentSpec(StrictModel):
     name: str
     urdf: str
     base: OmniBase | MecanumBase | DifferentialBase | FixedBase = Field(discriminator="type")

@@ -23,7 +23,9 @@ from typing import Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, Field, ValidationError, model_validator
+
+from umi2robot.config_files import StrictModel
 
 SIDES = ("left", "right")
 # OpenCV's predefined ArUco / AprilTag dictionaries and how many tags each holds.
@@ -41,10 +43,6 @@ class SessionError(ValueError):
     """A session that cannot be used; the message lists every problem found."""
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-
-
 def _tag_ids_exist(dictionary: str, ids) -> None:
     if dictionary not in ARUCO_DICTIONARIES:
         raise ValueError(f"unknown tag dictionary {dictionary!r}; use one of OpenCV's: {', '.join(ARUCO_DICTIONARIES)}")
@@ -53,7 +51,7 @@ def _tag_ids_exist(dictionary: str, ids) -> None:
             raise ValueError(f"tag id {i} is not in {dictionary} (ids 0–{ARUCO_DICTIONARIES[dictionary] - 1})")
 
 
-class CameraEntry(_Strict):
+class CameraEntry(StrictModel):
     name: str = Field(min_length=1, max_length=200)  # e.g. the camera's serial number
     side: Literal["left", "right"]
     video: str
@@ -66,7 +64,7 @@ class CameraEntry(_Strict):
     clock_uncertainty: float | None = Field(None, gt=0, le=60)
 
 
-class MappingEntry(_Strict):
+class MappingEntry(StrictModel):
     """A slow video of the scene (UMI's mapping video), recorded with one of the wrist cameras."""
 
     video: str
@@ -74,7 +72,7 @@ class MappingEntry(_Strict):
     camera: Literal["left", "right"]  # whose calibration (intrinsics, mask) it was recorded with
 
 
-class SessionMeta(_Strict):
+class SessionMeta(StrictModel):
     format_version: Literal[1] = 1
     session_id: str = Field(min_length=1, max_length=200)
     cameras: list[CameraEntry] = Field(min_length=1, max_length=2)
@@ -83,7 +81,7 @@ class SessionMeta(_Strict):
     synthetic: bool = False
 
 
-class TagSpec(_Strict):
+class TagSpec(StrictModel):
     dictionary: str = "DICT_4X4_50"
     id: int = Field(ge=0)
     size: float = Field(gt=0, le=2.0)  # metres, black border edge
@@ -94,7 +92,7 @@ class TagSpec(_Strict):
         return self
 
 
-class FingerTags(_Strict):
+class FingerTags(StrictModel):
     dictionary: str = "DICT_4X4_50"
     ids: tuple[int, int]  # (left finger, right finger) as seen in the image
     size: float = Field(gt=0, le=0.2)
@@ -109,7 +107,7 @@ class FingerTags(_Strict):
         return self
 
 
-class ImuNoiseSpec(_Strict):
+class ImuNoiseSpec(StrictModel):
     """Continuous-time noise densities (as Kalibr writes them) and the IMU rate."""
 
     accel_noise_density: float = Field(gt=0)  # m/s^2/sqrt(Hz)
@@ -119,7 +117,7 @@ class ImuNoiseSpec(_Strict):
     rate: float = Field(gt=0, le=100_000)  # Hz
 
 
-class CameraCalibration(_Strict):
+class CameraCalibration(StrictModel):
     model: Literal["OPENCV_FISHEYE"]
     width: int = Field(gt=0, le=16384)
     height: int = Field(gt=0, le=16384)
@@ -148,12 +146,12 @@ class CameraCalibration(_Strict):
         return self
 
 
-class Calibration(_Strict):
+class Calibration(StrictModel):
     world_tag: TagSpec | None = None
     cameras: dict[Literal["left", "right"], CameraCalibration]
 
 
-class Segment(_Strict):
+class Segment(StrictModel):
     start: float
     end: float
     text: str = Field(min_length=1)
@@ -165,7 +163,7 @@ class Segment(_Strict):
         return self
 
 
-class Annotations(_Strict):
+class Annotations(StrictModel):
     items: list[Segment] = []  # e.g. "fold the red shirt"
     steps: list[Segment] = []  # e.g. "grasp", "lay flat", "fold one side over"
 

@@ -22,9 +22,10 @@ from typing import Callable
 
 from umi2robot.convert.executors import run_jobs
 from umi2robot.convert.identity import pipeline_identity, shard_identity, stale_reason
-from umi2robot.convert.job import IDENTITY_FILE, ConvertOptions
+from umi2robot.convert.job import IDENTITY_FILE
 from umi2robot.dataset.shard import is_complete
 from umi2robot.outputs import check_output, claim_output, remove_own, writer_lock
+from umi2robot.pipeline import PipelineConfig, RunSettings
 
 
 @dataclass
@@ -83,9 +84,9 @@ def refused_sessions(sessions: list[Path]) -> dict[int, str]:
     return refused
 
 
-def convert_batch(sessions: list[Path], out: Path, options: ConvertOptions, executor: str = "local", workers: int = 2,
+def convert_batch(sessions: list[Path], out: Path, config: PipelineConfig, executor: str = "local", workers: int = 2,
                   address: str | None = None, on_event: Callable[[str, str, str], None] = lambda *a: None,
-                  dataset_format: str = "v3") -> BatchResult:
+                  run: RunSettings = RunSettings()) -> BatchResult:
     """on_event(key, kind, detail): kind is 'stage', 'done', 'failed', 'skipped' or 'changed' (converted
     again, detail says why). Raises OutputError when OUT or OUT.work is not the toolkit's to write,
     or another run holds the lock."""
@@ -97,11 +98,11 @@ def convert_batch(sessions: list[Path], out: Path, options: ConvertOptions, exec
         (work / "failed").mkdir(exist_ok=True)
         result = BatchResult()
         keys = session_keys(sessions)
-        todo, identities = _plan(sessions, keys, work, options, result, on_event)
+        todo, identities = _plan(sessions, keys, work, config, result, on_event)
         if executor == "local":  # share this machine's cores: a lone session's slam takes both cameras at once
             cores = os.cpu_count() or 1
-            options = replace(options, slam_workers=max(1, min(2, cores // max(1, min(workers, len(todo) or 1)))))
-        for key, session, shard, outcome in run_jobs(todo, options, executor, workers, address, on_event):
+            run = replace(run, slam_workers=max(1, min(2, cores // max(1, min(workers, len(todo) or 1)))))
+        for key, session, shard, outcome in run_jobs(todo, config, run, executor, workers, address, on_event):
             failure = work / "failed" / f"{key}.json"
             if isinstance(outcome, dict):
                 failure.unlink(missing_ok=True)
@@ -113,15 +114,14 @@ def convert_batch(sessions: list[Path], out: Path, options: ConvertOptions, exec
         done = [work / "shards" / k for k in keys if k in identities and is_complete(work / "shards" / k)
                 and stale_reason(_earlier_identity(work / "shards" / k), identities[k]) is None]
         result.converted = [json.loads((d / "summary.json").read_text()) for d in done]
-        _write_dataset([d for d, s in zip(done, result.converted) if s["episodes"] > 0], out, work, options,
-                       dataset_format, result)
+        _write_dataset([d for d, s in zip(done, result.converted) if s["episodes"] > 0], out, work, config, result)
     return result
 
 
-def _plan(sessions, keys, work: Path, options: ConvertOptions, result: BatchResult, on_event):
+def _plan(sessions, keys, work: Path, config: PipelineConfig, result: BatchResult, on_event):
     """The jobs to run, (key, session, shard, identity) each, and every session's identity by key."""
     refused = refused_sessions(sessions)
-    pipeline = pipeline_identity(options)
+    pipeline = pipeline_identity(config)
     todo, identities = [], {}
     for i, (key, session) in enumerate(zip(keys, sessions)):
         shard = work / "shards" / key
@@ -129,7 +129,7 @@ def _plan(sessions, keys, work: Path, options: ConvertOptions, result: BatchResu
             result.failed[str(session)] = refused[i]
             on_event(key, "failed", refused[i])
             continue
-        identity = identities[key] = shard_identity(session, options, pipeline)
+        identity = identities[key] = shard_identity(session, config, pipeline)
         if is_complete(shard):
             why = stale_reason(_earlier_identity(shard), identity)
             if why is None:
@@ -141,18 +141,19 @@ def _plan(sessions, keys, work: Path, options: ConvertOptions, result: BatchResu
     return todo, identities
 
 
-def _write_dataset(shards: list[Path], out: Path, work: Path, options: ConvertOptions, dataset_format: str,
-                   result: BatchResult, cameras: bool = True) -> None:
+def _write_dataset(shards: list[Path], out: Path, work: Path, config: PipelineConfig, result: BatchResult,
+                   cameras: bool = True) -> None:
     from umi2robot.dataset import assemble, umi_features
     from umi2robot.embodiment import load_embodiment
 
     if not shards:
         return
-    features = umi_features(load_embodiment(options.robot), tuple(result.converted[0].get("grippers", ("left", "right"))),
+    dataset_format = config.dataset.format
+    features = umi_features(load_embodiment(config.robot), tuple(result.converted[0].get("grippers", ("left", "right"))),
                             cameras)
     target = out if dataset_format == "v3" else work / "v3"
     result.info = assemble(shards, target, features, kind="convert" if dataset_format == "v3" else "convert-v3",
-                           extra_meta={"converted_by": "umi2robot convert", "options": options.fingerprint(),
+                           extra_meta={"converted_by": "umi2robot convert", "settings": config.shard_settings(),
                                        "sessions": result.converted, "failed": result.failed})
     if dataset_format == "v2.1":
         from umi2robot.dataset.v21 import export_v21

@@ -10,17 +10,15 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from umi2robot.convert.batch import convert_batch, session_keys
-from umi2robot.convert.job import STAGES, ConvertOptions
+from umi2robot.convert.job import STAGES
 from umi2robot.outputs import OutputError
+from umi2robot.pipeline import PipelineConfig, RunSettings
 
 
-def run_convert(sessions: list[Path], out: Path, *, robot: str, workers: int, executor: str, address: str | None,
-                dataset_format: str, resolution: int, codec: str, from_ground_truth: bool, min_frames: int,
-                task: str, verbose: bool = False) -> int:
+def run_convert(sessions: list[Path], out: Path, config: PipelineConfig, *, workers: int, executor: str,
+                address: str | None, run: RunSettings = RunSettings()) -> int:
     """Returns the exit code: 0 all converted, 2 some failed, 1 nothing could be written."""
     console = Console(stderr=True)
-    options = ConvertOptions(robot=robot, from_ground_truth=from_ground_truth, codec=codec, resolution=resolution,
-                             min_frames=min_frames, default_task=task, verbose=verbose)
     start = time.perf_counter()
     progress = Progress(TextColumn("{task.fields[key]:<24}"), BarColumn(bar_width=24), TextColumn("{task.fields[stage]}"),
                         TimeElapsedColumn(), console=console, transient=False)
@@ -45,8 +43,8 @@ def run_convert(sessions: list[Path], out: Path, *, robot: str, workers: int, ex
 
     try:
         with progress:
-            result = convert_batch(sessions, out, options, executor=executor, workers=workers, address=address,
-                                   on_event=on_event, dataset_format=dataset_format)
+            result = convert_batch(sessions, out, config, executor=executor, workers=workers, address=address,
+                                   on_event=on_event, run=run)
     except OutputError as e:
         console.print(f"[red]error: {e}[/]")
         return 1

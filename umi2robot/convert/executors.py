@@ -15,7 +15,8 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from queue import Empty
 
-from umi2robot.convert.job import ConvertOptions, SessionFailed, convert_session
+from umi2robot.convert.job import SessionFailed, convert_session
+from umi2robot.pipeline import PipelineConfig, RunSettings
 from umi2robot.processes import exit_with_parent
 
 _events = None  # a local worker's queue of stage events back to the parent
@@ -27,14 +28,15 @@ def _local_worker(events) -> None:
     exit_with_parent()
 
 
-def run_one(key: str, session: str, shard: str, options: ConvertOptions, identity: dict | None = None) -> dict | str:
+def run_one(key: str, session: str, shard: str, config: PipelineConfig, run: RunSettings,
+            identity: dict | None = None) -> dict | str:
     """The job as every executor runs it: a summary on success, one sentence on failure."""
     def on_stage(stage: str) -> None:
         if _events is not None:
             _events.put((key, "stage", stage))
 
     try:
-        return convert_session(session, shard, options, on_stage, identity)
+        return convert_session(session, shard, config, run, on_stage, identity)
     except SessionFailed as e:
         return str(e)
     except Exception as e:  # a bug or a broken file: the batch goes on, the reason is kept
@@ -42,13 +44,13 @@ def run_one(key: str, session: str, shard: str, options: ConvertOptions, identit
         return f"{type(e).__name__}: {e} (at {Path(last.filename).name}:{last.lineno})"
 
 
-def run_jobs(todo, options: ConvertOptions, executor: str, workers: int, address: str | None, on_event):
+def run_jobs(todo, config: PipelineConfig, run: RunSettings, executor: str, workers: int, address: str | None, on_event):
     if not todo:
         return
     if executor == "local":
-        yield from _local(todo, options, workers, on_event)
+        yield from _local(todo, config, run, workers, on_event)
     elif executor == "ray":
-        yield from _ray(todo, options, workers, address, on_event)
+        yield from _ray(todo, config, run, workers, address, on_event)
     else:
         raise ValueError(f"unknown executor {executor!r}; use local or ray")
 
@@ -61,7 +63,7 @@ def _drain(events, on_event) -> None:
             return
 
 
-def _local(todo, options, workers, on_event):
+def _local(todo, config, run, workers, on_event):
     context = mp.get_context("spawn")  # fork hangs OpenCV's thread pool
     # A fresh process per session: results then do not depend on what ran before in the same
     # worker (cached reach maps, allocator state changed the last bits), so resumed = uninterrupted.
@@ -69,7 +71,7 @@ def _local(todo, options, workers, on_event):
     events = context.Queue()
     with ProcessPoolExecutor(max(1, workers), mp_context=context, initializer=_local_worker, initargs=(events,),
                              **fresh) as pool:
-        futures = {pool.submit(run_one, key, str(s), str(shard), options, identity): (key, s, shard)
+        futures = {pool.submit(run_one, key, str(s), str(shard), config, run, identity): (key, s, shard)
                    for key, s, shard, identity in todo}
         pending = set(futures)
         while pending:
@@ -93,7 +95,7 @@ def _wait(pending, seconds: float = 0.2) -> None:
     wait(pending, timeout=seconds, return_when=FIRST_COMPLETED)
 
 
-def _ray(todo, options, workers, address, on_event):
+def _ray(todo, config, run, workers, address, on_event):
     try:
         import ray
     except ImportError:
@@ -106,7 +108,7 @@ def _ray(todo, options, workers, address, on_event):
             ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
     try:
         remote = ray.remote(num_cpus=1, max_retries=0, max_calls=1)(run_one)  # fresh worker, as locally
-        refs = {remote.remote(key, str(s), str(shard), options, identity): (key, s, shard)
+        refs = {remote.remote(key, str(s), str(shard), config, run, identity): (key, s, shard)
                 for key, s, shard, identity in todo}
         for key, *_ in todo:
             on_event(key, "stage", "queued on ray")

@@ -12,11 +12,10 @@ import hashlib
 import json
 import os
 import stat
-from dataclasses import asdict
 from pathlib import Path
 
-from umi2robot.convert.job import ConvertOptions, retarget_config
 from umi2robot.outputs import MARKER, toolkit_version
+from umi2robot.pipeline import PipelineConfig
 
 RESULT_LIBRARIES = ("pycolmap", "placo", "pin", "opencv-python-headless", "numpy", "scipy", "av")
 
@@ -51,15 +50,6 @@ def session_digests(session_dir: str | Path, with_truth: bool) -> dict[str, str]
     return digests
 
 
-def pipeline_settings(options: ConvertOptions) -> dict:
-    from slam.pipeline import SlamConfig
-
-    settings = {"convert": options.fingerprint(), "retarget": asdict(retarget_config(options))}
-    if not options.from_ground_truth:
-        settings["slam"] = asdict(SlamConfig())
-    return settings
-
-
 def library_versions() -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -72,15 +62,15 @@ def library_versions() -> dict[str, str]:
     return found
 
 
-def pipeline_identity(options: ConvertOptions) -> dict:
-    """The part of every shard's identity that the batch shares: settings and versions."""
-    return {"settings": pipeline_settings(options), "versions": library_versions()}
+def pipeline_identity(config: PipelineConfig) -> dict:
+    """The part of every shard's identity that the batch shares: settings (with their hash) and versions."""
+    return {"settings": config.shard_settings(), "versions": library_versions()}
 
 
-def shard_identity(session_dir: str | Path, options: ConvertOptions, pipeline: dict | None = None) -> dict:
-    """pipeline: pipeline_identity(options), computed once for a batch."""
-    identity = {"files": session_digests(session_dir, options.from_ground_truth),
-                **(pipeline or pipeline_identity(options))}
+def shard_identity(session_dir: str | Path, config: PipelineConfig, pipeline: dict | None = None) -> dict:
+    """pipeline: pipeline_identity(config), computed once for a batch."""
+    identity = {"files": session_digests(session_dir, config.trajectory == "ground_truth"),
+                **(pipeline or pipeline_identity(config))}
     return json.loads(json.dumps(identity))  # as stored: tuples become lists, so a stored one compares equal
 
 

@@ -1,4 +1,5 @@
-"""One session → one dataset shard: validate, slam (or ground truth), retarget, cut, write.
+"""One session → one dataset shard: validate, then umi2robot.pipeline.process_session (slam or
+ground truth, retarget), then cut into episodes and write.
 
 Runs in a worker process (local pool or a Ray task); reports its stage through `on_stage` and
 returns a small summary. Any failure raises `SessionFailed` with one sentence.
@@ -8,44 +9,20 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Callable, Iterator
 
 import numpy as np
 
+from umi2robot.pipeline import PipelineConfig, RunSettings, SessionFailed, process_session
+from umi2robot.session import Annotations
 from umi2robot.trajectory import INTERPOLATED
+
+__all__ = ["STAGES", "SessionFailed", "convert_session", "write_shard"]
 
 STAGES = ("validate", "slam", "retarget", "write")
 IDENTITY_FILE = "identity.json"  # in a shard: what it was made from
-
-
-class SessionFailed(RuntimeError):
-    pass
-
-
-@dataclass(frozen=True)
-class ConvertOptions:
-    robot: str = "x2w"
-    from_ground_truth: bool = False
-    codec: str = "av1"
-    resolution: int = 0  # 0: keep the session's resolution
-    min_frames: int = 24
-    default_task: str = "bimanual manipulation"
-    table_height: float = 0.75
-    self_collisions: bool = True
-    slam_workers: int = 2  # processes for one session's slam (its two cameras); not part of the result
-    verbose: bool = False  # COLMAP's log lines; not part of the result
-
-    def fingerprint(self) -> dict:
-        """What decides the dataset's contents (how many processes ran it, or what they printed, does not)."""
-        return {k: v for k, v in asdict(self).items() if k not in ("slam_workers", "verbose")}
-
-
-def retarget_config(options: ConvertOptions):
-    from retarget.pipeline import RetargetConfig
-
-    return RetargetConfig.from_settings(options.self_collisions, options.table_height)
 
 
 class FramePicker:
@@ -70,34 +47,11 @@ class FramePicker:
             yield self._frame
 
 
-def _trajectory(session, session_dir: Path, work: Path, options: ConvertOptions):
-    """(trajectory, per-camera offset to the session clock, slam report or None)."""
-    import yaml
-
-    from umi2robot.trajectory import from_ground_truth, load_trajectory
-
-    if options.from_ground_truth:
-        truth_dir = session_dir / "ground_truth"
-        if not (truth_dir / "truth.yaml").exists():
-            raise SessionFailed(f"{session_dir}: --from-ground-truth needs a synthetic session's ground_truth/ folder")
-        truth = yaml.safe_load((truth_dir / "truth.yaml").read_text())
-        offsets = {s: -float(o["camera_minus_session"]) for s, o in truth["clock_offsets"].items()}
-        return from_ground_truth(truth_dir), offsets, None
-    from slam.pipeline import run_slam
-
-    report = run_slam(session_dir, work / "slam", workers=options.slam_workers, verbose=options.verbose)
-    failed = {s: g["failure"] for s, g in report["grippers"].items() if g["failure"]}
-    if failed:
-        raise SessionFailed("slam failed: " + "; ".join(f"{s}: {why}" for s, why in failed.items()))
-    return load_trajectory(work / "slam"), {s: float(v) for s, v in report["time_offset_s"].items()}, report
-
-
-def convert_session(session_dir: str | Path, shard_dir: str | Path, options: ConvertOptions,
-                    on_stage: Callable[[str], None] = lambda stage: None, identity: dict | None = None) -> dict:
+def convert_session(session_dir: str | Path, shard_dir: str | Path, config: PipelineConfig,
+                    run: RunSettings = RunSettings(), on_stage: Callable[[str], None] = lambda stage: None,
+                    identity: dict | None = None) -> dict:
     """`identity` (umi2robot.convert.identity) is stored in the shard: a later run reuses the shard
     only for the same files, settings and versions."""
-    from retarget.pipeline import Retargeter
-    from umi2robot.embodiment import load_embodiment
     from umi2robot.session import SessionError, load_session
 
     session_dir, shard_dir = Path(session_dir), Path(shard_dir)
@@ -109,33 +63,23 @@ def convert_session(session_dir: str | Path, shard_dir: str | Path, options: Con
     except SessionError as e:
         raise SessionFailed(str(e)) from None
     timing["validate"] = time.perf_counter() - start
-    work = shard_dir.with_name(shard_dir.name + ".work")
-    on_stage("slam")
-    t0 = time.perf_counter()
-    trajectory, offsets, slam_report = _trajectory(session, session_dir, work, options)
-    timing["ground_truth" if options.from_ground_truth else "slam"] = time.perf_counter() - t0
-    if len(trajectory) < 2:
-        raise SessionFailed(f"{session_dir}: the trajectory has {len(trajectory)} frame(s)")
-    on_stage("retarget")
-    t0 = time.perf_counter()
-    embodiment = load_embodiment(options.robot)
-    result = Retargeter(embodiment, retarget_config(options)).run(trajectory)
-    timing["retarget"] = time.perf_counter() - t0
+    result = process_session(session, config, run, on_stage, timing)
     on_stage("write")
-    pickers = {s: FramePicker(session.cameras[s].video, session.cameras[s].timestamps + offsets[s])
+    trajectory = result.trajectory
+    pickers = {s: FramePicker(session.cameras[s].video, session.cameras[s].timestamps + result.time_offset_s[s])
                for s in trajectory.sides}
-    summary = write_shard(shard_dir, trajectory, result, session.annotations.items, session.annotations.steps,
-                          lambda side, times: pickers[side].frames(times), options, session.id, str(session_dir),
-                          timing, start, {"slam": slam_report,
-                                          "trajectory_source": "ground truth" if options.from_ground_truth else "slam"},
-                          identity)
-    return summary
+    slam_report = None if result.slam is None else result.slam.report
+    return write_shard(shard_dir, trajectory, result.retargeted, session.annotations, 
+                       lambda side, times: pickers[side].frames(times), config, session.id, str(session_dir),
+                       timing, start, {"slam": slam_report, "trajectory_source": config.trajectory.replace("_", " ")},
+                       identity)
 
 
-def write_shard(shard_dir: Path, trajectory, result, items, steps, frames, options: ConvertOptions, session_id: str,
-                source: str, timing: dict, start: float, report_extra: dict, identity: dict | None = None) -> dict:
-    """Cut a retargeted trajectory into episodes (annotated items, split at lost and infeasible
-    stretches) and write them as one shard. frames(side, times) yields that wrist camera's images at
+def write_shard(shard_dir: Path, trajectory, result, annotations: Annotations | None, frames, config: PipelineConfig,
+                session_id: str, source: str, timing: dict, start: float, report_extra: dict,
+                identity: dict | None = None) -> dict:
+    """Cut a retargeted trajectory into episodes (annotated items, or the whole trajectory under the
+    default task when `annotations` is None; split at lost and infeasible stretches) and write them as one shard. frames(side, times) yields that wrist camera's images at
     the given session times, in order (None: a source without images). Returns the shard's summary."""
     from umi2robot.dataset import ShardWriter, umi_features
     from umi2robot.dataset.features import ACTION_MASK, STATE_MASK
@@ -144,11 +88,12 @@ def write_shard(shard_dir: Path, trajectory, result, items, steps, frames, optio
 
     t0 = time.perf_counter()
     usable = result.valid & result.feasible
-    cuts, dropped = cut_episodes(trajectory.t, usable, items, options.default_task, options.min_frames)
+    items, steps = (annotations.items, annotations.steps) if annotations is not None else ([], [])
+    cuts, dropped = cut_episodes(trajectory.t, usable, items, config.episodes.default_task, config.episodes.min_frames)
     labels = np.array(step_labels(trajectory.t, steps), dtype=object)
     sides = trajectory.sides
     features = umi_features(result.embodiment, sides, cameras=frames is not None)
-    writer = ShardWriter(shard_dir, features, codec=options.codec, resolution=options.resolution or None)
+    writer = ShardWriter(shard_dir, features, codec=config.video.codec, resolution=config.video.resolution or None)
     ep = result.episode
     try:
         for cut in cuts:

@@ -19,9 +19,10 @@ from typing import Callable
 
 from umi2robot.convert.batch import BatchResult, _earlier_identity, _write_dataset, work_dir
 from umi2robot.convert.identity import file_sha256, pipeline_identity, session_digests, stale_reason
-from umi2robot.convert.job import ConvertOptions, retarget_config, write_shard
+from umi2robot.convert.job import write_shard
 from umi2robot.dataset.shard import is_complete
 from umi2robot.outputs import check_output, claim_output, writer_lock
+from umi2robot.pipeline import PipelineConfig, retarget_trajectory, retargeter_for
 
 
 def is_replay_buffer(path: Path) -> bool:
@@ -29,8 +30,7 @@ def is_replay_buffer(path: Path) -> bool:
                                               and (path / "meta" / ".zgroup").exists())
 
 
-def convert_pose_source(source, out: str | Path, options: ConvertOptions, reading: dict, describe: Callable[[int], str],
-                        dataset_format: str = "v3",
+def convert_pose_source(source, out: str | Path, config: PipelineConfig, reading: dict, describe: Callable[[int], str],
                         on_event: Callable[[str, str, str], None] = lambda *a: None) -> BatchResult:
     """reading: how the source was read (part of each shard's identity); describe(k): where episode
     k came from, for its report. on_event(key, kind, detail) as convert_batch's. Raises OutputError
@@ -42,11 +42,8 @@ def convert_pose_source(source, out: str | Path, options: ConvertOptions, readin
     with writer_lock(work, f"umi2robot convert {path} --out {out}"):
         (work / "shards").mkdir(exist_ok=True)
         content = {path.name: file_sha256(path)} if path.is_file() else session_digests(path, True)
-        identity = json.loads(json.dumps({"files": content, "reading": reading, **pipeline_identity(options)}))
-        from retarget.pipeline import Retargeter
-        from umi2robot.embodiment import load_embodiment
-
-        retargeter = Retargeter(load_embodiment(options.robot), retarget_config(options))
+        identity = json.loads(json.dumps({"files": content, "reading": reading, **pipeline_identity(config)}))
+        retargeter = retargeter_for(config)
         stem = path.name.removesuffix(".zip").removesuffix(".zarr")
         done = []
         for k in range(len(source.episodes)):
@@ -66,15 +63,15 @@ def convert_pose_source(source, out: str | Path, options: ConvertOptions, readin
                 on_event(key, "failed", result.failed[key])
                 continue
             t0 = time.perf_counter()
-            retargeted = retargeter.run(trajectory)
+            retargeted = retarget_trajectory(trajectory, config, retargeter)
             timing["retarget"] = time.perf_counter() - t0
             on_event(key, "stage", "write")
             frames = (lambda side, times, k=k: source.frames(k, side, times)) if source.image_sides else None
-            write_shard(shard, trajectory, retargeted, [], [], frames, options, key, describe(k), timing, start,
+            write_shard(shard, trajectory, retargeted, None, frames, config, key, describe(k), timing, start,
                         {"trajectory_source": describe(k), "reading": reading}, identity)
             done.append(shard)
             on_event(key, "done", "")
         result.converted = [json.loads((d / "summary.json").read_text()) for d in done]
-        _write_dataset([d for d, s in zip(done, result.converted) if s["episodes"] > 0], out, work, options,
-                       dataset_format, result, cameras=bool(source.image_sides))
+        _write_dataset([d for d, s in zip(done, result.converted) if s["episodes"] > 0], out, work, config, result,
+                       cameras=bool(source.image_sides))
     return result
