@@ -7,7 +7,6 @@ from __future__ import annotations
 import numpy as np
 
 from slam.sync import clock_offset, impact_offset
-from umi2robot.geometry import pose7_to_matrix
 from umi2robot.session import Session
 from umi2robot.trajectory import SIDES
 
@@ -37,7 +36,7 @@ def align_clocks(session: Session, results: dict) -> tuple[dict, dict, dict]:
                 offsets[other] = prior
                 sync.update({"method": given, "uncertainty_s": prior_sigma})
         if results[clock].failure is None and results[other].failure is None:
-            tcp = {s: results[s].T_world_cam @ pose7_to_matrix(np.array(session.cameras[s].calibration.T_cam_tcp))
+            tcp = {s: results[s].T_world_cam @ session.cameras[s].calibration.tcp_in_camera
                    for s in sides}
             for s in sides:  # weak views' poses wander: their speeds would correlate with nothing
                 if results[s].well_posed is not None:

@@ -26,6 +26,7 @@ import yaml
 from pydantic import BaseModel, Field, ValidationError, model_validator
 
 from umi2robot.config_files import StrictModel
+from umi2robot.geometry import pose7_to_matrix
 
 SIDES = ("left", "right")
 # OpenCV's predefined ArUco / AprilTag dictionaries and how many tags each holds.
@@ -129,6 +130,16 @@ class CameraCalibration(StrictModel):
     finger_tag_spacing_closed: float = Field(ge=0, le=0.5)  # tag-centre distance (m) when the gripper is closed
     imu_noise: ImuNoiseSpec | None = None
     readout_s: float | None = Field(None, ge=0, le=0.1)  # rolling shutter: first to last row (None: global or unknown)
+
+    @property
+    def tcp_in_camera(self) -> np.ndarray:
+        """T_cam_tcp as a 4x4 matrix."""
+        return pose7_to_matrix(np.array(self.T_cam_tcp))
+
+    @property
+    def imu_in_camera(self) -> np.ndarray:
+        """T_cam_imu as a 4x4 matrix."""
+        return pose7_to_matrix(np.array(self.T_cam_imu))
 
     @model_validator(mode="after")
     def _plausible(self):
