@@ -72,7 +72,8 @@ def run_ours(emb, trajectory, self_collisions, limit_zone=SolverConfig.limit_zon
 
     placement = Placement(result.T_world_base, 1.0, False, "")
     start = time.perf_counter()
-    joints, reached, failures, _ = retargeter.solve(targets, trajectory, placement)
+    solved = retargeter.solve(targets, trajectory, placement)
+    joints = solved.joints
     ik_seconds = time.perf_counter() - start
     build_episode(retargeter.robot, joints, placement.T_world_base, 1 / 30)
     per_frame = time.perf_counter() - start

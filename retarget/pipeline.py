@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from retarget.placement import Placement, PlacementConfig, ReachMap, place_base
-from retarget.report import build_report, summary_text
+from retarget.report import FeasibilityConfig, SolvedFrames, build_report, summary_text
 from retarget.solver import SolverConfig, WholeBodyIK
 from retarget.states import EpisodeArrays, build_episode
 from umi2robot.collision import min_distances
@@ -33,9 +33,7 @@ _REACH_MAPS: dict[tuple, dict[str, ReachMap]] = {}  # per process: built once pe
 class RetargetConfig:
     solver: SolverConfig = field(default_factory=SolverConfig)
     placement: PlacementConfig = field(default_factory=PlacementConfig)
-    reach_position: float = 0.01  # m: a frame is reached below this error ...
-    reach_orientation_deg: float = 5.0  # ... and below this one
-    collision_check_margin: float = 0.01  # m: closer than this counts as a self-collision violation
+    feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
 
 
 @dataclass
@@ -94,18 +92,16 @@ class Retargeter:
                                lambda base, frames: self.reach_fraction(targets, base, frames),
                                can_move=bool(self.embodiment.wheels),
                                sideways=self.embodiment.spec.base.type != "differential")
-        joints, reached, failures, seconds = self.solve(targets, trajectory, placement)
+        solved = self.solve(targets, trajectory, placement)
         dt = frame_interval(trajectory.t)
         held = self.held_joints(sides)
-        episode = build_episode(self.robot, joints, placement.T_world_base, dt, held,
+        episode = build_episode(self.robot, solved.joints, placement.T_world_base, dt, held,
                                 tuple(s for s in SIDES if s not in sides))
-        report, feasible = build_report(self.robot, trajectory.t, targets, reached, valid, joints, episode,
-                                        placement.T_world_base, failures, seconds, placement.reason,
-                                        placement.moving, self.config.reach_position,
-                                        self.config.reach_orientation_deg, self.config.collision_check_margin)
+        report, feasible = build_report(self.robot, trajectory.t, targets, valid, solved, episode, placement,
+                                        self.config.feasibility)
         report["held_at_home"] = list(held)
-        return RetargetResult(trajectory.t, joints, episode, placement.T_world_base, targets, reached, valid, report,
-                              self.embodiment, feasible)
+        return RetargetResult(trajectory.t, solved.joints, episode, placement.T_world_base, targets, solved.reached, valid,
+                              report, self.embodiment, feasible)
 
     def reach_fraction(self, targets, T_world_base: np.ndarray, frames: np.ndarray) -> tuple[float, float]:
         """Placement score: track the given (sub-sampled) frames with this base and count the
@@ -135,7 +131,7 @@ class Retargeter:
         targets = {s: _held(trajectory.hands[s].T_world_tcp, valid) @ self.T_umi_robot_tcp for s in trajectory.sides}
         return targets, valid
 
-    def solve(self, targets, trajectory: BimanualTrajectory, placement: Placement):
+    def solve(self, targets, trajectory: BimanualTrajectory, placement: Placement) -> SolvedFrames:
         emb = self.embodiment
         sides = tuple(targets)
         n = len(trajectory)
@@ -172,7 +168,7 @@ class Retargeter:
             for s in sides:
                 reached[s][k] = ik.tcp_pose(s)
             joints[k] = q
-        return joints, reached, failures, time.perf_counter() - start
+        return SolvedFrames(joints, reached, failures, time.perf_counter() - start)
 
 
 def _reached(T: np.ndarray, target: np.ndarray, config: RetargetConfig) -> bool:
@@ -180,7 +176,7 @@ def _reached(T: np.ndarray, target: np.ndarray, config: RetargetConfig) -> bool:
 
     position = np.linalg.norm(T[:3, 3] - target[:3, 3])
     angle = np.degrees(rotation_angle(T[:3, :3].T @ target[:3, :3]))
-    return bool(position < config.reach_position and angle < config.reach_orientation_deg)
+    return bool(position < config.feasibility.reach_position and angle < config.feasibility.reach_orientation_deg)
 
 
 def _rate_limited(x: np.ndarray, max_step: float) -> np.ndarray:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from retarget.placement import Placement
 from umi2robot.collision import min_distances
 from umi2robot.embodiment import LIMIT_MARGIN_M, LIMIT_MARGIN_RAD, Embodiment
 from umi2robot.geometry import invert, rotation_angle
@@ -44,71 +47,106 @@ def _time_at_limit_entry(emb: Embodiment, joints: np.ndarray) -> dict:
     return {"margin_rad": LIMIT_MARGIN_RAD, "margin_m": LIMIT_MARGIN_M, **by_kind}
 
 
-def build_report(robot: RobotModel, t: np.ndarray, targets: dict, reached: dict, valid: np.ndarray,
-                 joints: np.ndarray, episode, T_world_base: np.ndarray, qp_failures: int, solve_seconds: float,
-                 placement_reason: str, moving_base: bool, reach_position: float, reach_orientation_deg: float,
-                 collision_margin: float) -> tuple[dict, np.ndarray]:
+@dataclass(frozen=True)
+class FeasibilityConfig:
+    """When a frame counts as feasible (report.json and the dataset's mask)."""
+
+    reach_position: float = 0.01  # m: a frame is reached below this position error ...
+    reach_orientation_deg: float = 5.0  # ... and below this orientation error
+    collision_check_margin: float = 0.01  # m: closer than this counts as a self-collision violation
+
+
+@dataclass
+class SolvedFrames:
+    """What the whole-body IK gave, frame by frame (retarget.pipeline.Retargeter.solve)."""
+
+    joints: np.ndarray  # (N, J) in embodiment order
+    reached: dict[str, np.ndarray]  # side → (N, 4, 4) TCP poses the robot reached, world
+    qp_failures: int
+    seconds: float
+
+
+def build_report(robot: RobotModel, t: np.ndarray, targets: dict, valid: np.ndarray, solved: SolvedFrames, episode,
+                 placement: Placement, feasibility: FeasibilityConfig) -> tuple[dict, np.ndarray]:
     """(report.json's content, the per-frame feasible flags it counts): the flags are what the
     dataset marks, so its mask and `feasible_fraction` are one array; the stretches merge short
     gaps for reading only."""
-    dt = frame_interval(t)
-    hands, ok = {}, valid.copy()
-    for side in targets:
-        pos = np.linalg.norm(reached[side][:, :3, 3] - targets[side][:, :3, 3], axis=1)
-        rel = np.swapaxes(reached[side][:, :3, :3], 1, 2) @ targets[side][:, :3, :3]
-        ori = np.degrees(rotation_angle(rel))
-        hit = (pos < reach_position) & (ori < reach_orientation_deg)
-        ok &= hit
-        hands[side] = {"position_error_mm": _stats(pos[valid], 1000), "orientation_error_deg": _stats(ori[valid]),
-                       "reach_rate": float(hit[valid].mean()) if valid.any() else 0.0, "_hit": hit}
-    inter = None  # the two hands' relative pose: what a bimanual task needs kept (none with one hand)
-    if len(targets) == 2:
-        rel_target = invert(targets["left"]) @ targets["right"]
-        rel_reached = invert(reached["left"]) @ reached["right"]
-        rel_pos = np.linalg.norm(rel_target[:, :3, 3] - rel_reached[:, :3, 3], axis=1)
-        rel_ori = np.degrees(rotation_angle(np.swapaxes(rel_reached[:, :3, :3], 1, 2) @ rel_target[:, :3, :3]))
-        inter = {"position_error_mm": _stats(rel_pos[valid], 1000), "orientation_error_deg": _stats(rel_ori[valid])}
-    lower, upper = robot.lower_upper()
-    limit_bad = ((joints < lower - 1e-6) | (joints > upper + 1e-6)).any(axis=1)
-    vel_limit = robot.velocity_limits()
-    # timestamps written to the µs make finite-difference velocities off by up to 1 µs / dt: that is no violation
-    resolution = 1e-6 / dt
-    vel_bad = (np.abs(episode.joint_velocity) > vel_limit * (1 + resolution + 1e-6) + 1e-9).any(axis=1)
-    distance = min_distances(robot, joints)
-    jerk = np.gradient(episode.joint_acceleration, dt, axis=0) if len(t) > 2 else np.zeros_like(joints)
-    wheel_limit = robot.model.velocityLimit[[robot.model.joints[robot.model.getJointId(w)].idx_v
-                                             for w in robot.embodiment.wheels]] if robot.embodiment.wheels else np.zeros(0)
-    wheel_bad = (np.abs(episode.wheel_velocity) > wheel_limit).any(axis=1) if len(wheel_limit) else np.zeros(len(t), bool)
-    base_travel = float(np.linalg.norm(np.diff(T_world_base[:, :2, 3], axis=0), axis=1).sum()) if len(t) > 1 else 0.0
-    reasons = {"lost tracking": ~valid, "out of reach": valid & ~ok, "joint limit": limit_bad,
-               "velocity limit": vel_bad, "self-collision": distance <= 0.0, "wheel speed": wheel_bad}
-    if robot.embodiment.spec.base.type == "differential":  # its wheels cannot move it sideways
-        reasons["sideways base motion"] = np.abs(episode.base_twist[:, 1]) > 1e-3
+    hands, reached_all = _hand_errors(targets, solved.reached, valid, feasibility)
+    reasons, numbers = _violations(robot, t, solved.joints, episode, feasibility.collision_check_margin)
+    reasons = {"lost tracking": ~valid, "out of reach": valid & ~reached_all, **reasons}
     bad = np.any(np.stack(list(reasons.values())), axis=0)
-    for side in hands:
-        hands[side].pop("_hit")
-    return ({
+    base = placement.T_world_base
+    base_travel = float(np.linalg.norm(np.diff(base[:, :2, 3], axis=0), axis=1).sum()) if len(t) > 1 else 0.0
+    report = {
         "frames": int(len(t)),
         "valid_frames": int(valid.sum()),
         "duration_s": float(t[-1] - t[0]) if len(t) else 0.0,
         "hands": hands,
-        "reach_rate_both": float(ok[valid].mean()) if valid.any() else 0.0,  # every recorded hand reached
-        "inter_gripper": inter,
-        "joint_limit_violations": int(limit_bad.sum()),
-        "time_at_limit": _time_at_limit_entry(robot.embodiment, joints),
-        "velocity_limit_violations": int(vel_bad.sum()),
-        "collision": {"frames_in_collision": int((distance <= 0).sum()),
-                      "frames_within_margin": int((distance < collision_margin).sum()),
-                      "margin_m": collision_margin, "min_distance_m": float(distance.min()) if len(t) else None},
-        "jerk_rms_rad_s3": float(np.sqrt(np.mean(jerk**2))) if len(t) else 0.0,
-        "base": {"moving": moving_base, "travel_m": base_travel, "placement": placement_reason,
-                 "wheel_speed_saturated_frames": int(wheel_bad.sum())},
-        "qp_failures": int(qp_failures),
-        "solve_time_s": float(solve_seconds),
-        "solve_ms_per_frame": float(1000 * solve_seconds / max(1, len(t))),
+        "reach_rate_both": float(reached_all[valid].mean()) if valid.any() else 0.0,  # every recorded hand reached
+        "inter_gripper": _inter_gripper(targets, solved.reached, valid),
+        "joint_limit_violations": int(reasons["joint limit"].sum()),
+        "time_at_limit": _time_at_limit_entry(robot.embodiment, solved.joints),
+        "velocity_limit_violations": int(reasons["velocity limit"].sum()),
+        "collision": numbers["collision"],
+        "jerk_rms_rad_s3": numbers["jerk_rms_rad_s3"],
+        "base": {"moving": placement.moving, "travel_m": base_travel, "placement": placement.reason,
+                 "wheel_speed_saturated_frames": int(reasons["wheel speed"].sum())},
+        "qp_failures": int(solved.qp_failures),
+        "solve_time_s": float(solved.seconds),
+        "solve_ms_per_frame": float(1000 * solved.seconds / max(1, len(t))),
         "feasible_fraction": float(1 - bad.mean()) if len(t) else 0.0,
         "infeasible_stretches": stretches(bad, reasons, t),
-    }, ~bad)
+    }
+    return report, ~bad
+
+
+def _hand_errors(targets: dict, reached: dict, valid: np.ndarray, feasibility: FeasibilityConfig) -> tuple[dict, np.ndarray]:
+    """(per hand: position and orientation error statistics and reach rate; frames every hand reached)."""
+    hands, reached_all = {}, valid.copy()
+    for side in targets:
+        pos = np.linalg.norm(reached[side][:, :3, 3] - targets[side][:, :3, 3], axis=1)
+        rel = np.swapaxes(reached[side][:, :3, :3], 1, 2) @ targets[side][:, :3, :3]
+        ori = np.degrees(rotation_angle(rel))
+        hit = (pos < feasibility.reach_position) & (ori < feasibility.reach_orientation_deg)
+        reached_all &= hit
+        hands[side] = {"position_error_mm": _stats(pos[valid], 1000), "orientation_error_deg": _stats(ori[valid]),
+                       "reach_rate": float(hit[valid].mean()) if valid.any() else 0.0}
+    return hands, reached_all
+
+
+def _inter_gripper(targets: dict, reached: dict, valid: np.ndarray) -> dict | None:
+    """The two hands' relative pose: what a bimanual task needs kept (None with one hand)."""
+    if len(targets) != 2:
+        return None
+    rel_target = invert(targets["left"]) @ targets["right"]
+    rel_reached = invert(reached["left"]) @ reached["right"]
+    rel_pos = np.linalg.norm(rel_target[:, :3, 3] - rel_reached[:, :3, 3], axis=1)
+    rel_ori = np.degrees(rotation_angle(np.swapaxes(rel_reached[:, :3, :3], 1, 2) @ rel_target[:, :3, :3]))
+    return {"position_error_mm": _stats(rel_pos[valid], 1000), "orientation_error_deg": _stats(rel_ori[valid])}
+
+
+def _violations(robot: RobotModel, t: np.ndarray, joints: np.ndarray, episode, margin: float) -> tuple[dict, dict]:
+    """(reason → per-frame flags for the robot's own limits; the collision and smoothness numbers)."""
+    dt = frame_interval(t)
+    lower, upper = robot.lower_upper()
+    limit_bad = ((joints < lower - 1e-6) | (joints > upper + 1e-6)).any(axis=1)
+    # timestamps written to the µs make finite-difference velocities off by up to 1 µs / dt: that is no violation
+    resolution = 1e-6 / dt
+    vel_bad = (np.abs(episode.joint_velocity) > robot.velocity_limits() * (1 + resolution + 1e-6) + 1e-9).any(axis=1)
+    distance = min_distances(robot, joints)
+    jerk = np.gradient(episode.joint_acceleration, dt, axis=0) if len(t) > 2 else np.zeros_like(joints)
+    model, wheels = robot.model, robot.embodiment.wheels
+    wheel_limit = model.velocityLimit[[model.joints[model.getJointId(w)].idx_v for w in wheels]] if wheels else np.zeros(0)
+    wheel_bad = (np.abs(episode.wheel_velocity) > wheel_limit).any(axis=1) if len(wheel_limit) else np.zeros(len(t), bool)
+    reasons = {"joint limit": limit_bad, "velocity limit": vel_bad, "self-collision": distance <= 0.0,
+               "wheel speed": wheel_bad}
+    if robot.embodiment.spec.base.type == "differential":  # its wheels cannot move it sideways
+        reasons["sideways base motion"] = np.abs(episode.base_twist[:, 1]) > 1e-3
+    numbers = {"collision": {"frames_in_collision": int((distance <= 0).sum()),
+                             "frames_within_margin": int((distance < margin).sum()),
+                             "margin_m": margin, "min_distance_m": float(distance.min()) if len(t) else None},
+               "jerk_rms_rad_s3": float(np.sqrt(np.mean(jerk**2))) if len(t) else 0.0}
+    return reasons, numbers
 
 
 def summary_text(report: dict) -> str:
