@@ -82,32 +82,9 @@ def build_map(cameras: dict[str, tuple[Tracks, CameraCalibration]], config: Mapp
     with tempfile.TemporaryDirectory() as work:
         db_path = str(Path(work) / "database.db")
         db = pycolmap.Database.open(db_path)
-        image_ids = {}
-        for name, (tracks, calib) in cameras.items():
-            camera_id = db.write_camera(colmap_camera(calib))
-            sensor = pycolmap.sensor_t(pycolmap.SensorType.CAMERA, camera_id)
-            rig = pycolmap.Rig()
-            rig.add_ref_sensor(sensor)
-            rig_id = db.write_rig(rig)
-            ids = image_ids[name] = {}
-            for i, kf in enumerate(tracks.keyframes):
-                image_id = db.write_image(pycolmap.Image(name=f"{name}/{kf:06d}", camera_id=camera_id))
-                frame = pycolmap.Frame()
-                frame.rig_id = rig_id
-                frame.add_data_id(pycolmap.data_t(sensor, image_id))
-                db.write_frame(frame)
-                orb = tracks.orb_points[i] if tracks.orb_points else np.zeros((0, 2), np.float32)
-                db.write_keypoints(image_id, np.vstack([tracks.points[kf], orb]).astype(np.float32))
-                ids[kf] = image_id
-            kfs = tracks.keyframes
-            for a in range(len(kfs)):
-                index_a = {int(t): i for i, t in enumerate(tracks.ids[kfs[a]])}
-                for b in range(a + 1, min(len(kfs), a + 1 + config.match_window)):
-                    pairs = [(index_a[int(t)], j) for j, t in enumerate(tracks.ids[kfs[b]]) if int(t) in index_a]
-                    if len(pairs) >= config.min_matches:
-                        db.write_matches(ids[kfs[a]], ids[kfs[b]], np.array(pairs, np.uint32))
-            for a, b, pairs in loop_links(tracks, config):
-                db.write_matches(ids[kfs[a]], ids[kfs[b]], pairs)
+        image_ids = {name: _write_keyframes(db, tracks, calib, name) for name, (tracks, calib) in cameras.items()}
+        for name, (tracks, _) in cameras.items():
+            _write_links_within(db, tracks, image_ids[name], config)
         names = list(cameras)
         for i, name_a in enumerate(names):
             for name_b in names[i + 1:]:
@@ -115,38 +92,82 @@ def build_map(cameras: dict[str, tuple[Tracks, CameraCalibration]], config: Mapp
                 for a, b, pairs in cross_links(ta, tb, config):
                     db.write_matches(image_ids[name_a][ta.keyframes[a]], image_ids[name_b][tb.keyframes[b]], pairs)
         db.close()
-        pycolmap.set_random_seed(config.seed)
-        two_view = pycolmap.TwoViewGeometryOptions()
-        two_view.ransac.random_seed = config.seed
-        pycolmap.geometric_verification(db_path, two_view_geometry_options=two_view)
-        (Path(work) / "sparse").mkdir()
-        if config.mapper == "global":
-            options = pycolmap.GlobalPipelineOptions()
-            ba = options.mapper.bundle_adjustment
-            ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
-            options.num_threads = config.threads
-            options.random_seed = options.mapper.random_seed = config.seed
-            options.mapper.rotation_averaging.random_seed = config.seed
-            options.mapper.global_positioning.random_seed = config.seed
-            options.mapper.retriangulation.random_seed = config.seed
-            options.mapper.skip_retriangulation = not config.retriangulate
-            if config.tracks_per_view:
-                options.mapper.track_required_tracks_per_view = config.tracks_per_view
-            models = pycolmap.global_mapping(db_path, work, str(Path(work) / "sparse"), options)
-        else:
-            options = pycolmap.IncrementalPipelineOptions()
-            options.extract_colors = False
-            options.ba_refine_focal_length = False
-            options.ba_refine_principal_point = False
-            options.ba_refine_extra_params = False
-            options.num_threads = config.threads
-            options.random_seed = config.seed
-            options.multiple_models = False
-            models = pycolmap.incremental_mapping(db_path, work, str(Path(work) / "sparse"), options)
+        models = _map(db_path, work, config)
     if not models:
         return None, {}
     best = max(models.values(), key=lambda r: r.num_reg_images())
     return best, image_ids
+
+
+def _write_keyframes(db, tracks: Tracks, calib: CameraCalibration, name: str) -> dict[int, int]:
+    """One camera (a rig of one sensor) and its keyframes' keypoints (tracks, then ORB) into the
+    database; returns keyframe → image id."""
+    import pycolmap
+
+    camera_id = db.write_camera(colmap_camera(calib))
+    sensor = pycolmap.sensor_t(pycolmap.SensorType.CAMERA, camera_id)
+    rig = pycolmap.Rig()
+    rig.add_ref_sensor(sensor)
+    rig_id = db.write_rig(rig)
+    ids = {}
+    for i, kf in enumerate(tracks.keyframes):
+        image_id = db.write_image(pycolmap.Image(name=f"{name}/{kf:06d}", camera_id=camera_id))
+        frame = pycolmap.Frame()
+        frame.rig_id = rig_id
+        frame.add_data_id(pycolmap.data_t(sensor, image_id))
+        db.write_frame(frame)
+        orb = tracks.orb_points[i] if tracks.orb_points else np.zeros((0, 2), np.float32)
+        db.write_keypoints(image_id, np.vstack([tracks.points[kf], orb]).astype(np.float32))
+        ids[kf] = image_id
+    return ids
+
+
+def _write_links_within(db, tracks: Tracks, ids: dict[int, int], config: MappingConfig) -> None:
+    """Matches between one camera's keyframes: the tracks they share (within match_window), and ORB loop links."""
+    kfs = tracks.keyframes
+    for a in range(len(kfs)):
+        index_a = {int(t): i for i, t in enumerate(tracks.ids[kfs[a]])}
+        for b in range(a + 1, min(len(kfs), a + 1 + config.match_window)):
+            pairs = [(index_a[int(t)], j) for j, t in enumerate(tracks.ids[kfs[b]]) if int(t) in index_a]
+            if len(pairs) >= config.min_matches:
+                db.write_matches(ids[kfs[a]], ids[kfs[b]], np.array(pairs, np.uint32))
+    for a, b, pairs in loop_links(tracks, config):
+        db.write_matches(ids[kfs[a]], ids[kfs[b]], pairs)
+
+
+def _map(db_path: str, work: str, config: MappingConfig) -> dict:
+    """Geometric verification, then COLMAP's global (GLOMAP) or incremental mapper, intrinsics held
+    fixed and every random seed set; returns its models."""
+    import pycolmap
+
+    pycolmap.set_random_seed(config.seed)
+    two_view = pycolmap.TwoViewGeometryOptions()
+    two_view.ransac.random_seed = config.seed
+    pycolmap.geometric_verification(db_path, two_view_geometry_options=two_view)
+    sparse = Path(work) / "sparse"
+    sparse.mkdir()
+    if config.mapper == "global":
+        options = pycolmap.GlobalPipelineOptions()
+        ba = options.mapper.bundle_adjustment
+        ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
+        options.num_threads = config.threads
+        options.random_seed = options.mapper.random_seed = config.seed
+        options.mapper.rotation_averaging.random_seed = config.seed
+        options.mapper.global_positioning.random_seed = config.seed
+        options.mapper.retriangulation.random_seed = config.seed
+        options.mapper.skip_retriangulation = not config.retriangulate
+        if config.tracks_per_view:
+            options.mapper.track_required_tracks_per_view = config.tracks_per_view
+        return pycolmap.global_mapping(db_path, work, str(sparse), options)
+    options = pycolmap.IncrementalPipelineOptions()
+    options.extract_colors = False
+    options.ba_refine_focal_length = False
+    options.ba_refine_principal_point = False
+    options.ba_refine_extra_params = False
+    options.num_threads = config.threads
+    options.random_seed = config.seed
+    options.multiple_models = False
+    return pycolmap.incremental_mapping(db_path, work, str(sparse), options)
 
 
 def registered_fraction(reconstruction, image_ids: dict[int, int]) -> float:
