@@ -54,7 +54,6 @@ def assemble(shards: list[str | Path], out: str | Path, features: FeatureSet, ex
     """Write the dataset at `out` from complete shards; returns its info.json content. `out` must be
     new, empty or an earlier `kind` output of the toolkit (umi2robot.outputs)."""
     import pyarrow as pa
-    import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
     out = Path(out)
@@ -64,69 +63,27 @@ def assemble(shards: list[str | Path], out: str | Path, features: FeatureSet, ex
     metas = [json.loads((Path(s) / SHARD_FILE).read_text()) for s in shards]
     if not metas:
         raise ValueError("no shards to assemble")
-    tasks: list[str] = []
-    for meta in metas:
-        for ep in meta["episodes"]:
-            if ep["task"] not in tasks:
-                tasks.append(ep["task"])
+    tasks = list(dict.fromkeys(ep["task"] for meta in metas for ep in meta["episodes"]))  # first-seen order
     task_index = {t: i for i, t in enumerate(tasks)}
-    codec = metas[0]["codec"]
-    video_shape = {}
-    episode_rows, episode_stats, tables = [], [], []
-    next_episode, next_index = 0, 0
-    file_number = 0
+    video_shape, episode_rows, episode_stats, tables = {}, [], [], []
+    next_episode = next_index = file_number = 0
     for shard, meta in zip(shards, metas):
-        reports = Path(shard) / "reports"
-        if reports.is_dir():
-            for f in sorted(reports.iterdir()):
-                if (staging / "meta" / "reports" / f.name).exists():  # two sessions' reports under one name
-                    raise ValueError(f"{shard}: its report {f.name} has the name of another shard's report")
-                link_or_copy(f, staging / "meta" / "reports" / f.name)
+        _copy_reports(Path(shard), staging)
         if not meta["episodes"]:
             continue
         chunk, file_index = divmod(file_number, CHUNKS_SIZE)
         file_number += 1
-        table = pq.read_table(Path(shard) / "data.parquet")
-        n = table.num_rows
-        task_ids = pa.array([task_index[t] for t in table.column("task").to_pylist()], pa.int64())
-        table = table.drop(["task"])
-        local = table.column("episode_index")
-        table = table.set_column(table.schema.get_field_index("episode_index"), "episode_index", pc.add(local, next_episode))
-        table = table.append_column("index", pa.array(np.arange(next_index, next_index + n), pa.int64()))
-        table = table.append_column("task_index", task_ids)
-        path = staging / DATA_PATH.format(chunk_index=chunk, file_index=file_index)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(table, path)
-        tables.append(table)
-        for key, shape in meta["video_shape"].items():
-            video_shape.setdefault(key, tuple(shape))
-            if tuple(shape) != video_shape[key]:
-                raise ValueError(f"{shard}: {key} is {shape}, other shards {list(video_shape[key])}")
-            link_or_copy(Path(shard) / f"{key}.mp4",
-                          staging / VIDEO_PATH.format(video_key=key, chunk_index=chunk, file_index=file_index))
+        tables.append(_write_data_file(Path(shard), staging / DATA_PATH.format(chunk_index=chunk, file_index=file_index),
+                                       task_index, next_episode, next_index))
+        _copy_videos(Path(shard), meta, staging, chunk, file_index, video_shape)
         offset = next_index
         for ep in meta["episodes"]:
-            row = {"episode_index": next_episode, "tasks": [ep["task"]], "length": ep["length"],
-                   "data/chunk_index": chunk, "data/file_index": file_index,
-                   "dataset_from_index": offset, "dataset_to_index": offset + ep["length"]}
-            for key, v in ep["videos"].items():
-                row.update({f"videos/{key}/chunk_index": chunk, f"videos/{key}/file_index": file_index,
-                            f"videos/{key}/from_timestamp": v["from_timestamp"], f"videos/{key}/to_timestamp": v["to_timestamp"]})
-            row.update({"meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0})
-            stats = dict(ep["stats"])
-            stats["episode_index"] = to_json(array_stats(np.full((ep["length"], 1), next_episode)))
-            stats["index"] = to_json(array_stats(np.arange(offset, offset + ep["length"]).reshape(-1, 1)))
-            stats["task_index"] = to_json(array_stats(np.full((ep["length"], 1), task_index[ep["task"]])))
-            for feature, s in stats.items():
-                for stat, value in s.items():
-                    row[f"stats/{feature}/{stat}"] = np.asarray(value, dtype=np.float64).ravel().tolist()
-            for k, v in ep.get("extra", {}).items():
-                row[f"umi2robot/{k}"] = v if isinstance(v, (int, float, str, bool)) else json.dumps(v)
+            row, stats = _episode_row(ep, next_episode, offset, chunk, file_index, task_index[ep["task"]])
             episode_rows.append(row)
             episode_stats.append(stats)
             offset += ep["length"]
             next_episode += 1
-        next_index += n
+        next_index += tables[-1].num_rows
     if not episode_rows:
         remove_own(staging)
         raise ValueError("the shards hold no episodes")
@@ -136,19 +93,81 @@ def assemble(shards: list[str | Path], out: str | Path, features: FeatureSet, ex
     write_tasks(staging / "meta" / "tasks.parquet", tasks)
     stats = _global_stats(pa.concat_tables(tables), features, episode_stats)
     (staging / "meta" / "stats.json").write_text(json.dumps({k: to_json(v) for k, v in stats.items()}, indent=1))
-    all_features = dict(features.data)
-    all_features.update({key: video_feature(video_shape[key], codec, features.fps) for key in features.cameras})
-    all_features.update(INDEX_COLUMNS)
-    info = {"codebase_version": "v3.0", "robot_type": features.robot_type, "total_episodes": next_episode,
-            "total_frames": next_index, "total_tasks": len(tasks), "chunks_size": CHUNKS_SIZE,
-            "data_files_size_in_mb": 100, "video_files_size_in_mb": 500, "fps": features.fps,
-            "splits": {"train": f"0:{next_episode}"}, "data_path": DATA_PATH, "video_path": VIDEO_PATH,
-            "features": all_features}
+    info = _info(features, video_shape, metas[0]["codec"], next_episode, next_index, len(tasks))
     (staging / "meta" / "info.json").write_text(json.dumps(info, indent=2))
     if extra_meta:
         (staging / "meta" / "umi2robot.json").write_text(json.dumps(extra_meta, indent=1))
     swap_in(staging, out)
     return info
+
+
+def _copy_reports(shard: Path, staging: Path) -> None:
+    reports = shard / "reports"
+    if reports.is_dir():
+        for f in sorted(reports.iterdir()):
+            if (staging / "meta" / "reports" / f.name).exists():  # two sessions' reports under one name
+                raise ValueError(f"{shard}: its report {f.name} has the name of another shard's report")
+            link_or_copy(f, staging / "meta" / "reports" / f.name)
+
+
+def _write_data_file(shard: Path, path: Path, task_index: dict[str, int], first_episode: int, first_index: int):
+    """The shard's rows as one data file: episode and frame indices made global, tasks as indices."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(shard / "data.parquet")
+    task_ids = pa.array([task_index[t] for t in table.column("task").to_pylist()], pa.int64())
+    table = table.drop(["task"])
+    local = table.column("episode_index")
+    table = table.set_column(table.schema.get_field_index("episode_index"), "episode_index", pc.add(local, first_episode))
+    table = table.append_column("index", pa.array(np.arange(first_index, first_index + table.num_rows), pa.int64()))
+    table = table.append_column("task_index", task_ids)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pq.write_table(table, path)
+    return table
+
+
+def _copy_videos(shard: Path, meta: dict, staging: Path, chunk: int, file_index: int, video_shape: dict) -> None:
+    """Each camera's video file of the shard into the dataset; every shard's must have one shape per camera."""
+    for key, shape in meta["video_shape"].items():
+        video_shape.setdefault(key, tuple(shape))
+        if tuple(shape) != video_shape[key]:
+            raise ValueError(f"{shard}: {key} is {shape}, other shards {list(video_shape[key])}")
+        link_or_copy(shard / f"{key}.mp4", staging / VIDEO_PATH.format(video_key=key, chunk_index=chunk,
+                                                                        file_index=file_index))
+
+
+def _episode_row(ep: dict, episode: int, offset: int, chunk: int, file_index: int, task: int) -> tuple[dict, dict]:
+    """(the episode's row in meta/episodes, its per-feature statistics)."""
+    row = {"episode_index": episode, "tasks": [ep["task"]], "length": ep["length"],
+           "data/chunk_index": chunk, "data/file_index": file_index,
+           "dataset_from_index": offset, "dataset_to_index": offset + ep["length"]}
+    for key, v in ep["videos"].items():
+        row.update({f"videos/{key}/chunk_index": chunk, f"videos/{key}/file_index": file_index,
+                    f"videos/{key}/from_timestamp": v["from_timestamp"], f"videos/{key}/to_timestamp": v["to_timestamp"]})
+    row.update({"meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0})
+    stats = dict(ep["stats"])
+    stats["episode_index"] = to_json(array_stats(np.full((ep["length"], 1), episode)))
+    stats["index"] = to_json(array_stats(np.arange(offset, offset + ep["length"]).reshape(-1, 1)))
+    stats["task_index"] = to_json(array_stats(np.full((ep["length"], 1), task)))
+    for feature, s in stats.items():
+        for stat, value in s.items():
+            row[f"stats/{feature}/{stat}"] = np.asarray(value, dtype=np.float64).ravel().tolist()
+    for k, v in ep.get("extra", {}).items():
+        row[f"umi2robot/{k}"] = v if isinstance(v, (int, float, str, bool)) else json.dumps(v)
+    return row, stats
+
+
+def _info(features: FeatureSet, video_shape: dict, codec: str, episodes: int, frames: int, tasks: int) -> dict:
+    all_features = dict(features.data)
+    all_features.update({key: video_feature(video_shape[key], codec, features.fps) for key in features.cameras})
+    all_features.update(INDEX_COLUMNS)
+    return {"codebase_version": "v3.0", "robot_type": features.robot_type, "total_episodes": episodes,
+            "total_frames": frames, "total_tasks": tasks, "chunks_size": CHUNKS_SIZE,
+            "data_files_size_in_mb": 100, "video_files_size_in_mb": 500, "fps": features.fps,
+            "splits": {"train": f"0:{episodes}"}, "data_path": DATA_PATH, "video_path": VIDEO_PATH,
+            "features": all_features}
 
 
 def _global_stats(table, features: FeatureSet, episode_stats: list[dict]) -> dict[str, dict]:
