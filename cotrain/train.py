@@ -126,100 +126,130 @@ def model_config_for(config: TrainConfig, embodiments: dict[str, DataEmbodiment]
     return model_config
 
 
+@dataclass
+class _Run:
+    """What a training run carries from step to step."""
+
+    config: TrainConfig
+    data: RunData
+    model: XR2
+    net: torch.nn.Module  # the model, or its DistributedDataParallel wrapper
+    optimiser: torch.optim.Optimizer
+    normaliser: Normaliser
+    ema: dict | None  # exponential moving average of the weights (what is evaluated and served)
+    sampler: MixtureSampler
+    step: int
+    rank: int
+    world: int
+
+
 def train(config: TrainConfig, resume: bool = True, progress: bool = False, log=print) -> TrainResult:
     rank, world = _distributed()
     if config.threads:
         torch.set_num_threads(config.threads)
+    run = _start(config, resume, rank, world, log)
+    ckpt_dir = Path(config.checkpoint_dir)
+    metrics_path = ckpt_dir / "metrics.csv"
+    if rank == 0:
+        ckpt_dir.mkdir(parents=True, exist_ok=True)
+        if run.step == 0 or not metrics_path.exists():
+            metrics_path.write_text("step,loss,lr,samples_per_s\n")
+    bar = None
+    if progress and rank == 0:
+        from tqdm import tqdm
+
+        bar = tqdm(total=config.steps, initial=run.step, desc="train", unit="step")
+    first_step, losses, evaluation = run.step, [], None
+    extra = {"train": config.model_dump(), "embodiments": list(run.data.embodiments),
+             "embodiment_specs": {n: e.to_dict() for n, e in run.data.embodiments.items()}}
+    held_out = run.data.held_out
+    while run.step < config.steps:
+        start = time.perf_counter()
+        lr = learning_rate(config, run.step)
+        loss = _step(run, lr)
+        losses.append(loss)
+        rate = config.batch_size * config.grad_accumulation * world / (time.perf_counter() - start)
+        if rank == 0:
+            with open(metrics_path, "a") as f:
+                f.write(f"{run.step},{loss:.6f},{lr:.3e},{rate:.2f}\n")
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{loss:.4f}", samples_s=f"{rate:.1f}")
+            elif run.step % config.log_every == 0:
+                log(f"step {run.step}/{config.steps} loss {loss:.4f} lr {lr:.2e} {rate:.1f} samples/s")
+            due = config.checkpoint_every and run.step % config.checkpoint_every == 0
+            if due or run.step == config.steps:
+                save_checkpoint(ckpt_dir, run.model, run.ema, run.optimiser, run.normaliser, run.step, extra)
+        if config.eval.every and run.step % config.eval.every == 0 and held_out and rank == 0:
+            evaluation = evaluate(run.model, run.ema, run.normaliser, held_out, config, run.data.embodiments)
+    if bar is not None:
+        bar.close()
+    if rank == 0:
+        plot_metrics(metrics_path, ckpt_dir / "curves.png")
+        if held_out:
+            evaluation = evaluate(run.model, run.ema, run.normaliser, held_out, config, run.data.embodiments)
+            (ckpt_dir / "evaluation.json").write_text(json.dumps(evaluation, indent=1))
+    if world > 1:
+        torch.distributed.barrier()
+    return TrainResult(losses, first_step, latest_checkpoint(ckpt_dir), evaluation)
+
+
+def _start(config: TrainConfig, resume: bool, rank: int, world: int, log) -> _Run:
+    """The data, a new model (same initial weights on every rank) and its optimiser, or the newest
+    checkpoint's when resuming."""
     image_size = model_config_from(config.model.preset, config.model.model_dump(exclude={"preset"})).backbone.image_size
     data = load_data(config, image_size)
     model_config = model_config_for(config, data.embodiments)
-    episodes, held_out, robots = data.episodes, data.held_out, data.index
-    torch.manual_seed(config.seed)  # same initial weights on every rank
+    torch.manual_seed(config.seed)
     model = XR2(model_config)
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.optimiser.lr, weight_decay=config.optimiser.weight_decay)
-    ckpt_dir = Path(config.checkpoint_dir)
-    normaliser = Normaliser.fit(episodes, config.normalisation, config.actions, model_config.expert.chunk)
+    normaliser = Normaliser.fit(data.episodes, config.normalisation, config.actions, model_config.expert.chunk)
     ema = {k: v.detach().clone() for k, v in model.state_dict().items()} if config.ema else None
     step = 0
-    found = latest_checkpoint(ckpt_dir) if resume else None
+    found = latest_checkpoint(Path(config.checkpoint_dir)) if resume else None
     if found is not None:
         step, ema_loaded, normaliser = load_checkpoint(found, model, optimiser)
         ema = ema_loaded if config.ema else None
         if rank == 0:
             log(f"resumed from {found} at step {step}")
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
-    sampler = _sampler(config, episodes)
-    vocab = model_config.backbone.vocab_size
-    chunk = model_config.expert.chunk
-    autocast = config.precision == "bf16" and torch.cuda.is_available()
-    metrics_path = ckpt_dir / "metrics.csv"
-    if rank == 0:
-        ckpt_dir.mkdir(parents=True, exist_ok=True)
-        if step == 0 or not metrics_path.exists():
-            metrics_path.write_text("step,loss,lr,samples_per_s\n")
-    bar = None
-    if progress and rank == 0:
-        from tqdm import tqdm
+    return _Run(config, data, model, net, optimiser, normaliser, ema, _sampler(config, data.episodes), step, rank, world)
 
-        bar = tqdm(total=config.steps, initial=step, desc="train", unit="step")
-    first_step, losses = step, []
-    extra = {"train": config.model_dump(), "embodiments": list(data.embodiments),
-             "embodiment_specs": {n: e.to_dict() for n, e in data.embodiments.items()}}
-    evaluation = None
-    while step < config.steps:
-        start = time.perf_counter()
-        lr = learning_rate(config, step)
-        for group in optimiser.param_groups:
-            group["lr"] = lr
-        total = 0.0
-        for micro in range(config.grad_accumulation):
-            rng = np.random.default_rng([config.seed, rank, step, micro])
-            generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
-            draws = [sampler.draw(rng) for _ in range(config.batch_size)]
-            obs, actions, action_mask, frame_mask = make_batch([(episodes[t.key], k) for _, t, k in draws],
-                                                               normaliser, chunk, vocab, config.actions, robots)
-            last = micro == config.grad_accumulation - 1
-            sync = contextlib.nullcontext() if last or world == 1 else net.no_sync()  # all-reduce once per step
-            with sync, torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
-                loss = net(obs, actions, action_mask, frame_mask, generator=generator) / config.grad_accumulation
-                loss.backward()
-            total += float(loss.detach())
-        torch.nn.utils.clip_grad_norm_(model.parameters(), config.optimiser.grad_clip)
-        optimiser.step()
-        optimiser.zero_grad(set_to_none=True)
-        if ema is not None:
-            with torch.no_grad():
-                for k, v in model.state_dict().items():
-                    if v.dtype.is_floating_point:
-                        ema[k].mul_(config.ema).add_(v.detach(), alpha=1 - config.ema)
-                    else:
-                        ema[k].copy_(v)
-        step += 1
-        losses.append(total)
-        rate = config.batch_size * config.grad_accumulation * world / (time.perf_counter() - start)
-        if rank == 0:
-            with open(metrics_path, "a") as f:
-                f.write(f"{step},{total:.6f},{lr:.3e},{rate:.2f}\n")
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(loss=f"{total:.4f}", samples_s=f"{rate:.1f}")
-            elif step % config.log_every == 0:
-                log(f"step {step}/{config.steps} loss {total:.4f} lr {lr:.2e} {rate:.1f} samples/s")
-            due = config.checkpoint_every and step % config.checkpoint_every == 0
-            if due or step == config.steps:
-                save_checkpoint(ckpt_dir, model, ema, optimiser, normaliser, step, extra)
-        if config.eval.every and step % config.eval.every == 0 and held_out and rank == 0:
-            evaluation = evaluate(model, ema, normaliser, held_out, config, data.embodiments)
-    if bar is not None:
-        bar.close()
-    if rank == 0:
-        plot_metrics(metrics_path, ckpt_dir / "curves.png")
-        if held_out:
-            evaluation = evaluate(model, ema, normaliser, held_out, config, data.embodiments)
-            (ckpt_dir / "evaluation.json").write_text(json.dumps(evaluation, indent=1))
-    if world > 1:
-        torch.distributed.barrier()
-    return TrainResult(losses, first_step, latest_checkpoint(ckpt_dir), evaluation)
+
+def _step(run: _Run, lr: float) -> float:
+    """One optimiser step over grad_accumulation micro-batches (each drawn from its own seeded
+    generator, so a resumed run draws what the uninterrupted one did); returns the step's loss."""
+    config, model = run.config, run.model
+    expert = model.config.expert
+    autocast = config.precision == "bf16" and torch.cuda.is_available()
+    for group in run.optimiser.param_groups:
+        group["lr"] = lr
+    total = 0.0
+    for micro in range(config.grad_accumulation):
+        rng = np.random.default_rng([config.seed, run.rank, run.step, micro])
+        generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        draws = [run.sampler.draw(rng) for _ in range(config.batch_size)]
+        obs, actions, action_mask, frame_mask = make_batch([(run.data.episodes[t.key], k) for _, t, k in draws],
+                                                           run.normaliser, expert.chunk, model.config.backbone.vocab_size,
+                                                           config.actions, run.data.index)
+        last = micro == config.grad_accumulation - 1
+        sync = contextlib.nullcontext() if last or run.world == 1 else run.net.no_sync()  # all-reduce once per step
+        with sync, torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
+            loss = run.net(obs, actions, action_mask, frame_mask, generator=generator) / config.grad_accumulation
+            loss.backward()
+        total += float(loss.detach())
+    torch.nn.utils.clip_grad_norm_(model.parameters(), config.optimiser.grad_clip)
+    run.optimiser.step()
+    run.optimiser.zero_grad(set_to_none=True)
+    if run.ema is not None:
+        with torch.no_grad():
+            for k, v in model.state_dict().items():
+                if v.dtype.is_floating_point:
+                    run.ema[k].mul_(config.ema).add_(v.detach(), alpha=1 - config.ema)
+                else:
+                    run.ema[k].copy_(v)
+    run.step += 1
+    return total
 
 
 def plot_metrics(csv_path: Path, png_path: Path) -> None:
