@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal, Optional
 
-from pydantic import Field, model_validator
+from pydantic import Field
 
 from umi2robot.config_files import ConfigError, StrictModel, load_config
 
@@ -97,12 +97,6 @@ class TrainConfig(StrictModel):
     log_every: int = Field(10, ge=1)
     eval: EvalConfig = Field(default_factory=EvalConfig)
     threads: Optional[int] = Field(None, ge=1, description="torch CPU threads (default: torch's)")
-
-    @model_validator(mode="after")
-    def _has_training_data(self):
-        if not any(d.source in ("robot", "dagger", "umi") for d in self.datasets):
-            raise ValueError("no dataset to train on")
-        return self
 
 
 def load_train_config(path: str | Path | None, overrides: list[str] = (), data: dict | None = None) -> TrainConfig:
