@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cotrain.data import Normaliser
+
 
 def _optimiser_tensors(optimiser: torch.optim.Optimizer) -> tuple[dict, dict]:
     state = optimiser.state_dict()
@@ -59,7 +61,6 @@ def load_checkpoint(path: Path, model, optimiser=None) -> tuple[int, dict | None
     from safetensors.numpy import load_file as load_numpy
     from safetensors.torch import load_file
 
-    from cotrain.data import Normaliser
 
     path = Path(path)
     model.load_state_dict(load_file(str(path / "model.safetensors")))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Literal
 
 
@@ -90,8 +90,6 @@ PRESETS = {
 
 def model_config_from(preset: str, overrides: dict | None = None) -> ModelConfig:
     """A preset with backbone/expert/flow keys overridden; unknown sections or keys raise TypeError."""
-    from dataclasses import replace
-
     if preset not in PRESETS:
         raise TypeError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
     config = PRESETS[preset]

@@ -11,8 +11,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cotrain.embodiments import DataEmbodiment
+from cotrain.embodiments import DataEmbodiment, dataset_embodiment
 from cotrain.train_config import DatasetEntry, NormalisationConfig
+from cotrain.transforms import action_transform
+from umi2robot.dataset.features import LEGACY_MASKS
+from umi2robot.dataset.reader import LeRobotV3
 
 CAMERA_SLOTS = ("head", "left_wrist", "right_wrist")
 TOKENS = 32  # instruction length (byte-level tokens)
@@ -43,9 +46,6 @@ def load_episodes(entry: DatasetEntry, image_size: int, held_out: int = 0, progr
     onto `fps` when the dataset was recorded at another rate."""
     import cv2
 
-    from cotrain.embodiments import dataset_embodiment
-    from umi2robot.dataset.features import LEGACY_MASKS
-    from umi2robot.dataset.reader import LeRobotV3
 
     ds = LeRobotV3(entry.path)
     keys = entry.keys
@@ -179,8 +179,6 @@ class Normaliser:
 
 
 def _chunk_samples(episodes: list[EpisodeData], actions: str, chunk: int, stride: int = 4):
-    from cotrain.transforms import action_transform
-
     xs, ms = [], []
     for e in episodes:
         t = action_transform(actions, e.layout)
@@ -231,7 +229,6 @@ def make_batch(samples: list[tuple[EpisodeData, int]], norm: Normaliser, chunk: 
     import torch
 
     from cotrain.model import Observation
-    from cotrain.transforms import action_transform
 
     b = len(samples)
     e0 = samples[0][0]

@@ -15,6 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from umi2robot.embodiment import EmbodimentError, load_embodiment
+
 GENERIC = "generic"
 
 
@@ -41,7 +43,6 @@ class DataEmbodiment:
         """Action dims per evaluation group (arms, grippers, waist, head, wheels); generic: one group."""
         if self.layout is None:
             return {"all": list(range(self.action_dim))}
-        from umi2robot.embodiment import load_embodiment
 
         spec = load_embodiment(self.layout).spec
         groups = {g: [i for i, n in enumerate(self.action_names) if n.split(".")[0] in joints]
@@ -72,8 +73,6 @@ def _names(feature: dict, key: str) -> tuple[str, ...]:
 
 def dataset_embodiment(entry, ds, where: str) -> DataEmbodiment:
     """entry: a DatasetEntry; ds: the dataset (LeRobotV3); where: how the error names the entry."""
-    from umi2robot.embodiment import EmbodimentError, load_embodiment
-
     keys = entry.keys
     for key in (keys.action, keys.state):
         if key not in ds.features:

@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cotrain.data import CAMERA_SLOTS, encode_observation
+from cotrain.data import CAMERA_SLOTS, Normaliser, encode_observation
 from cotrain.embodiments import DataEmbodiment
+from cotrain.transforms import action_transform
 
 MAX_ABS_INPUT = 1e6  # robot units (rad, m, N·m): anything larger is an error, not a state
 MAX_IMAGE_SIDE = 4096
@@ -99,7 +100,6 @@ class Policy:
                  actions: str = "absolute"):
         import torch
 
-        from cotrain.transforms import action_transform
 
         self.model, self.normaliser, self.embodiment, self.index = model.eval(), normaliser, embodiment, index
         self.group = f"{embodiment.name}/{source}"
@@ -116,7 +116,6 @@ class Policy:
         from safetensors.numpy import load_file as load_numpy
         from safetensors.torch import load_file
 
-        from cotrain.data import Normaliser
         from cotrain.model import XR2
 
         folder = checkpoint_folder(path)

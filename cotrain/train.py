@@ -29,6 +29,7 @@ from cotrain.embodiments import DataEmbodiment, check_consistent, dataset_embodi
 from cotrain.mixture import MixtureSampler, Trajectory
 from cotrain.model import XR2
 from cotrain.train_config import TrainConfig
+from umi2robot.dataset.reader import LeRobotV3
 
 
 @dataclass
@@ -70,8 +71,6 @@ class RunData:
 def resolve_embodiments(config: TrainConfig) -> tuple[list[DataEmbodiment], dict[str, DataEmbodiment]]:
     """Each dataset entry's embodiment (eval.dataset last) and the run's robots by name, checked
     before anything is loaded."""
-    from umi2robot.dataset.reader import LeRobotV3
-
     entries = [(f"datasets[{i}]", d) for i, d in enumerate(config.datasets)]
     if config.eval.dataset is not None:
         entries.append(("eval.dataset", config.eval.dataset))

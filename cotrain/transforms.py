@@ -17,6 +17,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from umi2robot.embodiment import EmbodimentError, load_embodiment
+
 KINDS = ("absolute", "delta")
 
 
@@ -52,7 +54,6 @@ def action_transform(kind: str, layout: str | None) -> ActionTransform:
     if layout is None:
         raise ValueError("delta actions need the embodiment's joint layout, and a generic embodiment has none "
                          "(train it with actions: absolute, or give the dataset an embodiment YAML)")
-    from umi2robot.embodiment import EmbodimentError, load_embodiment
 
     try:
         emb = load_embodiment(layout)

@@ -15,13 +15,19 @@ written and marked ASSUMED in `notes`: the grippers' finger opening at their joi
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
 import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from retarget.solver import SolverConfig, WholeBodyIK
+from umi2robot.embodiment import _joint_positions, _urdf_summary, load_embodiment
+from umi2robot.robot_model import frame_poses, load_robot_model
 
 NEAR = 0.05  # m: a pair that comes this close in some sample can meet in practice
 
@@ -66,8 +72,6 @@ def _below(joints: dict[str, UrdfJoint], link: str) -> set[str]:
 def init_embodiment(urdf: Path, tcp: dict[str, str], name: str | None = None, samples: int = 3000,
                     seed: int = 0) -> tuple[dict, list[str]]:
     """(the embodiment YAML as a dict, notes for the user). Raises ValueError for what it cannot find."""
-    from umi2robot.embodiment import _joint_positions, _urdf_summary
-
     urdf = Path(urdf).resolve()
     try:
         summary, links = _urdf_summary(urdf)
@@ -197,7 +201,6 @@ def _provisional(spec: dict, folder: Path):
     """Load the spec as it stands (home inside the limits) from a private folder."""
     import yaml
 
-    from umi2robot.embodiment import load_embodiment
 
     path = folder / "embodiment.yaml"
     path.write_text(yaml.safe_dump(spec, sort_keys=False))
@@ -210,7 +213,6 @@ def _umi_to_robot(urdf: Path, spec: dict, arms: dict[str, list[str]], tips: list
     between the fingertips, so a TCP link at the gripper's base is that far behind it."""
     from scipy.spatial.transform import Rotation
 
-    from umi2robot.robot_model import frame_poses, load_robot_model
 
     side = next(iter(arms))
     tcp = spec["tcp_frames"][side]
@@ -243,8 +245,6 @@ def _home(urdf: Path, spec: dict, arms: dict[str, list[str]]) -> tuple[dict, lis
     height over the base frame's floor), approach pointing forward and down; a waist joint whose zero
     is a limit (a torso lift at its bottom) starts mid-range, so it is free to go either way."""
     from retarget.placement import PlacementConfig
-    from retarget.solver import SolverConfig, WholeBodyIK
-    from umi2robot.robot_model import frame_poses, load_robot_model
 
     with tempfile.TemporaryDirectory(prefix="umi2robot-init-") as folder:
         emb = _provisional(spec, Path(folder))
@@ -372,11 +372,8 @@ def _non_adjacent(link_of: list[str], joints: dict[str, UrdfJoint]) -> list[tupl
 def with_every_non_adjacent_pair(robot):
     """The robot model with every non-adjacent geometry pair in its collision model, not only the
     curated ones: what a check of 'no contact anywhere' measures."""
-    import dataclasses
-
     import pinocchio as pin
 
-    from umi2robot.embodiment import _urdf_summary
 
     geometry = robot.collision_model.copy()
     link_of = [robot.model.frames[g.parentFrame].name for g in geometry.geometryObjects]
@@ -391,8 +388,6 @@ def _collision_pairs(urdf: Path, spec: dict, joints: dict[str, UrdfJoint], sampl
     """Link pairs that come within NEAR in some random configuration, apart at home, not adjacent."""
     import pinocchio as pin
 
-    from retarget.solver import SolverConfig
-    from umi2robot.robot_model import load_robot_model
 
     with tempfile.TemporaryDirectory(prefix="umi2robot-init-") as folder:
         emb = _provisional(spec, Path(folder))
@@ -482,8 +477,6 @@ def _kept_apart_by_limits(urdf: Path, robot, joints: dict[str, UrdfJoint], chain
 def write_embodiment_yaml(spec: dict, notes: list[str], out: Path, source: Path) -> Path:
     """The YAML with its URDF path relative to it and the notes as a header; refuses an existing file
     (nothing the toolkit did not write is overwritten)."""
-    import os
-
     import yaml
 
     out = Path(out)

@@ -21,7 +21,7 @@ from retarget.solver import SolverConfig, WholeBodyIK
 from retarget.states import EpisodeArrays, build_episode
 from umi2robot.collision import min_distances
 from umi2robot.embodiment import Embodiment
-from umi2robot.geometry import pose7_to_matrix, write_tum
+from umi2robot.geometry import pose7_to_matrix, rotation_angle, write_tum
 from umi2robot.outputs import claim_output
 from umi2robot.robot_model import RobotModel, arm_joints, frame_poses, load_robot_model
 from umi2robot.trajectory import SIDES, BimanualTrajectory, frame_interval
@@ -172,8 +172,6 @@ class Retargeter:
 
 
 def _reached(T: np.ndarray, target: np.ndarray, config: RetargetConfig) -> bool:
-    from umi2robot.geometry import rotation_angle
-
     position = np.linalg.norm(T[:3, 3] - target[:3, 3])
     angle = np.degrees(rotation_angle(T[:3, :3].T @ target[:3, :3]))
     return bool(position < config.feasibility.reach_position and angle < config.feasibility.reach_orientation_deg)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import tempfile
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,8 +62,6 @@ class SolverConfig:
 def _urdf_for_placo(urdf: Path, collisions: bool) -> str:
     """The URDF without what placo would load and never use: visual meshes always (they are drawn
     elsewhere), collision meshes when self-collision is off (TIAGo Pro: 1.4 s → 0.01 s a solver)."""
-    import xml.etree.ElementTree as ET
-
     root = ET.parse(urdf).getroot()
     for link in root.iter("link"):
         for element in [*link.findall("visual"), *([] if collisions else link.findall("collision"))]:

@@ -15,9 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from slam.aperture import finger_x
-from slam.tags import detect_tags, make_detector
+from slam.tags import detect_tags, find_tag_corners, make_detector
 from umi2robot.fisheye import Fisheye
 from umi2robot.session import FingerTags
+from umi2robot.video import read_frames
 
 MIN_FRAMES = 10
 PLATEAU = 0.002  # m: frames this close to an end of the range count as resting there
@@ -33,8 +34,6 @@ class SpacingRange:
 
 def spacing_range(video: str | Path, camera: Fisheye, tags: FingerTags, percentile: float = 2.0) -> SpacingRange:
     """ValueError (one sentence, naming the video) when too few frames show both finger tags."""
-    from umi2robot.video import read_frames
-
     detector = make_detector(tags.dictionary)
     sizes = {i: tags.size for i in tags.ids}
     spacing, frames = [], 0
@@ -59,9 +58,6 @@ def tag_pair_rates(video: str | Path, frames: int, dictionary: str, grippers: in
     """gripper g → share of `samples` frames spread over the video (of `frames` frames) where both of
     its finger tags (UMI: ids 6g and 6g + 1) are detected; what tells a camera's gripper without any
     calibration."""
-    from slam.tags import find_tag_corners
-    from umi2robot.video import read_frames
-
     every = max(1, frames // samples)
     detector = make_detector(dictionary)
     seen = np.zeros(grippers)

@@ -15,6 +15,7 @@ from slam.frontend import FrontendConfig, KLTFrontend, Tracks
 from slam.tags import REFINE_MARGIN, TagObservation, detect_tags, make_detector, refine_tag_pose, tag_crop
 from umi2robot.fisheye import Fisheye
 from umi2robot.session import Session
+from umi2robot.video import read_frames
 
 
 @dataclass
@@ -45,7 +46,6 @@ def observe_camera(session: Session, side: str, config: FrontendConfig = Fronten
     `crop_every`-th sighting."""
     import cv2
 
-    from umi2robot.video import read_frames
 
     cv2.setNumThreads(1)  # one process per camera already fills the cores
     stream = session.stream(side)

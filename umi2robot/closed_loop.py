@@ -22,6 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from cotrain.runtime import RuntimeConfig, simulate_latency
+from retarget.pipeline import Retargeter
+from retarget.states import build_episode, integrate_base
+from umi2robot.embodiment import load_embodiment
+from umi2robot.episodes import cut_episodes, step_labels
+from umi2robot.robot_model import frame_poses
 from umi2robot.trajectory import SIDES
 
 FPS = 30
@@ -53,8 +58,6 @@ class Reference:
 
 
 def references(config: ClosedLoopConfig, retargeter) -> list[Reference]:
-    from retarget.states import build_episode
-    from umi2robot.episodes import cut_episodes, step_labels
     from umi2robot.synth.robot_demos import hand_trajectory
 
     out = []
@@ -100,15 +103,12 @@ class KinematicX2W:
         q, dt = self.joints[-1], 1 / FPS
         target = np.clip(blocks["joint_position"][0], self.lower, self.upper)
         self.joints.append(q + np.clip(target - q, -self.v_max * dt, self.v_max * dt))
-        from retarget.states import integrate_base
 
         wheels = blocks["wheel_velocity"][0]
         self.bases.append(integrate_base(self.bases[-1], self.emb.base_twist(wheels), dt)[-1])
         self.wheel_position = self.wheel_position + wheels * dt
 
     def state(self) -> np.ndarray:
-        from retarget.states import build_episode
-
         window = min(3, len(self.joints))
         episode = build_episode(self.robot, np.array(self.joints[-window:]), np.array(self.bases[-window:]), 1 / FPS)
         state = episode.state[-1].copy()
@@ -122,8 +122,6 @@ class KinematicX2W:
         return apertures(self.robot, self.joints[-1])
 
     def images(self, n: int) -> dict[str, np.ndarray]:
-        from umi2robot.robot_model import frame_poses
-
         cams = self.emb.spec.cameras
         poses = frame_poses(self.robot, self.robot.q_from_joints(self.joints[-1][None])[0], list(cams.values()))
         t = self.t0 + n / FPS
@@ -139,8 +137,6 @@ class KinematicX2W:
 
 
 def tcp_world(robot, joints: np.ndarray, T_world_base: np.ndarray) -> dict[str, np.ndarray]:
-    from umi2robot.robot_model import frame_poses
-
     frames = [robot.embodiment.spec.tcp_frames[s] for s in SIDES]
     poses = frame_poses(robot, robot.q_from_joints(joints[None])[0], frames)
     return {s: T_world_base @ poses[f] for s, f in zip(SIDES, frames)}
@@ -159,8 +155,6 @@ def apertures(robot, joints: np.ndarray) -> dict[str, float]:
 def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), latency_s: float = 0.0,
                          runtime: RuntimeConfig | None = None, progress=None, refs: list[Reference] | None = None) -> dict:
     """Success per sub-task over the held-out items, with `latency_s` injected into every inference."""
-    from retarget.pipeline import Retargeter
-    from umi2robot.embodiment import load_embodiment
     from umi2robot.synth.robot_demos import RobotCameras
 
     retargeter = Retargeter(load_embodiment(config.robot))

@@ -27,6 +27,8 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from umi2robot.dataset.reader import DatasetError, LeRobotV3
+from umi2robot.geometry import pose7_to_matrix
 from umi2robot.trajectory import BimanualTrajectory, measured_trajectory, nearest_rows
 
 ROTATION_SIZES = {"axis_angle": 3, "quaternion_xyzw": 4, "quaternion_wxyz": 4, "euler_xyz": 3}
@@ -102,7 +104,6 @@ class EeDataset:
     def trajectory(self, k: int) -> BimanualTrajectory:
         from scipy.spatial.transform import Rotation
 
-        from umi2robot.geometry import pose7_to_matrix
 
         columns = self.reader.episode(k)
         scale = 0.001 if self.spec.units == "mm" else 1.0
@@ -136,8 +137,6 @@ class EeDataset:
 
 def open_ee_dataset(path: str | Path, spec: EeSpec | str | Path) -> EeDataset:
     """Check the spec against the dataset's features before anything is read or written."""
-    from umi2robot.dataset.reader import DatasetError, LeRobotV3
-
     path = Path(path)
     spec = spec if isinstance(spec, EeSpec) else load_spec(spec)
     try:

@@ -16,6 +16,7 @@ import shutil
 import socket
 import time
 from contextlib import contextmanager
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 MARKER = ".umi2robot-output"
@@ -26,8 +27,6 @@ class OutputError(ValueError):
 
 
 def toolkit_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version("umi2robot")
     except PackageNotFoundError:  # running from a source tree that was never installed

@@ -23,8 +23,9 @@ from pydantic import Field
 from retarget.pipeline import RetargetConfig, Retargeter, RetargetResult
 from slam.pipeline import SlamConfig, SlamResult, slam_session
 from umi2robot.config_files import ConfigError, StrictModel, config_hash, load_config
+from umi2robot.embodiment import load_embodiment
 from umi2robot.session import Session
-from umi2robot.trajectory import BimanualTrajectory
+from umi2robot.trajectory import BimanualTrajectory, from_ground_truth
 
 __all__ = ["ConfigError", "PipelineConfig", "RunSettings", "SessionFailed", "SessionResult", "load_pipeline_config",
            "process_session", "retarget_trajectory", "session_trajectory"]
@@ -102,7 +103,6 @@ def session_trajectory(session: Session, config: PipelineConfig, run: RunSetting
     if config.trajectory == "ground_truth":
         import yaml
 
-        from umi2robot.trajectory import from_ground_truth
 
         truth_dir = session.root / "ground_truth"
         if not (truth_dir / "truth.yaml").exists():
@@ -117,8 +117,6 @@ def session_trajectory(session: Session, config: PipelineConfig, run: RunSetting
 
 
 def retargeter_for(config: PipelineConfig) -> Retargeter:
-    from umi2robot.embodiment import load_embodiment
-
     return Retargeter(load_embodiment(config.robot), config.retarget)
 
 

@@ -27,6 +27,7 @@ from pydantic import BaseModel, Field, ValidationError, model_validator
 
 from umi2robot.config_files import StrictModel
 from umi2robot.geometry import pose7_to_matrix
+from umi2robot.video import VideoError, probe_video
 
 SIDES = ("left", "right")
 # OpenCV's predefined ArUco / AprilTag dictionaries and how many tags each holds.
@@ -300,8 +301,6 @@ def _read_csv(root: Path, relative: str, columns: int, what: str, problems: list
 def _check_camera(root: Path, entry: CameraEntry, calib: CameraCalibration | None, check_video: bool,
                   problems: list[str], label: str | None = None) -> CameraStream | None:
     """label: how messages name the stream (default: the side's camera)."""
-    from umi2robot.video import VideoError, probe_video
-
     problems_before = len(problems)
     what = label or f"{entry.side} camera's"
     frames = _read_csv(root, entry.timestamps, 2, "frame timestamps", problems, f"{what} timestamps")

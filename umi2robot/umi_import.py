@@ -20,6 +20,7 @@ never re-encoded.
 
 from __future__ import annotations
 
+import csv
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,10 +28,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from umi2robot.gopro import GoProClip, GoProError, probe_gopro, read_gopro_imu
+from umi2robot.gopro import GoProClip, GoProError, parse_time, probe_gopro, read_gopro_imu
 from umi2robot.outputs import claim_output, link_or_copy
 from umi2robot.session import write_csv
 from umi2robot.umi_files import UMI_MAPPING_TAG_ID, UMI_T_CAM_TCP, UmiCalibration
+from umi2robot.video import VideoWriter, read_frames
 
 SIDES = ("left", "right")
 MIN_OVERLAP = 0.5  # of the shorter demo, for two demos to be one session
@@ -200,9 +202,6 @@ def read_annotations(path: Path) -> list[dict]:
     """Item and step segments from a YAML list or a CSV (columns start, end, text, level[, video]):
     with `video` (a file name of either camera) the times are seconds into that video; without,
     start and end are absolute ISO times (e.g. 2026-01-01T10:00:03.5Z). level: item or step."""
-    import csv
-
-    from umi2robot.gopro import parse_time
 
     try:
         text = path.read_text()
@@ -319,8 +318,6 @@ def _place_video(clip: GoProClip, view: SquareView | None, dst: Path) -> None:
 
 
 def _write_square(clip: GoProClip, view: SquareView, dst: Path) -> None:
-    from umi2robot.video import VideoWriter, read_frames
-
     # frames.csv keeps the original times; the new file only has to hold the same frames in order
     with VideoWriter(dst, max(1, round(clip.fps)), codec="h264", crf=18) as writer:
         for frame in read_frames(clip.path):

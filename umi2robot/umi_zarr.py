@@ -19,11 +19,15 @@ buffer keeps no timestamps: rows are video frames at the rate they were recorded
 
 from __future__ import annotations
 
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from umi2robot.dataset.reader import LeRobotV3
+from umi2robot.geometry import pose7_to_matrix
 from umi2robot.trajectory import BimanualTrajectory, measured_trajectory, nearest_rows
 
 UMI_FPS = 60000 / 1001
@@ -90,9 +94,6 @@ class ReplayBuffer:
         """The side's wrist-camera images nearest each time (s from the episode's first row), in
         order, each decoded once. JPEG-XL decoding is most of a conversion's time and releases the
         GIL, so `threads` decode ahead, at most `lookahead` images (memory stays flat)."""
-        from collections import deque
-        from concurrent.futures import ThreadPoolExecutor
-
         start, end = self.episodes[k]
         name = f"camera{self.cameras[side]}_rgb"
         images = self._data(name)
@@ -243,9 +244,6 @@ def write_replay_buffer(path: str | Path, episodes, image_size: int = 224, overw
 def export_dataset(dataset: str | Path, out: str | Path, image_size: int = 224, overwrite: bool = False) -> dict:
     """A dataset `convert` wrote, its UMI-native columns (umi.<side>.tcp_pose, umi.<side>.aperture)
     and wrist videos, as UMI's replay buffer at the dataset's frame rate."""
-    from umi2robot.dataset.reader import LeRobotV3
-    from umi2robot.geometry import pose7_to_matrix
-
     ds = LeRobotV3(dataset)
     sides = [s for s in SIDES_BY_ROBOT if f"umi.{s}.tcp_pose" in ds.features]
     if not sides:

@@ -101,8 +101,6 @@ class VideoWriter:
 
     def __init__(self, path: str | Path, fps: int, codec: str = "h264", crf: int = 18, gop: int | None = None,
                  preset: str | None = None, b_frames: bool = True):
-        import os
-
         import av
 
         os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole configuration at info level

@@ -23,9 +23,13 @@ from typing import Callable
 from umi2robot.convert.executors import run_jobs
 from umi2robot.convert.identity import pipeline_identity, shard_identity, stale_reason
 from umi2robot.convert.job import IDENTITY_FILE
+from umi2robot.dataset import assemble, umi_features
 from umi2robot.dataset.shard import is_complete
+from umi2robot.dataset.v21 import export_v21
+from umi2robot.embodiment import load_embodiment
 from umi2robot.outputs import check_output, claim_output, remove_own, writer_lock
 from umi2robot.pipeline import PipelineConfig, RunSettings
+from umi2robot.session import read_session_meta, session_sides
 
 
 @dataclass
@@ -61,8 +65,6 @@ def refused_sessions(sessions: list[Path]) -> dict[int, str]:
     """index → why that session is refused before any work: its session_id was already used by an
     earlier one, or it recorded other grippers than the first session (one dataset has one set of
     camera and hand features: convert one-gripper and bimanual sessions into separate datasets)."""
-    from umi2robot.session import read_session_meta, session_sides
-
     first: dict[str, Path] = {}
     grippers: tuple[tuple[str, ...], Path] | None = None
     refused = {}
@@ -143,9 +145,6 @@ def _plan(sessions, keys, work: Path, config: PipelineConfig, result: BatchResul
 
 def _write_dataset(shards: list[Path], out: Path, work: Path, config: PipelineConfig, result: BatchResult,
                    cameras: bool = True) -> None:
-    from umi2robot.dataset import assemble, umi_features
-    from umi2robot.embodiment import load_embodiment
-
     if not shards:
         return
     dataset_format = config.dataset.format
@@ -156,7 +155,5 @@ def _write_dataset(shards: list[Path], out: Path, work: Path, config: PipelineCo
                            extra_meta={"converted_by": "umi2robot convert", "settings": config.shard_settings(),
                                        "sessions": result.converted, "failed": result.failed})
     if dataset_format == "v2.1":
-        from umi2robot.dataset.v21 import export_v21
-
         result.info = export_v21(target, out)
         remove_own(target)

@@ -12,6 +12,7 @@ import hashlib
 import json
 import os
 import stat
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from umi2robot.outputs import MARKER, toolkit_version
@@ -51,8 +52,6 @@ def session_digests(session_dir: str | Path, with_truth: bool) -> dict[str, str]
 
 
 def library_versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
     found = {"umi2robot": toolkit_version()}
     for name in RESULT_LIBRARIES:
         try:

@@ -15,9 +15,14 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from umi2robot.dataset import ShardWriter, umi_features
+from umi2robot.dataset.features import ACTION_MASK, STATE_MASK
+from umi2robot.episodes import cut_episodes, step_labels
+from umi2robot.geometry import continuous_pose7
 from umi2robot.pipeline import PipelineConfig, RunSettings, SessionFailed, process_session
-from umi2robot.session import Annotations
+from umi2robot.session import Annotations, SessionError, load_session
 from umi2robot.trajectory import INTERPOLATED
+from umi2robot.video import read_frames
 
 __all__ = ["STAGES", "SessionFailed", "convert_session", "write_shard"]
 
@@ -29,8 +34,6 @@ class FramePicker:
     """One sequential decode of a camera's video: the frame nearest each requested session time."""
 
     def __init__(self, video: Path, session_times: np.ndarray):
-        from umi2robot.video import read_frames
-
         self._frames = read_frames(video)
         self._times = session_times
         self._index, self._frame = -1, None
@@ -52,8 +55,6 @@ def convert_session(session_dir: str | Path, shard_dir: str | Path, config: Pipe
                     identity: dict | None = None) -> dict:
     """`identity` (umi2robot.convert.identity) is stored in the shard: a later run reuses the shard
     only for the same files, settings and versions."""
-    from umi2robot.session import SessionError, load_session
-
     session_dir, shard_dir = Path(session_dir), Path(shard_dir)
     timing = {}
     start = time.perf_counter()
@@ -81,11 +82,6 @@ def write_shard(shard_dir: Path, trajectory, result, annotations: Annotations | 
     """Cut a retargeted trajectory into episodes (annotated items, or the whole trajectory under the
     default task when `annotations` is None; split at lost and infeasible stretches) and write them as one shard. frames(side, times) yields that wrist camera's images at
     the given session times, in order (None: a source without images). Returns the shard's summary."""
-    from umi2robot.dataset import ShardWriter, umi_features
-    from umi2robot.dataset.features import ACTION_MASK, STATE_MASK
-    from umi2robot.episodes import cut_episodes, step_labels
-    from umi2robot.geometry import continuous_pose7
-
     t0 = time.perf_counter()
     usable = result.valid & result.feasible
     items, steps = (annotations.items, annotations.steps) if annotations is not None else ([], [])

@@ -28,6 +28,7 @@ from umi2robot.synth.imu import ImuNoise, add_noise, true_imu
 from umi2robot.synth.motion import SIDES, fold_motion, gripper_calibration_motion, mapping_motion
 from umi2robot.synth.render import FisheyeRenderer
 from umi2robot.synth.scene import TAG_LAYER, GripperGeometry, build_scene, finger_quads, gripper_body, scene_mask
+from umi2robot.video import VideoWriter
 
 PRESETS = ("default", "fast", "textureless", "tag_occluded", "gripper_calibration", "mapping", "frozen_frames",
            "miscalibrated", "turns", "one_hand_still", "auto_exposure", "plain_wall", "rolling_shutter")
@@ -254,8 +255,6 @@ def _render_in_child(out: Path, config: SynthConfig, side: str, counter) -> None
 
 def _render_camera(out: Path, config: SynthConfig, side: str, counter=None) -> None:
     """Render and encode one camera's video; runs in its own process."""
-    from umi2robot.video import VideoWriter
-
     cam = CameraRenderer(config, side)
     frozen = frozen_frames(config, side, len(cam.times))
     with VideoWriter(out / "cameras" / side / "video.mp4", fps=30, codec="h264", crf=18) as writer:

@@ -19,8 +19,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from retarget.pipeline import Retargeter
+from retarget.states import build_episode
+from umi2robot.dataset import ShardWriter, assemble, robot_features
+from umi2robot.dataset.features import ACTION_MASK, STATE_MASK
+from umi2robot.embodiment import load_embodiment
+from umi2robot.episodes import cut_episodes, step_labels
 from umi2robot.fisheye import Fisheye
 from umi2robot.geometry import invert
+from umi2robot.outputs import check_output, claim_output
+from umi2robot.robot_model import frame_poses
 from umi2robot.session import Segment
 from umi2robot.synth import textures
 from umi2robot.synth.generate import THETA_MAX, fisheye_for
@@ -126,15 +134,6 @@ def _camera_frames(renderer, camera: str, frame: str, views: list[dict], apertur
 def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig(), robot: str = "x2w",
                       progress=None) -> dict:
     """Write the demos (source 'robot') and DAgger rollouts (source 'dagger') into one LeRobot dataset."""
-    from retarget.pipeline import Retargeter
-    from retarget.states import build_episode
-    from umi2robot.dataset import ShardWriter, assemble, robot_features
-    from umi2robot.dataset.features import ACTION_MASK, STATE_MASK
-    from umi2robot.embodiment import load_embodiment
-    from umi2robot.episodes import cut_episodes, step_labels
-    from umi2robot.outputs import check_output, claim_output
-    from umi2robot.robot_model import frame_poses
-
     out = Path(out).resolve()
     check_output(out, "synth-robot")  # before any rendering: refused folders cost nothing
     emb = load_embodiment(robot)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from umi2robot.geometry import rotation_angle
+from umi2robot.robot_model import load_robot_model
 from umi2robot.trajectory import SIDES, frame_interval
 from umi2robot.view.sources import ViewData
 
@@ -41,8 +42,6 @@ def _strips(points: np.ndarray) -> list[np.ndarray]:
 
 
 def _reached_by_fk(view: ViewData) -> dict[str, np.ndarray]:
-    from umi2robot.robot_model import load_robot_model
-
     robot = load_robot_model(view.embodiment)
     import pinocchio as pin
 
@@ -99,7 +98,6 @@ def log_view(view: ViewData, rec) -> dict[str, int]:
                     static=True)
     if robot:
         emb = view.embodiment
-        from umi2robot.robot_model import load_robot_model
 
         model = load_robot_model(emb)
         lower, upper = model.lower_upper()

@@ -17,9 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
+from retarget.states import integrate_base
+from umi2robot.dataset.reader import LeRobotV3
 from umi2robot.embodiment import Embodiment, EmbodimentError, load_embodiment
 from umi2robot.geometry import pose7_to_matrix, read_tum
-from umi2robot.trajectory import SIDES
+from umi2robot.session import SessionError, load_session
+from umi2robot.trajectory import SIDES, load_trajectory
 
 
 class ViewError(ValueError):
@@ -97,8 +100,6 @@ def _slam_part(view: ViewData, slam_dir: Path, t_abs: np.ndarray | None = None) 
 
 
 def _session_part(view: ViewData, session_dir: Path, offsets: dict, t_session: np.ndarray) -> None:
-    from umi2robot.session import SessionError, load_session
-
     try:
         session = load_session(session_dir, check_video=False)
     except SessionError:
@@ -135,8 +136,6 @@ def _from_retarget(path: Path) -> ViewData:
 
 
 def _from_slam(path: Path) -> ViewData:
-    from umi2robot.trajectory import load_trajectory
-
     trajectory = load_trajectory(path)
     view = ViewData(f"slam output {path.name}", trajectory.t - trajectory.t[0])
     for side in trajectory.sides:
@@ -146,8 +145,6 @@ def _from_slam(path: Path) -> ViewData:
 
 
 def _from_dataset(path: Path, episode: int) -> ViewData:
-    from umi2robot.dataset.reader import LeRobotV3
-
     ds = LeRobotV3(path)
     if not 0 <= episode < len(ds.episodes):
         raise ViewError(f"{path}: no episode {episode}; the dataset has {len(ds.episodes)} (0..{len(ds.episodes) - 1})")
@@ -165,7 +162,6 @@ def _from_dataset(path: Path, episode: int) -> ViewData:
     if "retarget.base_pose" in ep:
         view.T_world_base = pose7_to_matrix(ep["retarget.base_pose"])
     elif emb.wheels:  # robot data: the base's own odometry from its wheel speeds, starting at the origin
-        from retarget.states import integrate_base
 
         wheels = _block(emb, state, "wheel_velocity")
         view.T_world_base = integrate_base(np.eye(4), emb.base_twist(wheels[:-1]), 1 / ds.fps)
