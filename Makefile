@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 DEMO_OUT ?= demo_out
 
-.PHONY: demo test bench clean
+.PHONY: demo test test-slow bench clean
 
 $(BIN)/umi2robot: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -17,6 +17,10 @@ demo: $(BIN)/umi2robot
 
 test: $(BIN)/umi2robot
 	$(BIN)/python -m pytest -q
+
+# the long end-to-end checks (a hard case's own session through slam, whole recordings, Ray); CI runs them too
+test-slow: $(BIN)/umi2robot
+	$(BIN)/python -m pytest -q -m slow
 
 bench: $(BIN)/umi2robot
 	$(BIN)/pip install -q -c constraints.txt -e '.[bench]'

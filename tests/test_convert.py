@@ -133,6 +133,7 @@ def test_resume_after_a_kill_gives_the_same_dataset(sessions, tmp_path):
     assert _dataset_files(killed) == _dataset_files(straight)
 
 
+@pytest.mark.slow  # starts a Ray instance (CI runs it: make test-slow)
 def test_ray_executor_gives_the_local_dataset(local_run, sessions, tmp_path):
     pytest.importorskip("ray")
     good, _ = sessions
@@ -310,12 +311,24 @@ def test_a_busy_child_ends_with_its_killed_parent(tmp_path):
         pytest.fail("the child outlived its parent")
 
 
-def test_with_slam_two_uninterrupted_runs_write_the_same_dataset(tmp_path):
+def test_with_slam_both_hands_land_on_the_truth_and_two_runs_write_the_same_dataset(tmp_path):
+    """The default path, session → slam → retarget → dataset, in memory from one stage to the next."""
     from umi2robot.synth.generate import SynthConfig, synthesize
+    from umi2robot.trajectory import from_ground_truth
 
-    session = synthesize(tmp_path / "s", SynthConfig(seed=2, seconds=3.0, resolution=480))  # enough pixels for slam
+    session = synthesize(tmp_path / "s", SynthConfig(seed=2, seconds=3.0, resolution=320))
     with_slam = OPTIONS.model_copy(update={"trajectory": "slam"})
     first = convert_batch([session], tmp_path / "first", with_slam, workers=1)
     assert not first.failed, first.failed
+    ds = LeRobotV3(tmp_path / "first")
+    truth = from_ground_truth(session / "ground_truth")
+    for k, meta in enumerate(ds.episodes):
+        ep = ds.episode(k)
+        times = meta["umi2robot/session_start_s"] + ep["timestamp"]
+        for side in ("left", "right"):
+            true = np.stack([np.interp(times, truth.t, truth.hands[side].T_world_tcp[:, i, 3]) for i in range(3)], axis=1)
+            error = np.linalg.norm(ep[f"umi.{side}.tcp_pose"][:, :3] - true, axis=1)
+            assert np.sqrt(np.mean(error ** 2)) < 0.015, (side, error.max())  # the one-gripper recording's 320 px bound
+    assert sum(len(ds.episode(k)["timestamp"]) for k in range(len(ds.episodes))) > 0.7 * len(truth.t)
     assert not convert_batch([session], tmp_path / "second", with_slam, workers=1).failed
     assert _dataset_files(tmp_path / "first") == _dataset_files(tmp_path / "second")

@@ -73,6 +73,7 @@ def test_position_sigma_is_honest_and_written(slam_session):
     assert "left_position_sigma_mm" in header and "right_position_sigma_mm" in header
 
 
+@pytest.mark.slow  # a hard case's own session through slam (CI runs it: make test-slow)
 def test_a_weak_view_is_uncertain_not_tracked(tmp_path):
     """The left camera looks at a plain board for 2.8 s (preset textureless: as few as 6 PnP
     inliers). Its poses there wander by up to 24 cm; they were marked tracked, and their speeds
@@ -91,6 +92,7 @@ def test_a_weak_view_is_uncertain_not_tracked(tmp_path):
     assert abs(report["grippers"]["left"]["scale_agreement_imu_vs_tag"]) < 0.02  # was 21 %: the weak poses bent it
 
 
+@pytest.mark.slow  # a hard case's own session through slam (CI runs it: make test-slow)
 def test_a_rolling_shutter_is_measured_and_undone(slam_session, tmp_path):
     """Rows read top to bottom over 15 ms (preset rolling_shutter). The poses absorb most of it, so
     the PnP residuals show ~2 ms; a trial correction gives their ratio and the readout, and the
@@ -105,6 +107,7 @@ def test_a_rolling_shutter_is_measured_and_undone(slam_session, tmp_path):
         assert abs(g["rolling_shutter_readout_ms"]) < 5 * g["rolling_shutter_sigma_ms"] + 0.5  # none left to see
 
 
+@pytest.mark.slow  # a hard case's own session through slam (CI runs it: make test-slow)
 def test_a_look_at_a_bare_wall_is_said(tmp_path):
     """The right camera, raised, looks across the room at a bare far wall for 2 s (preset
     plain_wall): the stretch is said (weakly localised or uncertain) and no frame still marked
@@ -119,6 +122,7 @@ def test_a_look_at_a_bare_wall_is_said(tmp_path):
         assert g["max_error_mm"] < 10.0, (side, g)
 
 
+@pytest.mark.slow  # a hard case's own session through slam (CI runs it: make test-slow)
 def test_auto_exposure_is_tracked_through_and_said(tmp_path):
     """Both cameras' brightness swings 0.6x-1.6x every 3 s (preset auto_exposure). KLT assumes a
     point keeps its grey level: tracked as recorded, a quarter of the frames were uncertain and the
@@ -202,6 +206,7 @@ def test_frozen_frames_are_found_and_not_posed(slam_session, tmp_path):
     assert evaluate(session, tmp_path / "out")["grippers"]["left"]["ate_abs_rmse_mm"] < 15.0
 
 
+@pytest.mark.slow  # a hard case's own session through slam (CI runs it: make test-slow)
 def test_intrinsics_of_another_unit_are_said(slam_session, tmp_path):
     """calibration.yaml with another unit's intrinsics (focal +0.8 %, principal point off by a few px,
     k1 +0.004; preset miscalibrated): reprojection error hardly moves, but the IMU and the world tag
@@ -592,6 +597,7 @@ def test_clock_alignment_says_when_the_motion_cannot_tell(tag_session, tmp_path)
     assert offsets["right"] == true_offset and sync["method"].startswith("the given offset (") and events["right"] == []
 
 
+@pytest.mark.slow  # a hard case's own session through slam (CI runs it: make test-slow)
 @pytest.mark.parametrize("preset", ["one_hand_still", "turns"])
 def test_hands_that_do_not_move_alike(preset, tmp_path):
     """One hand steadying: its camera, held still, triangulates none of its own tracks (no parallax),
@@ -622,7 +628,7 @@ def test_hands_that_do_not_move_alike(preset, tmp_path):
         assert result["grippers"]["right"]["max_error_mm"] < 50.0, result
 
 
-@pytest.mark.parametrize("preset", ["turns", "one_hand_still"])
+@pytest.mark.parametrize("preset", ["turns", pytest.param("one_hand_still", marks=pytest.mark.slow)])
 def test_a_tap_of_the_grippers_sets_the_clocks(preset, tmp_path):
     """Without timecodes and without common motion, two taps of the grippers together (sync_tap: an
     impact both IMUs feel at the same instants) give the offset to a few ms, with its uncertainty;

@@ -84,6 +84,7 @@ def test_a_recording_folder_imports_into_a_valid_session(imported):
     assert np.all(np.diff(imu[:, 0]) > 0) and 9.0 < np.median(np.linalg.norm(imu[:, 1:4], axis=1)) < 10.6
 
 
+@pytest.mark.slow  # slam on a whole recording (CI runs it: make test-slow)
 def test_slam_on_the_imported_session_meets_the_native_bounds(imported, tmp_path):
     import shutil
 
@@ -171,6 +172,7 @@ def test_umis_calibration_files_convert():
         calib.for_video(848, 480, "max-heromode.mp4")
 
 
+@pytest.mark.slow  # slam on a whole recording (CI runs it: make test-slow)
 def test_convert_takes_a_recording_folder_and_resumes(imported, tmp_path):
     from umi2robot.dataset import LeRobotV3
 
@@ -226,6 +228,7 @@ def test_a_square_view_keeps_every_ray(imported, tmp_path):
     assert session.cameras["left"].calibration.width == 240 and session.cameras["left"].mask().shape == (240, 240)
 
 
+@pytest.mark.slow  # slam on a whole recording (CI runs it: make test-slow)
 def test_a_one_gripper_recording_converts_to_one_arm_episodes(tmp_path):
     """UMI's single-arm setup: one camera, so one-camera sessions; slam, retarget and convert take
     them, the TCP agrees with the ground truth, and the other arm's dimensions are masked."""
@@ -253,6 +256,7 @@ def test_a_one_gripper_recording_converts_to_one_arm_episodes(tmp_path):
     assert np.sqrt(np.mean(error ** 2)) < 0.015  # the 320 px bound of the native tests
 
 
+@pytest.mark.slow  # slam on a whole recording (CI runs it: make test-slow)
 @pytest.mark.skipif(not (FIXTURES / "gopro").exists(), reason="GoPro fixtures not found")
 def test_slam_on_a_real_gopro_clip_says_what_it_could_not_do(tmp_path):
     """GoPro's own sample clip (a walk outdoors: no tags, no gripper, a GoPro Max, one camera): it
