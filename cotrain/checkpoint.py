@@ -61,7 +61,6 @@ def load_checkpoint(path: Path, model, optimiser=None) -> tuple[int, dict | None
     from safetensors.numpy import load_file as load_numpy
     from safetensors.torch import load_file
 
-
     path = Path(path)
     model.load_state_dict(load_file(str(path / "model.safetensors")))
     trainer = json.loads((path / "trainer.json").read_text())

@@ -46,7 +46,6 @@ def load_episodes(entry: DatasetEntry, image_size: int, held_out: int = 0, progr
     onto `fps` when the dataset was recorded at another rate."""
     import cv2
 
-
     ds = LeRobotV3(entry.path)
     keys = entry.keys
     embodiment = embodiment or dataset_embodiment(entry, ds, "dataset")

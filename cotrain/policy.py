@@ -100,7 +100,6 @@ class Policy:
                  actions: str = "absolute"):
         import torch
 
-
         self.model, self.normaliser, self.embodiment, self.index = model.eval(), normaliser, embodiment, index
         self.group = f"{embodiment.name}/{source}"
         if self.group not in normaliser.centre:

@@ -201,7 +201,6 @@ def _provisional(spec: dict, folder: Path):
     """Load the spec as it stands (home inside the limits) from a private folder."""
     import yaml
 
-
     path = folder / "embodiment.yaml"
     path.write_text(yaml.safe_dump(spec, sort_keys=False))
     return load_embodiment(path)
@@ -212,7 +211,6 @@ def _umi_to_robot(urdf: Path, spec: dict, arms: dict[str, list[str]], tips: list
     fingertips' midpoint when the hand has fingertip links, else wrist → TCP link); UMI's TCP sits
     between the fingertips, so a TCP link at the gripper's base is that far behind it."""
     from scipy.spatial.transform import Rotation
-
 
     side = next(iter(arms))
     tcp = spec["tcp_frames"][side]
@@ -374,7 +372,6 @@ def with_every_non_adjacent_pair(robot):
     curated ones: what a check of 'no contact anywhere' measures."""
     import pinocchio as pin
 
-
     geometry = robot.collision_model.copy()
     link_of = [robot.model.frames[g.parentFrame].name for g in geometry.geometryObjects]
     geometry.removeAllCollisionPairs()
@@ -387,7 +384,6 @@ def _collision_pairs(urdf: Path, spec: dict, joints: dict[str, UrdfJoint], sampl
                      ) -> tuple[list[list[str]], list[str]]:
     """Link pairs that come within NEAR in some random configuration, apart at home, not adjacent."""
     import pinocchio as pin
-
 
     with tempfile.TemporaryDirectory(prefix="umi2robot-init-") as folder:
         emb = _provisional(spec, Path(folder))

@@ -46,7 +46,6 @@ def observe_camera(session: Session, side: str, config: FrontendConfig = Fronten
     `crop_every`-th sighting."""
     import cv2
 
-
     cv2.setNumThreads(1)  # one process per camera already fills the cores
     stream = session.stream(side)
     calib, camera = stream.calibration, camera_model(session, side)

@@ -104,7 +104,6 @@ class EeDataset:
     def trajectory(self, k: int) -> BimanualTrajectory:
         from scipy.spatial.transform import Rotation
 
-
         columns = self.reader.episode(k)
         scale = 0.001 if self.spec.units == "mm" else 1.0
         world = pose7_to_matrix(np.asarray(self.spec.world_from_data, float))

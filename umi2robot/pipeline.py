@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Literal
 
+import yaml
 from pydantic import Field
 
 from retarget.pipeline import RetargetConfig, Retargeter, RetargetResult
@@ -101,9 +102,6 @@ def session_trajectory(session: Session, config: PipelineConfig, run: RunSetting
                        ) -> tuple[BimanualTrajectory, dict[str, float], SlamResult | None]:
     """(trajectory, per-camera offset to the session clock, slam's result or None for ground truth)."""
     if config.trajectory == "ground_truth":
-        import yaml
-
-
         truth_dir = session.root / "ground_truth"
         if not (truth_dir / "truth.yaml").exists():
             raise SessionFailed(f"{session.root}: ground-truth poses need a synthetic session's ground_truth/ folder")
