@@ -50,7 +50,7 @@ def validation_problems(e: ValidationError) -> str:
 
 def load_config(model: type[Model], path: str | Path | None, overrides: list[str] = (), data: dict | None = None) -> Model:
     """YAML file (or a dict, or neither: the defaults) + `key.path=value` overrides → `model`."""
-    where = str(path) if path else "config"
+    where = str(path) if path else "settings"
     if data is None:
         try:
             data = (yaml.safe_load(Path(path).read_text()) or {}) if path else {}
