@@ -60,6 +60,37 @@ def test_corrupt_session_is_reported_and_the_others_convert(local_run, sessions)
     assert len(list((out / "meta" / "reports").glob("*.json"))) == 2
 
 
+def test_the_dataset_marks_what_slam_marked(small_session, tmp_path):
+    """Interpolated and uncertain frames reach the dataset as flags, frame for frame."""
+    import time
+
+    import pyarrow.parquet as pq
+
+    from umi2robot.convert.job import write_shard
+    from umi2robot.pipeline import retarget_trajectory
+    from umi2robot.trajectory import INTERPOLATED, UNCERTAIN, BimanualTrajectory, HandTrack, from_ground_truth
+
+    truth = from_ground_truth(small_session / "ground_truth")
+    hands = dict(truth.hands)
+    left = hands["left"]
+    state = left.state.copy()
+    state[10:20], state[30:34] = UNCERTAIN, INTERPOLATED
+    hands["left"] = HandTrack(left.T_world_tcp, left.aperture, state, left.aperture_confidence)
+    trajectory = BimanualTrajectory(truth.t, hands)
+    result = retarget_trajectory(trajectory, OPTIONS)
+    config = OPTIONS.model_copy(update={"episodes": EpisodeSettings(min_frames=2)})
+    summary = write_shard(tmp_path / "shard", trajectory, result, None, None, config, "marked", "test", {},
+                          time.perf_counter(), {})
+    kept = result.valid & result.feasible  # the episodes' frames, in order (no annotations: no other cut)
+    assert summary["episode_frames"] == kept.sum() > 0.9 * len(trajectory) and kept[10:34].all()
+    table = pq.read_table(tmp_path / "shard" / "data.parquet")
+    for side in ("left", "right"):
+        expected = trajectory.hands[side].state[kept]
+        np.testing.assert_array_equal(table.column(f"umi.{side}.uncertain").to_numpy(), expected == UNCERTAIN)
+        np.testing.assert_array_equal(table.column(f"umi.{side}.interpolated").to_numpy(), expected == INTERPOLATED)
+    assert table.column("umi.left.uncertain").to_numpy().sum() == 10
+
+
 def test_episodes_match_the_ground_truth(local_run, sessions):
     from umi2robot.embodiment import load_embodiment
     from umi2robot.geometry import pose7_to_matrix

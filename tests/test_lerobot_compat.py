@@ -146,7 +146,7 @@ def test_lerobot_train_runs_on_what_we_write(written, tiny_smolvlm, dataset, pol
 # constants by construction (a fixed base's wheels, masks, the base pose, ground truth never
 # interpolated), strings without statistics, and X2W's 25-D action.
 EXPLAINED = [r"(action\[2[2-4]\]|observation\.state\[8\d\]|mask\.[\w.]+\[\d+\]|retarget\.base_pose\[\d\]|"
-             r"umi\.\w+\.(aperture_confidence|interpolated)): zero variance",
+             r"umi\.\w+\.(aperture_confidence|interpolated|uncertain)): zero variance",
              r"Features in data but not in stats\.json: \['annotation\.step', 'source'\]",
              r"stats\.json\[action\]: 3 dimension\(s\) have zero std",
              r"action: 25 dimensions is unusually large",

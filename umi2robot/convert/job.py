@@ -21,7 +21,7 @@ from umi2robot.episodes import cut_episodes, step_labels
 from umi2robot.geometry import continuous_pose7
 from umi2robot.pipeline import PipelineConfig, RunSettings, SessionFailed, process_session
 from umi2robot.session import Annotations, SessionError, load_session
-from umi2robot.trajectory import INTERPOLATED
+from umi2robot.trajectory import INTERPOLATED, UNCERTAIN
 from umi2robot.video import read_frames
 
 __all__ = ["STAGES", "SessionFailed", "convert_session", "write_shard"]
@@ -108,6 +108,7 @@ def write_shard(shard_dir: Path, trajectory, result, annotations: Annotations | 
                 columns[f"umi.{s}.aperture"] = aperture[k]
                 columns[f"umi.{s}.aperture_confidence"] = hand.aperture_confidence[k]
                 columns[f"umi.{s}.interpolated"] = hand.state[k] == INTERPOLATED
+                columns[f"umi.{s}.uncertain"] = hand.state[k] == UNCERTAIN
             videos = {f"observation.images.{s}_wrist": frames(s, trajectory.t[k]) for s in sides} if frames else {}
             writer.add_episode(cut.task, columns, videos,
                                extra={"session": session_id, "source": "umi", "session_start_s": float(trajectory.t[cut.start]),

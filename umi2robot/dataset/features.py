@@ -65,6 +65,8 @@ def umi_features(emb: Embodiment, sides: tuple[str, ...] = ("left", "right"), ca
         data[f"umi.{side}.aperture"] = {"dtype": "float32", "shape": [1], "names": None}
         data[f"umi.{side}.aperture_confidence"] = {"dtype": "float32", "shape": [1], "names": None}
         data[f"umi.{side}.interpolated"] = {"dtype": "bool", "shape": [1], "names": None}
+        # posed, but less precisely than a tracked frame may be (slam's sigma over its bound)
+        data[f"umi.{side}.uncertain"] = {"dtype": "bool", "shape": [1], "names": None}
     data["retarget.base_pose"] = {"dtype": "float32", "shape": [7], "names": POSE_NAMES}  # robot base in the UMI world
     return FeatureSet(data, [f"observation.images.{s}_wrist" for s in sides] if cameras else [], emb.name,
                       action_limits=action_limits(emb))

@@ -168,7 +168,7 @@ def blueprint(view: ViewData):
     plots = [rrb.TimeSeriesView(origin="/plots/aperture", name="aperture vs gripper joint (mm)"),
              rrb.TimeSeriesView(origin="/plots/tcp_error", name="TCP error (mm, deg)"),
              rrb.TimeSeriesView(origin="/plots/limits", name="limit margin, velocity use"),
-             rrb.TimeSeriesView(origin="/plots/tracking", name="tracking (0 tracked, 1 interpolated, 2 lost)")]
+             rrb.TimeSeriesView(origin="/plots/tracking", name="tracking (0 tracked, 0.5 uncertain, 1 interpolated, 2 lost)")]
     videos = [rrb.Spatial2DView(origin=f"/cameras/{name}", name=name) for name in view.videos]
     right = rrb.Vertical(*([rrb.Horizontal(*videos)] if videos else []), *plots,
                          rrb.TextLogView(origin="/annotation", name="task and step"))

@@ -172,7 +172,10 @@ def _from_dataset(path: Path, episode: int) -> ViewData:
         if f"umi.{side}.tcp_pose" in ep:
             view.targets[side] = pose7_to_matrix(ep[f"umi.{side}.tcp_pose"]) @ T_umi_robot
             view.aperture[side] = ep[f"umi.{side}.aperture"]
-            view.tracking[side] = np.where(ep[f"umi.{side}.interpolated"], "interpolated", "tracked").astype(object)
+            state = np.where(ep[f"umi.{side}.interpolated"], "interpolated", "tracked").astype(object)
+            if f"umi.{side}.uncertain" in ep:  # datasets written before it have no such column
+                state[ep[f"umi.{side}.uncertain"]] = "uncertain"
+            view.tracking[side] = state
     for key in ds.video_keys:
         start = float(meta[f"videos/{key}/from_timestamp"])
         view.videos[key.removeprefix("observation.images.")] = VideoTrack(ds.video_path(key, episode),
