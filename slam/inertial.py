@@ -157,7 +157,6 @@ def bridge_gaps(t: np.ndarray, T_world_cam: np.ndarray, imu: np.ndarray, T_cam_i
     return out, bridged
 
 
-
 def attitude_residual(t: np.ndarray, R_world_cam: np.ndarray, imu: np.ndarray, R_cam_imu: np.ndarray,
                       iterations: int = 5) -> np.ndarray:
     """(N,) rad: how far each posed frame's rotation is from the gyro's. The visual rotations times

@@ -106,7 +106,6 @@ def _states(t_valid: np.ndarray, grid: np.ndarray, fps: float, max_gap: int) -> 
 class SlamResult:
     """What slam measured for one session, before anything is written (`write_slam` writes it)."""
 
-    session: Session
     trajectory: BimanualTrajectory  # both TCPs on the session clock's grid, with per-frame states and sigmas
     time_offset_s: dict[str, float]  # per camera: add to its own timestamps for session time
     T_world_cam: dict[str, np.ndarray]  # per camera, on the grid: (N, 4, 4), NaN where lost
@@ -158,7 +157,7 @@ def slam_session(session: Session, config: SlamConfig = SlamConfig(), workers: i
         "config": json.loads(json.dumps(asdict(config))),
     }
     report["seconds"] = time.perf_counter() - start
-    return SlamResult(session, BimanualTrajectory(grid, hands), {s: float(offsets[s]) for s in sides}, cam_grids,
+    return SlamResult(BimanualTrajectory(grid, hands), {s: float(offsets[s]) for s in sides}, cam_grids,
                       {s: results[s].map_points for s in sides}, report)
 
 

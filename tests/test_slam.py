@@ -301,7 +301,7 @@ def test_the_imu_bridges_a_gap_in_the_poses(slam_session):
     for start in (40, 60, 80):
         holed = truth.copy()
         holed[start:start + 15] = np.nan
-        bridged, mask = bridge_gaps(stream.timestamps, holed, stream.imu, pose7_to_matrix(np.array(stream.calibration.T_cam_imu)),
+        bridged, mask = bridge_gaps(stream.timestamps, holed, stream.imu, stream.calibration.imu_in_camera,
                                     np.array([0.0, 0.0, -9.81]), bias, 30)
         assert mask.sum() == 15 and np.isfinite(bridged).all()
         kept = np.isfinite(holed).all(axis=(1, 2))

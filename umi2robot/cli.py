@@ -343,25 +343,17 @@ def retarget_cmd(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace another umi2robot output in OUT (never a folder umi2robot did not write)."),
 ) -> None:
     """Map both gripper trajectories through whole-body IK onto robot actions and states, with a feasibility report."""
+    from retarget.pipeline import write_result
+    from umi2robot.embodiment import EmbodimentError
+    from umi2robot.outputs import OutputError, check_output
+    from umi2robot.pipeline import SessionFailed, retarget_trajectory, retargeter_for
     from umi2robot.trajectory import load_trajectory
 
     settings = _pipeline_config(config, overrides, {"robot": robot, "retarget.solver.self_collisions": self_collisions,
                                                     "retarget.placement.table_height": table_height})
     try:
-        trajectory = load_trajectory(traj_dir)
-    except (FileNotFoundError, ValueError) as e:
-        _fail(str(e))
-    _retarget(trajectory, settings, out, traj_dir, overwrite)
-
-
-def _retarget(trajectory, settings, out: Path, traj_dir: Optional[Path], overwrite: bool = False) -> None:
-    from retarget.pipeline import write_result
-    from umi2robot.embodiment import EmbodimentError
-    from umi2robot.outputs import OutputError, check_output
-    from umi2robot.pipeline import SessionFailed, retarget_trajectory, retargeter_for
-
-    try:
         check_output(out, "retarget", overwrite)  # before the solve: a refused folder costs nothing
+        trajectory = load_trajectory(traj_dir)
         retargeter = retargeter_for(settings)
     except (EmbodimentError, FileNotFoundError, ValueError, OutputError) as e:
         _fail(str(e))
@@ -370,7 +362,7 @@ def _retarget(trajectory, settings, out: Path, traj_dir: Optional[Path], overwri
     try:
         result = retarget_trajectory(trajectory, settings, retargeter)
     except SessionFailed as e:
-        _fail(f"{traj_dir or 'the trajectory'}: {e}")
+        _fail(f"{traj_dir}: {e}")
     write_result(result, out, traj_dir, overwrite=overwrite)
     typer.echo((out / "summary.txt").read_text(), nl=False)
     typer.echo(f"wrote {out}/episode.parquet, report.json, summary.txt")

@@ -22,7 +22,7 @@ import numpy as np
 import yaml
 from pydantic import Field, ValidationError, model_validator
 
-from umi2robot.config_files import StrictModel
+from umi2robot.config_files import StrictModel, validation_problems
 
 ASSETS = Path(__file__).parent / "assets"
 POSE_ITEMS = ("x", "y", "z", "qx", "qy", "qz", "qw")
@@ -446,8 +446,7 @@ def load_embodiment(robot: str | Path = "x2w") -> Embodiment:
     except yaml.YAMLError as e:
         raise EmbodimentError(f"{path}: not valid YAML ({e})") from None
     except ValidationError as e:
-        lines = [f"{'.'.join(map(str, err['loc']))}: {err['msg']}" for err in e.errors()]
-        raise EmbodimentError(f"{path}: " + "; ".join(lines)) from None
+        raise EmbodimentError(f"{path}: {validation_problems(e)}") from None
     urdf = (path.parent / spec.urdf).resolve()
     if not urdf.exists():
         raise EmbodimentError(f"{path}: its URDF {urdf} does not exist")

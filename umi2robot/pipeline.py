@@ -51,7 +51,7 @@ class DatasetSettings(StrictModel):
 
 class PipelineConfig(StrictModel):
     """Every setting of session → dataset. The stages' own sections are their config dataclasses
-    (slam.pipeline.SlamConfig, retarget.pipeline.RetargetConfig), each field defined and commented
+    (slam.config.SlamConfig, retarget.pipeline.RetargetConfig), each field defined and commented
     there once; YAML and `--set` reach any of them by its dotted path."""
 
     robot: str = Field("x2w", description="a shipped robot (x2w, dualarm) or an embodiment YAML")
@@ -91,7 +91,6 @@ class SessionFailed(RuntimeError):
 
 @dataclass
 class SessionResult:
-    session: Session
     trajectory: BimanualTrajectory  # on the session clock's 30 Hz grid
     time_offset_s: dict[str, float]  # per camera: add to its own timestamps for session time
     slam: SlamResult | None  # None: the poses are the session's ground truth
@@ -138,4 +137,4 @@ def process_session(session: Session, config: PipelineConfig, run: RunSettings =
     t0 = time.perf_counter()
     retargeted = retarget_trajectory(trajectory, config)
     timing["retarget"] = time.perf_counter() - t0
-    return SessionResult(session, trajectory, offsets, slam, retargeted)
+    return SessionResult(trajectory, offsets, slam, retargeted)

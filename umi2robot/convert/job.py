@@ -70,7 +70,7 @@ def convert_session(session_dir: str | Path, shard_dir: str | Path, config: Pipe
     pickers = {s: FramePicker(session.cameras[s].video, session.cameras[s].timestamps + result.time_offset_s[s])
                for s in trajectory.sides}
     slam_report = None if result.slam is None else result.slam.report
-    return write_shard(shard_dir, trajectory, result.retargeted, session.annotations, 
+    return write_shard(shard_dir, trajectory, result.retargeted, session.annotations,
                        lambda side, times: pickers[side].frames(times), config, session.id, str(session_dir),
                        timing, start, {"slam": slam_report, "trajectory_source": config.trajectory.replace("_", " ")},
                        identity)
@@ -80,8 +80,9 @@ def write_shard(shard_dir: Path, trajectory, result, annotations: Annotations | 
                 session_id: str, source: str, timing: dict, start: float, report_extra: dict,
                 identity: dict | None = None) -> dict:
     """Cut a retargeted trajectory into episodes (annotated items, or the whole trajectory under the
-    default task when `annotations` is None; split at lost and infeasible stretches) and write them as one shard. frames(side, times) yields that wrist camera's images at
-    the given session times, in order (None: a source without images). Returns the shard's summary."""
+    default task when `annotations` is None; split at lost and infeasible stretches) and write them
+    as one shard. frames(side, times) yields that wrist camera's images at the given session times,
+    in order (None: a source without images). Returns the shard's summary."""
     t0 = time.perf_counter()
     usable = result.valid & result.feasible
     items, steps = (annotations.items, annotations.steps) if annotations is not None else ([], [])
