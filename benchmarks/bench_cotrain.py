@@ -1,128 +1,335 @@
-"""Does UMI co-training help when robot data is scarce? (issue: co-training runs from YAML)
+"""What UMI data is for: a co-training experiment about coverage (issue 23).
 
-    python benchmarks/bench_cotrain.py                       # robot amounts 2, 4, 8 rollouts; ~40 min on 2 cores
-    python benchmarks/bench_cotrain.py --robot 2 4 --umi-sessions 6 --steps 600 --keep /tmp/cotrain
+    python benchmarks/bench_cotrain.py --keep /tmp/cotrain          # the whole experiment, ~1 h on 2 cores
+    python benchmarks/bench_cotrain.py --seeds 1 --steps 200 --shares 0 0.5 --dagger-budget 0   # a quick look
+    python benchmarks/bench_cotrain.py --device cuda --steps 15000 --preset small --image-size 64   # on a GPU
 
-Data: synthetic X2W robot demos (`synth-robot`, 12 s rollouts, 64 px head + wrist cameras), a
-fixed held-out set of robot demos from other seeds (never trained on, never tuned on), and
-synthetic UMI sessions converted from their ground truth (wrist cameras only, UMI gripper look).
-For each robot amount, two runs with the same steps and batch (same compute): robot only, and
-robot + UMI (half the samples from UMI). Printed: held-out robot action error over the 50-step
-chunk (mean absolute, un-normalised) overall and for arms and grippers, and the closed-loop
-sub-task success in the kinematic X2W simulation on two held-out demonstrations (no latency)
-with the worse hand's closest approach to each sub-task's goal.
-`--keep DIR` keeps the data and checkpoints (bench_runtime.py --checkpoint reads them).
+The task family (fixed before the first run; docs/cotrain_experiment.md): fold the garments on the
+table, the garments moved s metres across it (`synth.motion.garments`), s from -0.15 to 0.15.
+Every episode, robot or UMI, is retargeted onto X2W standing at one station at the table
+(`PlacementConfig.stance`), so where the garments lie is where the arms must reach.
+
+- robot demos (`synth-robot`, head + wrist cameras, the robot's grey wrist): 8 rollouts, s in
+  the robot cell's narrow slice -0.15 to -0.09 (the garments on its left);
+- UMI sessions (ground-truth trajectories, wrist cameras only, the UMI gripper with tagged
+  fingers): 8 sessions, s spread evenly over the whole family;
+- held-out evaluation (seeds never trained on): 3 demonstrations inside the slice (the control),
+  3 outside it (s 0.06–0.15); closed loop in the kinematic X2W (`umi2robot.closed_loop`), each
+  sub-task from the demonstration's state, plus the offline action error on the same episodes;
+- validation sets (2 demonstrations inside the slice, 2 outside), never a test set: what the
+  settings were chosen on, and (inside) what the DAgger budget rule reads its success from.
+
+Runs (the same steps and batch each, i.e. the same compute; three training seeds each): UMI share
+0 (robot only), 0.25, 0.5, 0.75; then robot + DAgger corrections (`synth-robot`'s per-sub-task
+correction episodes, 1:1 with the demos by trajectory count) with a budget of B episodes split by
+XR-2's rule from the robot-only policies' validation success, against the same budget split
+uniformly. Printed: tables (mean and min–max over seeds), the machine and the command; written:
+results.json and cotrain_experiment.png in the output folder.
 """
 
 from __future__ import annotations
 
 import argparse
-import shutil
+import json
+import os
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 from common import header
 
+from cotrain.mixture import allocate_trajectories, dagger_allocation
 from cotrain.policy import Policy
 from cotrain.train import train
 from cotrain.train_config import load_train_config
-from umi2robot.closed_loop import ClosedLoopConfig, evaluate_closed_loop
+from retarget.pipeline import RetargetConfig, Retargeter
+from retarget.placement import PlacementConfig
+from umi2robot.closed_loop import ClosedLoopConfig, evaluate_closed_loop, references
 from umi2robot.convert.batch import convert_batch
+from umi2robot.embodiment import load_embodiment
 from umi2robot.pipeline import PipelineConfig, VideoSettings
 from umi2robot.synth.generate import SynthConfig, synthesize
-from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
+from umi2robot.synth.robot_demos import SUBTASKS, RobotDemoConfig, write_robot_demos
 
-SIZE = 64
+SECONDS = 12.0
+STANCE = (0.0, -0.65, float(np.pi / 2))  # X2W's station at the table: where the searched placement puts it at w = 1
+FAMILY = (-0.15, 0.15)  # garment shifts (m) the task family spans, every one feasible for X2W at the stance
+ROBOT_SLICE = (-0.15, -0.09)
+OUTSIDE = (0.06, 0.15)
+SETS = {  # name: (RobotDemoConfig seed, episodes, garment shift range)
+    "inside": (97, 3, ROBOT_SLICE),
+    "outside": (99, 3, OUTSIDE),
+    "validation": (96, 2, ROBOT_SLICE),  # what DAgger's budget rule reads; with the next, what the settings were chosen on
+    "validation-outside": (95, 2, OUTSIDE),
+}
 
 
-def make_data(root: Path, robot_amounts: list[int], umi_sessions: int, seconds: float) -> None:
-    write_robot_demos(root / "test", RobotDemoConfig(episodes=3, seconds=seconds, resolution=SIZE, seed=99, codec="h264"))
-    for n in robot_amounts:
-        write_robot_demos(root / f"robot{n}", RobotDemoConfig(episodes=n, seconds=seconds, resolution=SIZE, seed=1, codec="h264"))
-    sessions = [synthesize(root / "sessions" / f"s{i}", SynthConfig(seed=100 + i, seconds=seconds, resolution=320))
-                for i in range(umi_sessions)]
-    convert_batch(sessions, root / "umi", PipelineConfig(trajectory="ground_truth", video=VideoSettings(codec="h264", resolution=SIZE)), workers=2)
-    shutil.rmtree(root / "sessions")
+def demo_config(seed: int, episodes: int, shifts: tuple[float, float], size: int, **extra) -> RobotDemoConfig:
+    return RobotDemoConfig(episodes=episodes, seconds=SECONDS, resolution=size, seed=seed, codec="h264",
+                           garment_shift=shifts, stance=STANCE, **extra)
 
 
-def hold_still_error(test: Path, chunk: int = 50, max_frames: int = 64) -> float:
-    """The trivial policy's held-out error: every target of the chunk = the current joint positions."""
-    import numpy as np
+def closed_loop_config(name: str, size: int) -> ClosedLoopConfig:
+    seed, episodes, shifts = SETS[name]
+    demos = demo_config(seed, episodes, shifts, size)
+    seeds = tuple(seed * 1000 + i for i in range(episodes))  # the rollout seeds write_robot_demos uses
+    return ClosedLoopConfig(seeds=seeds, seconds=SECONDS, resolution=size, garment_shifts=tuple(demos.shift_for(s) for s in seeds),
+                            stance=STANCE)
 
+
+def _write_demos(job: tuple[Path, RobotDemoConfig]) -> None:
+    from umi2robot.processes import exit_with_parent
+
+    exit_with_parent()
+    write_robot_demos(*job)
+
+
+def write_demo_sets(jobs: list[tuple[Path, RobotDemoConfig]], workers: int) -> None:
+    """The robot datasets not written yet, `workers` at a time."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    todo = [job for job in jobs if not (job[0] / "meta" / "info.json").exists()]
+    with ProcessPoolExecutor(max(1, min(workers, len(todo))), mp_context=multiprocessing.get_context("spawn")) as pool:
+        list(pool.map(_write_demos, todo))
+
+
+def make_data(root: Path, args) -> None:
+    """Robot demos, the test sets as datasets (for the offline error) and the UMI sessions."""
+    size = args.image_size
+    write_demo_sets([(root / "robot", demo_config(1, args.robot_rollouts, ROBOT_SLICE, size))]
+                    + [(root / f"test-{name}", demo_config(*SETS[name], size)) for name in ("inside", "outside")],
+                    args.workers)
+    if not (root / "umi" / "meta" / "info.json").exists():
+        shifts = np.linspace(*FAMILY, args.umi_sessions)
+        sessions = [synthesize(root / "sessions" / f"s{i}", SynthConfig(seed=100 + i, seconds=SECONDS, resolution=64,
+                                                                         garment_shift=float(w)), workers=args.workers)
+                    for i, w in enumerate(shifts)]
+        pipeline = PipelineConfig(trajectory="ground_truth", video=VideoSettings(codec="h264", resolution=size),
+                                  retarget=RetargetConfig(placement=PlacementConfig(stance=STANCE)))
+        convert_batch(sessions, root / "umi", pipeline, workers=args.workers)
+
+
+def offline_error(policy: Policy, dataset: Path, frames_per_episode: int = 24) -> dict:
+    """Held-out action error (mean absolute joint-target error over the chunk, rad) of the policy
+    and of holding still, on a robot dataset's frames."""
     from cotrain.data import load_episodes
     from cotrain.train_config import DatasetEntry
-    from cotrain.transforms import action_transform
 
-    errors = []
-    for ep in load_episodes(DatasetEntry(path=str(test), source="robot"), 16)[0]:
-        hold_at = action_transform("delta", ep.embodiment).decode  # a zero delta = the joints where they are, wheels still
-        for k in np.linspace(0, len(ep) - 1, min(len(ep), max_frames)).astype(int):
-            hold = hold_at(np.zeros(ep.actions.shape[1]), ep.states[k])
-            errors.append(np.abs(ep.actions[k:k + chunk] - hold).mean())
-    return float(np.mean(errors))
+    episodes, _ = load_episodes(DatasetEntry(path=str(dataset), source="robot"), policy.spec.image_size)
+    emb = load_embodiment(policy.embodiment.layout)
+    joints, state_joints = emb.action.block("joint_position").slice, emb.state.block("joint_position").slice
+    errors, still = [], []
+    for ep in episodes:
+        for k in np.linspace(0, len(ep) - 1, min(len(ep), frames_per_episode)).astype(int):
+            chunk = policy({"images": {slot: frames[k] for slot, frames in ep.images.items()}, "state": ep.states[k],
+                            "task": f"{ep.task}: {ep.subtasks[k]}"})
+            truth = ep.actions[k:k + len(chunk), joints]
+            errors.append(np.abs(chunk[:len(truth), joints] - truth).mean())
+            still.append(np.abs(ep.states[k, state_joints][None] - truth).mean())
+    return {"policy": float(np.mean(errors)), "hold_still": float(np.mean(still))}
 
 
-def run_name(robot: int, with_umi: bool, args) -> str:
-    pooled = with_umi and args.normalisation == "pooled"  # with one source, pooled statistics are per-source ones
-    delta = args.actions == "delta"
-    return f"run-robot{robot}{'-umi' if with_umi else ''}{'-pooled' if pooled else ''}{'-delta' if delta else ''}"
+def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: int, args) -> Path:
+    config = load_train_config(None, data={
+        "datasets": datasets, "mixture": mixture, "actions": "delta", "seed": seed,
+        "model": {"preset": args.preset, "backbone": {"image_size": args.image_size}, "expert": {"chunk": args.chunk}},
+        "batch_size": args.batch, "steps": args.steps, "checkpoint_dir": str(root / "runs" / name), "log_every": 10**9,
+        "optimiser": {"lr": args.lr, "warmup_steps": 50}, "eval": {"held_out_episodes": 0}, "device": args.device,
+        "threads": args.threads})
+    return train(config, resume=True, log=lambda *a: None).checkpoint  # a kept, finished run is reused
+
+
+def evaluate(checkpoint: Path, root: Path, refs: dict, loops: dict, names: tuple[str, ...]) -> dict:
+    policy = Policy.load(checkpoint)
+    out = {}
+    for name in names:
+        loop = evaluate_closed_loop(policy, loops[name], refs=refs[name])
+        closest = {s: float(np.median([a["closest_mm"] for a in loop["attempts"] if a["subtask"] == s]))
+                   for s in loop["per_subtask"]}  # the worse hand's closest approach to the sub-task's goal
+        out[name] = {"success": loop["overall"], "per_subtask": loop["per_subtask"], "closest_mm": loop["closest_mm"],
+                     "closest_mm_per_subtask": closest}
+        if not name.startswith("validation"):
+            out[name]["error"] = offline_error(policy, root / f"test-{name}")
+    return out
+
+
+def run_job(job: dict) -> dict:
+    """One run in a worker process: train, then evaluate on the named sets."""
+    from umi2robot.processes import exit_with_parent
+
+    exit_with_parent()
+    t0 = time.perf_counter()
+    checkpoint = train_run(job["root"], job["name"], job["datasets"], job["mixture"], job["seed"], job["args"])
+    result = evaluate(checkpoint, job["root"], job["refs"], job["loops"], job["sets"])
+    return {**result, "seconds": time.perf_counter() - t0}
+
+
+def run_all(jobs: list[dict], workers: int, describe) -> list[dict]:
+    """The runs, `workers` at a time (each trains on one thread when several run), in job order."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    results: list[dict | None] = [None] * len(jobs)
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
+        from concurrent.futures import as_completed
+
+        for future in as_completed(futures):
+            i = futures[future]
+            results[i] = future.result()
+            print(f"  {describe(jobs[i], results[i])} [{results[i]['seconds']:.0f} s]", flush=True)
+    return results
+
+
+def spread(values: list[float]) -> str:
+    return f"{np.mean(values):.2f} ({min(values):.2f}–{max(values):.2f})"
+
+
+def plot(results: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    shares = sorted(results["shares"], key=float)
+    for name, colour in (("outside", "tab:red"), ("inside", "tab:blue")):
+        runs = [[r[name]["success"] for r in results["shares"][s]] for s in shares]
+        x = [float(s) for s in shares]
+        mean = [np.mean(v) for v in runs]
+        a.errorbar(x, mean, yerr=[[m - min(v) for m, v in zip(mean, runs)], [max(v) - m for m, v in zip(mean, runs)]],
+                   marker="o", capsize=4, color=colour, label=f"{name} the robot slice")
+    a.axhline(0, color="grey", lw=1, ls=":", label="holding still")
+    a.set(xlabel="UMI share of the training samples", ylabel="closed-loop sub-task success",
+          title="robot demos narrow, UMI wide: success vs UMI share", ylim=(-0.05, 1.05))
+    a.legend()
+    if results.get("dagger"):
+        labels = list(SUBTASKS)
+        width = 0.38
+        for i, (rule, colour) in enumerate((("uniform", "tab:grey"), ("budget rule", "tab:green"))):
+            runs = results["dagger"][rule]["runs"]
+            per = np.array([[r["inside"]["per_subtask"].get(s, 0.0) for s in labels] for r in runs])
+            b.bar(np.arange(len(labels)) + (i - 0.5) * width, per.mean(axis=0), width,
+                  yerr=[per.mean(axis=0) - per.min(axis=0), per.max(axis=0) - per.mean(axis=0)], capsize=3,
+                  color=colour, label=f"{rule}: {results['dagger'][rule]['counts']} episodes")
+        weakest = labels.index(results["dagger"]["weakest"])
+        b.axvspan(weakest - 0.5, weakest + 0.5, color="gold", alpha=0.25, label="weakest (validation)")
+        b.set_xticks(range(len(labels)), [s.replace(" one side over", "") for s in labels])
+        b.set(ylabel="closed-loop success inside the slice", ylim=(0, 1.05),
+              title=f"DAgger: {results['dagger']['budget']} correction episodes, split two ways")
+        b.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--robot", type=int, nargs="+", default=[2, 4, 8], help="robot rollouts per run")
+    parser.add_argument("--seeds", type=int, default=3, help="training seeds per run (default: 3)")
+    parser.add_argument("--shares", type=float, nargs="+", default=[0.0, 0.25, 0.5, 0.75], help="UMI shares swept")
+    parser.add_argument("--dagger-budget", type=int, default=12, help="DAgger correction episodes (0: no DAgger runs)")
+    parser.add_argument("--robot-rollouts", type=int, default=8)
     parser.add_argument("--umi-sessions", type=int, default=8)
-    parser.add_argument("--seconds", type=float, default=12.0)
-    parser.add_argument("--steps", type=int, default=1000)
-    parser.add_argument("--batch", type=int, default=16)
-    parser.add_argument("--preset", default="mini")
-    parser.add_argument("--keep", type=Path, help="keep data and checkpoints here (reused when already there)")
-    parser.add_argument("--normalisation", choices=["per-source", "pooled"], default="per-source",
-                        help="statistics per embodiment and source, or pooled over the sources of an embodiment")
-    parser.add_argument("--actions", choices=["absolute", "delta"], default="absolute",
-                        help="what the model predicts: joint targets, or targets relative to the state's joints")
+    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--batch", type=int, default=32)
+    parser.add_argument("--lr", type=float, default=3e-3)
+    parser.add_argument("--preset", default="tiny")
+    parser.add_argument("--image-size", type=int, default=32)
+    parser.add_argument("--chunk", type=int, default=16, help="actions per chunk (default: 16)")
+    parser.add_argument("--device", default="cpu", help="cpu, cuda, or auto (default: cpu)")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads per run (default: the cores / workers)")
+    parser.add_argument("--workers", type=int, default=2, help="runs at a time, each in its own process (default: 2)")
+    parser.add_argument("--keep", type=Path, help="keep data, checkpoints and results here (reused when already there)")
     args = parser.parse_args()
-    header("co-training: robot only vs robot + UMI, held-out robot action error and closed-loop success")
+    header("co-training for coverage: robot demos in a narrow slice, UMI sessions across the task family")
     start = time.perf_counter()
-    tmp_ctx = tempfile.TemporaryDirectory()
-    root = args.keep or Path(tmp_ctx.name)
+    tmp = tempfile.TemporaryDirectory()
+    root = args.keep or Path(tmp.name)
     root.mkdir(parents=True, exist_ok=True)
-    if not (root / "umi" / "meta" / "info.json").exists():
-        make_data(root, args.robot, args.umi_sessions, args.seconds)
-    print(f"data ready in {time.perf_counter() - start:.0f} s; {args.preset} preset, {args.steps} steps x {args.batch}, "
-          f"{args.normalisation} normalisation, {args.actions} actions")
-    print(f"held-out error of holding still (the trivial policy): {hold_still_error(root / 'test'):.4f}")
-    print("| robot rollouts | UMI sessions | robot only: error (arms, grippers) | robot + UMI: error (arms, grippers) | "
-          "error ratio | closed-loop success: robot only → + UMI (worse hand's closest approach, median) |")
-    print("|---|---|---|---|---|---|")
-    closed_loop = ClosedLoopConfig(seeds=(99000, 99001), seconds=args.seconds, resolution=SIZE)
-    for n in args.robot:
-        row = []
-        for with_umi in (False, True):
-            datasets = [{"path": str(root / f"robot{n}"), "source": "robot"}]
-            if with_umi:
-                datasets.append({"path": str(root / "umi"), "source": "umi"})
-            config = load_train_config(None, data={
-                "datasets": datasets, "mixture": {"umi_share": 0.5 if with_umi else 0.0}, "actions": args.actions,
-                "normalisation": {"per_source": args.normalisation == "per-source"},
-                "model": {"preset": args.preset, "backbone": {"image_size": SIZE}}, "batch_size": args.batch,
-                "steps": args.steps, "checkpoint_dir": str(root / run_name(n, with_umi, args)),
-                "log_every": 10**9, "optimiser": {"lr": 3e-4, "warmup_steps": 50},
-                "eval": {"dataset": {"path": str(root / "test"), "source": "robot"}, "held_out_episodes": 0,
-                         "max_frames": 64}})
-            t0 = time.perf_counter()
-            result = train(config, resume=args.keep is not None, log=lambda *a: None)  # a kept, finished run is reused
-            e = result.evaluation
-            loop = evaluate_closed_loop(Policy.load(result.checkpoint), closed_loop)
-            arms = (e["chunk"]["left_arm"] + e["chunk"]["right_arm"]) / 2
-            row.append((e["overall_chunk"], arms, e["chunk"]["grippers"], loop, time.perf_counter() - t0))
-        (a, a_arm, a_grip, la, ta), (b, b_arm, b_grip, lb, tb) = row
-        print(f"| {n} | {args.umi_sessions} | {a:.4f} ({a_arm:.4f}, {a_grip:.4f}) [{ta:.0f} s] | "
-              f"{b:.4f} ({b_arm:.4f}, {b_grip:.4f}) [{tb:.0f} s] | {b / a:.2f} | {la['overall']:.2f} → {lb['overall']:.2f} "
-              f"(closest {la['closest_mm']:.0f} → {lb['closest_mm']:.0f} mm) |", flush=True)
-    print(f"total {time.perf_counter() - start:.0f} s")
-    tmp_ctx.cleanup()
+    make_data(root, args)
+    retargeter = Retargeter(load_embodiment("x2w"), RetargetConfig(placement=PlacementConfig(stance=STANCE)))
+    loops = {name: closed_loop_config(name, args.image_size) for name in SETS}
+    refs = {name: references(loop, retargeter) for name, loop in loops.items()}
+    print(f"data ready in {time.perf_counter() - start:.0f} s; {args.preset} preset at {args.image_size} px, chunk "
+          f"{args.chunk}, {args.steps} steps x {args.batch}, lr {args.lr}, delta actions, device {args.device}", flush=True)
+    if args.threads is None and args.workers > 1 and args.device == "cpu":
+        args.threads = max(1, (os.cpu_count() or 1) // args.workers)
+    robot = {"path": str(root / "robot"), "source": "robot"}
+    umi = {"path": str(root / "umi"), "source": "umi"}
+    common = {"root": root, "args": args, "refs": refs, "loops": loops}
+    jobs = [{**common, "share": share, "seed": seed, "name": f"umi{share:g}-seed{seed}", "mixture": {"umi_share": share},
+             "datasets": [robot, umi] if share > 0 else [robot],
+             # validation: what DAgger's budget rule reads (robot only)
+             "sets": ("inside", "outside", "validation") if share == 0 else ("inside", "outside")}
+            for share in args.shares for seed in range(args.seeds)]
+    done = run_all(jobs, args.workers, lambda j, r: f"UMI share {j['share']:g}, seed {j['seed']}: outside "
+                                                    f"{r['outside']['success']:.2f}, inside {r['inside']['success']:.2f}")
+    results: dict = {"shares": {}, "settings": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}}
+    for job, result in zip(jobs, done):
+        results["shares"].setdefault(f"{job['share']:g}", []).append(result)
+    print("\n| UMI share | closed-loop success outside the slice | inside (control) | action error outside, rad "
+          "(holding still) | inside (holding still) |")
+    print("|---|---|---|---|---|")
+    for share, runs in results["shares"].items():
+        cells = [spread([r[n]["success"] for r in runs]) for n in ("outside", "inside")]
+        errors = [f"{spread([r[n]['error']['policy'] for r in runs])} ({runs[0][n]['error']['hold_still']:.3f})"
+                  for n in ("outside", "inside")]
+        print(f"| {share} | {cells[0]} | {cells[1]} | {errors[0]} | {errors[1]} |")
+    print(f"\n| UMI share | success per sub-task outside the slice ({', '.join(SUBTASKS)}) | inside |")
+    print("|---|---|---|")
+    for share, runs in results["shares"].items():
+        per = [" / ".join(f"{np.mean([r[n]['per_subtask'].get(s, 0.0) for r in runs]):.2f}" for s in SUBTASKS)
+               for n in ("outside", "inside")]
+        print(f"| {share} | {per[0]} | {per[1]} |")
+    print("\n| UMI share | reach outside the slice: closest approach, mm | inside | every sub-task outside | inside |")
+    print("|---|---|---|---|---|")
+    for share, runs in results["shares"].items():
+        cells = [spread([r[n]["closest_mm_per_subtask"]["reach"] for r in runs]) for n in ("outside", "inside")]
+        cells += [spread([r[n]["closest_mm"] for r in runs]) for n in ("outside", "inside")]
+        print(f"| {share} | {' | '.join(cells)} |")
+    if args.dagger_budget and "0" in results["shares"]:
+        results["dagger"] = dagger_runs(robot, results["shares"]["0"], common, args)
+    (root / "results.json").write_text(json.dumps(results, indent=1))
+    plot(results, root / "cotrain_experiment.png")
+    print(f"\nwritten: {root / 'results.json'}, {root / 'cotrain_experiment.png'}; total {time.perf_counter() - start:.0f} s")
+    tmp.cleanup()
+
+
+def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict:
+    """The budget rule against a uniform split of the same DAgger budget, from the robot-only
+    policies' per-sub-task success on the validation set (ties: the earlier sub-task is the weaker)."""
+    root = common["root"]
+    success = [float(np.mean([r["validation"]["per_subtask"].get(s, 0.0) for r in robot_only])) for s in SUBTASKS]
+    weakest = SUBTASKS[int(np.argmin(success))]
+    out = {"budget": args.dagger_budget, "validation_success": dict(zip(SUBTASKS, success)), "weakest": weakest}
+    splits = {"budget rule": allocate_trajectories(dagger_allocation(success), args.dagger_budget),
+              "uniform": allocate_trajectories(np.full(len(SUBTASKS), 1 / len(SUBTASKS)), args.dagger_budget)}
+    jobs = []
+    folders = {rule: root / f"dagger-{rule.replace(' ', '-')}" for rule in splits}
+    write_demo_sets([(folders[rule], demo_config(3, 0, ROBOT_SLICE, args.image_size,
+                                                 dagger_subtasks=tuple((s, int(c)) for s, c in zip(SUBTASKS, counts) if c)))
+                     for rule, counts in splits.items()], args.workers)
+    for rule, counts in splits.items():
+        folder = folders[rule]
+        out[rule] = {"counts": [int(c) for c in counts]}
+        jobs += [{**common, "rule": rule, "seed": seed, "name": f"dagger-{rule.replace(' ', '-')}-seed{seed}", "mixture": {},
+                  "datasets": [robot, {"path": str(folder), "source": "dagger"}], "sets": ("inside",)}
+                 for seed in range(args.seeds)]
+    done = run_all(jobs, args.workers, lambda j, r: f"DAgger {j['rule']}, seed {j['seed']}: {weakest} "
+                                                    f"{r['inside']['per_subtask'].get(weakest, 0.0):.2f}, all {r['inside']['success']:.2f}")
+    for job, result in zip(jobs, done):
+        out[job["rule"]].setdefault("runs", []).append(result)
+    print(f"\nDAgger, {args.dagger_budget} correction episodes; validation success of the robot-only policies per sub-task: "
+          + ", ".join(f"{s} {v:.2f}" for s, v in zip(SUBTASKS, success)))
+    print(f"| split | episodes per sub-task ({', '.join(SUBTASKS)}) | {weakest} (weakest) | all sub-tasks |")
+    print("|---|---|---|---|")
+    for rule in splits:
+        runs = out[rule]["runs"]
+        print(f"| {rule} | {out[rule]['counts']} | {spread([r['inside']['per_subtask'].get(weakest, 0.0) for r in runs])} | "
+              f"{spread([r['inside']['success'] for r in runs])} |")
+    return out
 
 
 if __name__ == "__main__":

@@ -37,9 +37,9 @@ def save_checkpoint(folder: Path, model, ema: dict | None, optimiser, normaliser
     shutil.rmtree(staging, ignore_errors=True)
     model.save(staging, extra=extra)
     if ema is not None:
-        save_file({k: v.contiguous() for k, v in ema.items()}, str(staging / "ema.safetensors"))
+        save_file({k: v.cpu().contiguous() for k, v in ema.items()}, str(staging / "ema.safetensors"))
     tensors, groups = _optimiser_tensors(optimiser)
-    save_file({k: v.contiguous() for k, v in tensors.items()}, str(staging / "optimiser.safetensors"))
+    save_file({k: v.cpu().contiguous() for k, v in tensors.items()}, str(staging / "optimiser.safetensors"))
     save_numpy(normaliser.tensors(), str(staging / "normaliser.safetensors"))
     (staging / "trainer.json").write_text(json.dumps({"step": step, **groups}))
     shutil.rmtree(target, ignore_errors=True)

@@ -10,7 +10,7 @@ once per chunk.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import torch
@@ -30,6 +30,10 @@ class Observation:
     state: torch.Tensor  # (B, S)
     state_mask: torch.Tensor  # (B, S) bool: dims the source supplies
     embodiment: torch.Tensor | None = None  # (B,) long: which robot (the run's sorted embodiment names); None: 0
+
+    def to(self, device) -> "Observation":
+        values = (getattr(self, f.name) for f in fields(self))
+        return Observation(*(None if x is None else x.to(device) for x in values))
 
 
 class XR2(nn.Module):
@@ -61,12 +65,13 @@ class XR2(nn.Module):
 
         noise, t (B,) and delay (B,) may be given (tests, exact resume); otherwise they are drawn."""
         b, k, _ = actions.shape
-        d_max = self.config.expert.max_delay
-        noise = torch.randn(actions.shape, generator=generator) if noise is None else noise
-        t = self.sample_time(b, generator) if t is None else t
-        delay = torch.randint(0, d_max + 1, (b,), generator=generator) if delay is None else delay
-        committed = torch.arange(k)[None, :] < delay[:, None]  # (B, K)
-        t_tokens = torch.where(committed, torch.ones(b, k), t[:, None].expand(b, k)).to(actions.dtype)
+        d_max, device = self.config.expert.max_delay, actions.device
+        # drawn on the CPU generator whatever the device: a run draws the same numbers on any device
+        noise = (torch.randn(actions.shape, generator=generator) if noise is None else noise).to(device)
+        t = (self.sample_time(b, generator) if t is None else t).to(device)
+        delay = (torch.randint(0, d_max + 1, (b,), generator=generator) if delay is None else delay).to(device)
+        committed = torch.arange(k, device=device)[None, :] < delay[:, None]  # (B, K)
+        t_tokens = torch.where(committed, torch.ones(b, k, device=device), t[:, None].expand(b, k)).to(actions.dtype)
         noisy = (1 - t_tokens[..., None]) * noise + t_tokens[..., None] * actions
         kv, context_mask = self.context(obs)
         flow = self.expert(noisy, t_tokens, obs.state, obs.state_mask, action_mask, kv, context_mask, obs.embodiment)
@@ -92,15 +97,17 @@ class XR2(nn.Module):
         d = 0 if prefix is None else prefix.shape[1]
         if d > e.max_delay:
             raise ValueError(f"a committed prefix of {d} steps exceeds the {e.max_delay} the model was trained with")
-        x = torch.randn(b, e.chunk, e.action_dim) if noise is None else noise.clone()
-        committed = torch.arange(e.chunk)[None, :] < d
+        device = obs.state.device
+        prefix = None if prefix is None else prefix.to(device)
+        x = (torch.randn(b, e.chunk, e.action_dim) if noise is None else noise.clone()).to(device)
+        committed = torch.arange(e.chunk, device=device)[None, :] < d
         out = self.backbone(obs.images, obs.camera_mask, obs.tokens, obs.token_mask)
         kv = self.expert.context_kv(out.hidden_states)
         for i in range(steps):
             t = i / steps
             if d:
                 x[:, :d] = prefix
-            t_tokens = torch.where(committed, torch.ones(b, e.chunk), torch.full((b, e.chunk), t))
+            t_tokens = torch.where(committed, torch.ones(b, e.chunk, device=device), torch.full((b, e.chunk), t, device=device))
             if not reuse_context:
                 kv = self.expert.context_kv(out.hidden_states)
             x = x + self.expert(x, t_tokens, obs.state, obs.state_mask, action_mask, kv, out.mask, obs.embodiment) / steps
@@ -114,7 +121,7 @@ class XR2(nn.Module):
 
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        state = {k: v.detach().contiguous() for k, v in self.state_dict().items()}
+        state = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
         save_file(state, str(folder / "model.safetensors"))
         (folder / "config.json").write_text(json.dumps({"model": self.config.to_dict(), **(extra or {})}, indent=1))
         return folder

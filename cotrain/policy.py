@@ -142,8 +142,12 @@ class Policy:
             e = model.config.expert
             emb = DataEmbodiment(embodiment, tuple(f"action[{i}]" for i in range(e.action_dim)),
                                  tuple(f"state[{i}]" for i in range(e.state_dim)), embodiment)
-        return Policy(model, normaliser, emb, known.index(embodiment), source,
-                      saved.get("train", {}).get("actions", "absolute"))
+        actions = saved.get("train", {}).get("actions", "absolute")
+        recorded = saved.get("action_transforms", {}).get(embodiment)
+        if actions == "delta" and recorded != action_transform(actions, emb.layout).to_dict():
+            raise CheckpointError(f"{folder}: trained on delta actions of another convention (before the grippers "
+                                  "stayed absolute); this version would decode its grippers wrongly: train it again")
+        return Policy(model, normaliser, emb, known.index(embodiment), source, actions)
 
     def __call__(self, observation: dict, prefix: np.ndarray | None = None) -> np.ndarray:
         """observation: images {slot: (H, W, 3) uint8} (missing slots are masked), state (S,) with

@@ -29,6 +29,7 @@ from cotrain.embodiments import DataEmbodiment, check_consistent, dataset_embodi
 from cotrain.mixture import MixtureSampler, Trajectory
 from cotrain.model import XR2
 from cotrain.train_config import TrainConfig
+from cotrain.transforms import action_transform
 from umi2robot.dataset.reader import LeRobotV3
 
 
@@ -45,6 +46,20 @@ def _distributed() -> tuple[int, int]:
     if world > 1 and not torch.distributed.is_initialized():
         torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
     return (torch.distributed.get_rank() if world > 1 else 0), world
+
+
+def training_device(config: TrainConfig) -> torch.device:
+    """The run's device: config.device, auto → CUDA when available; under torchrun, the rank's own GPU."""
+    want = config.device
+    if want == "auto":
+        want = "cuda" if torch.cuda.is_available() else "cpu"
+    if want == "cpu":
+        return torch.device("cpu")
+    if not torch.cuda.is_available():
+        raise ValueError("device: cuda, but torch sees no GPU (torch.cuda.is_available() is False)")
+    device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+    torch.cuda.set_device(device)
+    return device
 
 
 def learning_rate(config: TrainConfig, step: int) -> float:
@@ -133,6 +148,7 @@ class _Run:
     data: RunData
     model: XR2
     net: torch.nn.Module  # the model, or its DistributedDataParallel wrapper
+    device: torch.device
     optimiser: torch.optim.Optimizer
     normaliser: Normaliser
     ema: dict | None  # exponential moving average of the weights (what is evaluated and served)
@@ -143,10 +159,11 @@ class _Run:
 
 
 def train(config: TrainConfig, resume: bool = True, progress: bool = False, log=print) -> TrainResult:
+    device = training_device(config)  # before the process group: nccl needs each rank's GPU set
     rank, world = _distributed()
     if config.threads:
         torch.set_num_threads(config.threads)
-    run = _start(config, resume, rank, world, log)
+    run = _start(config, resume, rank, world, device, log)
     ckpt_dir = Path(config.checkpoint_dir)
     metrics_path = ckpt_dir / "metrics.csv"
     if rank == 0:
@@ -160,7 +177,10 @@ def train(config: TrainConfig, resume: bool = True, progress: bool = False, log=
         bar = tqdm(total=config.steps, initial=run.step, desc="train", unit="step")
     first_step, losses, evaluation = run.step, [], None
     extra = {"train": config.model_dump(), "embodiments": list(run.data.embodiments),
-             "embodiment_specs": {n: e.to_dict() for n, e in run.data.embodiments.items()}}
+             "embodiment_specs": {n: e.to_dict() for n, e in run.data.embodiments.items()},
+             # which action dims were made relative to which state dims (checked when the policy loads)
+             "action_transforms": {n: action_transform(config.actions, e.layout).to_dict()
+                                   for n, e in run.data.embodiments.items() if e.layout or config.actions == "absolute"}}
     held_out = run.data.held_out
     while run.step < config.steps:
         start = time.perf_counter()
@@ -193,14 +213,14 @@ def train(config: TrainConfig, resume: bool = True, progress: bool = False, log=
     return TrainResult(losses, first_step, latest_checkpoint(ckpt_dir), evaluation)
 
 
-def _start(config: TrainConfig, resume: bool, rank: int, world: int, log) -> _Run:
+def _start(config: TrainConfig, resume: bool, rank: int, world: int, device: torch.device, log) -> _Run:
     """The data, a new model (same initial weights on every rank) and its optimiser, or the newest
     checkpoint's when resuming."""
     image_size = model_config_from(config.model.preset, config.model.model_dump(exclude={"preset"})).backbone.image_size
     data = load_data(config, image_size)
     model_config = model_config_for(config, data.embodiments)
     torch.manual_seed(config.seed)
-    model = XR2(model_config)
+    model = XR2(model_config).to(device)
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.optimiser.lr, weight_decay=config.optimiser.weight_decay)
     normaliser = Normaliser.fit(data.episodes, config.normalisation, config.actions, model_config.expert.chunk)
     ema = {k: v.detach().clone() for k, v in model.state_dict().items()} if config.ema else None
@@ -208,11 +228,13 @@ def _start(config: TrainConfig, resume: bool, rank: int, world: int, log) -> _Ru
     found = latest_checkpoint(Path(config.checkpoint_dir)) if resume else None
     if found is not None:
         step, ema_loaded, normaliser = load_checkpoint(found, model, optimiser)
-        ema = ema_loaded if config.ema else None
+        ema = {k: v.to(device) for k, v in ema_loaded.items()} if config.ema and ema_loaded else None
         if rank == 0:
             log(f"resumed from {found} at step {step}")
-    net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
-    return _Run(config, data, model, net, optimiser, normaliser, ema, _sampler(config, data.episodes), step, rank, world)
+    ids = [device.index] if device.type == "cuda" else None
+    net = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids) if world > 1 else model
+    return _Run(config, data, model, net, device, optimiser, normaliser, ema, _sampler(config, data.episodes), step,
+                rank, world)
 
 
 def _step(run: _Run, lr: float) -> float:
@@ -220,7 +242,7 @@ def _step(run: _Run, lr: float) -> float:
     generator, so a resumed run draws what the uninterrupted one did); returns the step's loss."""
     config, model = run.config, run.model
     expert = model.config.expert
-    autocast = config.precision == "bf16" and torch.cuda.is_available()
+    autocast = config.precision == "bf16" and run.device.type == "cuda"
     for group in run.optimiser.param_groups:
         group["lr"] = lr
     total = 0.0
@@ -231,6 +253,8 @@ def _step(run: _Run, lr: float) -> float:
         obs, actions, action_mask, frame_mask = make_batch([(run.data.episodes[t.key], k) for _, t, k in draws],
                                                            run.normaliser, expert.chunk, model.config.backbone.vocab_size,
                                                            config.actions, run.data.index)
+        obs = obs.to(run.device)
+        actions, action_mask, frame_mask = actions.to(run.device), action_mask.to(run.device), frame_mask.to(run.device)
         last = micro == config.grad_accumulation - 1
         sync = contextlib.nullcontext() if last or run.world == 1 else run.net.no_sync()  # all-reduce once per step
         with sync, torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
@@ -313,7 +337,8 @@ def _evaluate_embodiment(model: XR2, normaliser: Normaliser, episodes: list[Epis
             # errors in the model's representation equal errors in joint targets: the state offset cancels
             obs, actions, action_mask, frame_mask = make_batch(samples, normaliser, chunk, vocab, config.actions, index)
             noise = torch.randn(actions.shape, generator=torch.Generator().manual_seed(1000 * e_index + start))
-            predicted = model.sample(obs, action_mask, noise=noise).numpy()
+            device = next(model.parameters()).device
+            predicted = model.sample(obs.to(device), action_mask.to(device), noise=noise).cpu().numpy()
             group_key = f"{ep.embodiment}/{ep.source}"
             truth = normaliser.unnormalise(group_key, "action", actions.numpy())[..., :emb.action_dim]
             pred = normaliser.unnormalise(group_key, "action", predicted)[..., :emb.action_dim]

@@ -5,9 +5,12 @@
     actions = t.decode(model_actions, state)
 
 absolute: the joint targets themselves. delta: joint targets relative to the joint positions in the
-observation's state (openpi's DeltaActions); wheel velocities stay absolute. With delta actions
-holding still is the zero action whatever the pose, so the model need not relearn each pose's
-absolute joint values from a handful of demonstrations.
+observation's state (openpi's DeltaActions), but for the grippers' and the wheels', which stay
+absolute (openpi's mask keeps its grippers absolute too: a gripper's target is "open" or "closed",
+not a step from where the fingers are; relative, its rare large changes dwarf the normalised
+range and went unlearnt). With delta actions holding still is the zero action whatever the arm
+pose, so the model need not relearn each pose's absolute joint values from a handful of demos.
+A checkpoint records the dims it made relative (`ActionTransform.to_dict`).
 """
 
 from __future__ import annotations
@@ -27,6 +30,13 @@ class ActionTransform:
     kind: str
     action_dims: tuple[int, ...]  # action dims made relative ...
     state_dims: tuple[int, ...]  # ... to these state dims
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "action_dims": list(self.action_dims), "state_dims": list(self.state_dims)}
+
+    @staticmethod
+    def from_dict(d: dict) -> "ActionTransform":
+        return ActionTransform(d["kind"], tuple(d["action_dims"]), tuple(d["state_dims"]))
 
     def encode(self, actions: np.ndarray, state: np.ndarray) -> np.ndarray:
         return actions if not self.action_dims else self._shift(actions, state, -1.0)
@@ -60,4 +70,6 @@ def action_transform(kind: str, layout: str | None) -> ActionTransform:
     except (EmbodimentError, FileNotFoundError, OSError) as e:
         raise ValueError(f"delta actions need the embodiment's layout, and {layout!r} has none: {e}") from None
     a, s = emb.action.block("joint_position").slice, emb.state.block("joint_position").slice
-    return ActionTransform(kind, tuple(range(a.start, a.stop)), tuple(range(s.start, s.stop)))
+    grippers = {emb.joints.index(g.joint) for g in emb.spec.grippers.values()}
+    joints = [j for j in range(a.stop - a.start) if j not in grippers]
+    return ActionTransform(kind, tuple(a.start + j for j in joints), tuple(s.start + j for j in joints))

@@ -33,6 +33,9 @@ class PlacementConfig:
     held_groups: tuple[str, ...] = ("waist",)  # joints kept at home in the reach maps: the arms reach first
     window: float = 4.0  # s, for a moving base
     min_fixed_reach: float = 0.98  # below this fraction a fixed base is not enough
+    # the base's planar pose (x m, y m, yaw rad) in the UMI world, given instead of searched: a
+    # robot cell's one station at the table, the same for every episode (None: searched per episode)
+    stance: tuple[float, float, float] | None = None
 
 
 def _direction_bin(z_axes: np.ndarray, cfg: PlacementConfig) -> np.ndarray:
@@ -173,6 +176,10 @@ def place_base(maps: dict[str, ReachMap], targets: dict[str, np.ndarray], valid:
     yaw0 = float(np.arctan2(heading[1], heading[0])) if np.linalg.norm(heading) > 1e-3 else 0.0
     centroid = np.concatenate([targets[s][valid, :3, 3] for s in targets]).mean(axis=0)
     checked = _subsample(valid, cfg.verified_frames)
+    if cfg.stance is not None:
+        poses = np.repeat(planar_pose(*cfg.stance, z)[None], n, axis=0)
+        _, reach = verify(poses, checked)
+        return Placement(poses, reach, False, f"the given stance reaches {reach:.0%} of the checked frames")
     best = None
     for (x, y, yaw), _ in _stance_candidates(maps, targets, valid, centroid, yaw0, cfg, z):
         poses = np.repeat(planar_pose(x, y, yaw, z)[None], n, axis=0)

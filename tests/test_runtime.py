@@ -138,3 +138,28 @@ def test_closed_loop_replay_succeeds_and_holding_still_fails():
 
     still = evaluate_closed_loop(hold, config, refs=refs)
     assert still["overall"] == 0.0 and set(still["per_subtask"]) == set(replay["per_subtask"])
+
+
+def test_closed_loop_goals_follow_the_garments():
+    """With the garments moved 12 cm across the table and the robot at its station, the held-out
+    reach ends 12 cm further across, and the unmoved demonstration replayed there misses it by about
+    as much: the judge's goals are where the garments are."""
+    from dataclasses import replace
+
+    from retarget.pipeline import RetargetConfig, Retargeter
+    from retarget.placement import PlacementConfig
+    from umi2robot.closed_loop import ClosedLoopConfig, ReplayPolicy, evaluate_closed_loop, references, tcp_world
+    from umi2robot.embodiment import load_embodiment
+
+    stance = (0.0, -0.65, float(np.pi / 2))
+    plain = ClosedLoopConfig(seeds=(99000,), seconds=6.0, resolution=32, stance=stance)
+    moved = replace(plain, garment_shifts=(0.12,))
+    retargeter = Retargeter(load_embodiment("x2w"), RetargetConfig(placement=PlacementConfig(stance=stance)))
+    (a,), (b,) = references(plain, retargeter), references(moved, retargeter)
+    plain_end, moved_end = (tcp_world(retargeter.robot, r.joints[r.subtasks[0][1] - 1], r.T_world_base[r.subtasks[0][1] - 1])
+                            for r in (a, b))
+    for side in ("left", "right"):
+        np.testing.assert_allclose(moved_end[side][:3, 3] - plain_end[side][:3, 3], [0.12, 0, 0], atol=0.005)
+    result = evaluate_closed_loop(ReplayPolicy([a]), moved, refs=[b])
+    reach = next(x for x in result["attempts"] if x["subtask"] == "reach")
+    assert not reach["success"] and 100 < reach["closest_mm"] < 140

@@ -149,6 +149,30 @@ def test_a_workspace_scaled_for_another_robot():
             SynthConfig(workspace_scale=bad)
 
 
+def test_garment_shift_moves_both_hands_and_the_scene_alike():
+    """garment_shift s: at every grasp both hands are s further across the table (x), heights and
+    depths kept; the scene's garments move as much, their sizes kept."""
+    from umi2robot.synth.generate import _motion
+    from umi2robot.synth.scene import FLAT_LAYER, build_scene
+
+    motions = {s: _motion(SynthConfig(seed=4, seconds=8.0, garment_shift=s)) for s in (0.0, 0.12)}
+    grasps = {s: [t for t, _, x in m.steps if x == "grasp"] for s, m in motions.items()}
+    assert len(grasps[0.0]) == len(grasps[0.12]) >= 1
+    for t_plain, t_moved in zip(grasps[0.0], grasps[0.12]):
+        for side in ("left", "right"):
+            p = motions[0.0].hands[side].evaluate(np.array([t_plain]))[0][0]
+            q = motions[0.12].hands[side].evaluate(np.array([t_moved]))[0][0]
+            np.testing.assert_allclose(q - p, [0.12, 0, 0], atol=0.004)  # tremor: ≤ 1.5 mm a component
+    spec = {"dictionary": "DICT_4X4_50", "id": 0, "size": 0.16}
+    quads = {s: [q.corners for q in build_scene(np.random.default_rng(1), spec, "default", 8.0, garment_shift=s)
+                 if q.layer == FLAT_LAYER] for s in (0.0, 0.12)}
+    assert len(quads[0.0]) == 3
+    for plain, moved in zip(quads[0.0], quads[0.12]):
+        np.testing.assert_allclose(moved - plain, np.broadcast_to([0.12, 0, 0], plain.shape), atol=1e-12)
+    with pytest.raises(ValueError, match="garment shift"):
+        SynthConfig(garment_shift=0.3)
+
+
 def _digest(folder) -> dict[str, str]:
     return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(folder.rglob("*")) if p.is_file()}

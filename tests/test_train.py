@@ -83,6 +83,14 @@ def test_batches_mask_what_a_source_lacks(datasets):
     assert not np.allclose(norm.centre["x2w/robot"]["action"], norm.centre["x2w/umi"]["action"])
 
 
+@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="checks the message a machine without a GPU gives")
+def test_cuda_without_a_gpu_is_one_sentence(datasets, tmp_path):
+    from cotrain.train import train
+
+    with pytest.raises(ValueError, match="torch sees no GPU"):
+        train(_config(datasets, tmp_path, device="cuda"), log=lambda *a: None)
+
+
 def test_training_reduces_the_loss(datasets, tmp_path):
     from cotrain.train import train
 

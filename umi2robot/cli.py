@@ -174,6 +174,8 @@ def synth(
                                                                     "by the first camera) to add; 0: none. Default: 8 with --gopro, else 0."),
     sync_tap: bool = typer.Option(False, "--sync-tap", help="Tap the grippers together twice in the first 1.5 s: an impact both "
                                                             "IMUs feel, which slam uses to set the clocks when nothing else can."),
+    garment_shift: float = typer.Option(0.0, "--garment-shift", help="Every garment moved this far across the table, m "
+                                        "(-0.2 to 0.2; + is the demonstrator's right) (default: 0)."),
 ) -> None:
     """Render a synthetic UMI session (bimanual, or one gripper) with exact ground truth (in OUT_DIR/ground_truth)."""
     import time
@@ -187,7 +189,8 @@ def synth(
             raise ValueError(f"--grippers {grippers!r}: use both, left or right")
         config = SynthConfig(seed=seed, seconds=seconds, resolution=resolution, preset=preset, imu=imu,
                              world_tag=world_tag, sides=("left", "right") if grippers == "both" else (grippers,),
-                             mapping_seconds=(8.0 if gopro else 0.0) if mapping is None else mapping, sync_tap=sync_tap)
+                             mapping_seconds=(8.0 if gopro else 0.0) if mapping is None else mapping, sync_tap=sync_tap,
+                             garment_shift=garment_shift)
     except ValueError as e:
         _fail(str(e))
     start = time.perf_counter()
@@ -495,6 +498,15 @@ def synth_robot(
     seed: int = typer.Option(0, help="Random seed: same seed, same dataset."),
     codec: str = typer.Option("av1", help="Video codec: av1 or h264."),
     robot: str = typer.Option("x2w", "--robot", help="Shipped robot or an embodiment YAML."),
+    garment_shift: tuple[float, float] = typer.Option((0.0, 0.0), "--garment-shift", metavar="LOW HIGH",
+                                                      help="Each rollout's garment shift (m) drawn from this range (see synth "
+                                                      "--garment-shift): a narrow range is a robot cell's slice of the task."),
+    dagger_subtask: list[str] = typer.Option([], "--dagger-subtask", metavar="LABEL=N",
+                                             help="N DAgger correction episodes of one sub-task (reach, grasp, lift, "
+                                             "fold one side over, release, retreat); repeat per sub-task."),
+    stance: Optional[tuple[float, float, float]] = typer.Option(None, "--stance", metavar="X Y YAW",
+                                                                help="The base's pose at the table in the world (m, m, "
+                                                                "rad), the same every rollout (default: searched per rollout)."),
 ) -> None:
     """Write synthetic X2W robot demos (and DAgger rollouts) of the synthetic task family as a LeRobot dataset."""
     from rich.progress import Progress
@@ -502,15 +514,26 @@ def synth_robot(
     from umi2robot.outputs import OutputError
     from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
 
-    if episodes < 0 or dagger < 0 or episodes + dagger == 0:
-        _fail("ask for at least one rollout (--episodes N and/or --dagger N)")
+    corrections = []
+    for item in dagger_subtask:
+        label, _, count = item.rpartition("=")
+        if not label or not count.isdigit():
+            _fail(f"--dagger-subtask {item!r}: give LABEL=N, e.g. grasp=3")
+        corrections.append((label, int(count)))
+    rollouts = episodes + dagger + sum(n for _, n in corrections)
+    if episodes < 0 or dagger < 0 or rollouts == 0:
+        _fail("ask for at least one rollout (--episodes N, --dagger N and/or --dagger-subtask LABEL=N)")
     if codec not in ("av1", "h264"):
         _fail(f"--codec {codec!r}: use av1 or h264")
-    config = RobotDemoConfig(episodes=episodes, dagger_rollouts=dagger, seconds=seconds, resolution=resolution,
-                             seed=seed, codec=codec)
+    try:
+        config = RobotDemoConfig(episodes=episodes, dagger_rollouts=dagger, seconds=seconds, resolution=resolution,
+                                 seed=seed, codec=codec, garment_shift=garment_shift, dagger_subtasks=tuple(corrections),
+                                 stance=stance)
+    except ValueError as e:
+        _fail(str(e))
     try:  # the folder is checked before any rendering
         with Progress() as bar:
-            task = bar.add_task(f"rendering {episodes + dagger} rollouts", total=episodes + dagger)
+            task = bar.add_task(f"rendering {rollouts} rollouts", total=rollouts)
             info = write_robot_demos(out, config, robot, progress=lambda: bar.advance(task))
     except OutputError as e:
         _fail(str(e))

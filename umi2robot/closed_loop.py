@@ -22,7 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from cotrain.runtime import RuntimeConfig, simulate_latency
-from retarget.pipeline import Retargeter
+from retarget.pipeline import RetargetConfig, Retargeter
+from retarget.placement import PlacementConfig
 from retarget.states import build_episode, integrate_base
 from umi2robot.embodiment import load_embodiment
 from umi2robot.episodes import cut_episodes, step_labels
@@ -42,6 +43,15 @@ class ClosedLoopConfig:
     aperture_tol: float = 0.015  # m
     slack_s: float = 1.0
     robot: str = "x2w"
+    garment_shifts: tuple[float, ...] = ()  # m, per seed (synth.motion.garments); empty: 0 for every seed
+    stance: tuple[float, float, float] | None = None  # the base's given pose (PlacementConfig.stance); None: searched
+
+    def __post_init__(self):
+        if self.garment_shifts and len(self.garment_shifts) != len(self.seeds):
+            raise ValueError(f"{len(self.garment_shifts)} garment shifts for {len(self.seeds)} seeds: give one per seed")
+
+    def shift_of(self, i: int) -> float:
+        return float(self.garment_shifts[i]) if self.garment_shifts else 0.0
 
 
 @dataclass
@@ -55,14 +65,16 @@ class Reference:
     actions: np.ndarray  # (N, A)
     subtasks: list[tuple[int, int, str]]  # (start, end) frames within the item, label
     t0: float  # the item's start time in the demonstration (the renderer's clock)
+    garment_shift: float = 0.0
 
 
 def references(config: ClosedLoopConfig, retargeter) -> list[Reference]:
     from umi2robot.synth.robot_demos import hand_trajectory
 
     out = []
-    for seed in config.seeds:
-        trajectory, items, steps = hand_trajectory(seed, config.seconds)
+    for n, seed in enumerate(config.seeds):
+        shift = config.shift_of(n)
+        trajectory, items, steps = hand_trajectory(seed, config.seconds, shift)
         result = retargeter.run(trajectory)
         episode = build_episode(retargeter.robot, result.joints, result.T_world_base, 1 / FPS)
         labels = step_labels(trajectory.t, steps)
@@ -77,7 +89,7 @@ def references(config: ClosedLoopConfig, retargeter) -> list[Reference]:
                         segments.append((start, i, item_labels[start]))
                     start = i
             out.append(Reference(seed, cut.task, result.joints[k], result.T_world_base[k], episode.action[k], segments,
-                                 float(trajectory.t[cut.start])))
+                                 float(trajectory.t[cut.start]), shift))
     return out
 
 
@@ -157,14 +169,14 @@ def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), 
     """Success per sub-task over the held-out items, with `latency_s` injected into every inference."""
     from umi2robot.synth.robot_demos import RobotCameras
 
-    retargeter = Retargeter(load_embodiment(config.robot))
+    retargeter = Retargeter(load_embodiment(config.robot), RetargetConfig(placement=PlacementConfig(stance=config.stance)))
     robot = retargeter.robot
     max_delay = getattr(getattr(policy, "spec", None), "max_delay", 10)
     runtime = runtime or RuntimeConfig(max_delay=max_delay)
     per_subtask: dict[str, list[bool]] = {}
     attempts, delays = [], []
     for index, reference in enumerate(refs if refs is not None else references(config, retargeter)):
-        cameras = RobotCameras(reference.seed, config.seconds, config.resolution)
+        cameras = RobotCameras(reference.seed, config.seconds, config.resolution, reference.garment_shift)
         for start, end, label in reference.subtasks:
             sim = KinematicX2W(robot, reference, start, cameras)
             goal_tcp = {s: T[:3, 3] for s, T in tcp_world(robot, reference.joints[end - 1], reference.T_world_base[end - 1]).items()}

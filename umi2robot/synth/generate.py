@@ -25,7 +25,7 @@ from umi2robot.processes import exit_with_parent
 from umi2robot.session import write_csv
 from umi2robot.synth import textures
 from umi2robot.synth.imu import ImuNoise, add_noise, true_imu
-from umi2robot.synth.motion import SIDES, fold_motion, gripper_calibration_motion, mapping_motion
+from umi2robot.synth.motion import SIDES, fold_motion, garments, gripper_calibration_motion, mapping_motion
 from umi2robot.synth.render import FisheyeRenderer
 from umi2robot.synth.scene import TAG_LAYER, GripperGeometry, build_scene, finger_quads, gripper_body, scene_mask
 from umi2robot.video import VideoWriter
@@ -73,6 +73,9 @@ class SynthConfig:
     # the table (x) and into it (y), heights kept: a workspace for a robot whose arms cover less (or
     # more) of the table than X2W's (TIAGo Pro's reach as wide, less deep: (1.0, 0.7))
     workspace_scale: tuple[float, float] = (1.0, 1.0)
+    # every garment moved this far across the table, m (synth.motion.garments): the task family's
+    # layout parameter (co-training's coverage experiment)
+    garment_shift: float = 0.0
 
     def __post_init__(self):
         if self.preset not in PRESETS:
@@ -86,6 +89,7 @@ class SynthConfig:
         if not isinstance(scale, (tuple, list)) or len(scale) != 2 or not all(0.3 <= v <= 2.0 for v in scale):
             raise ValueError(f"workspace_scale {self.workspace_scale} must be (across, into the table), each from 0.3 to 2")
         object.__setattr__(self, "workspace_scale", tuple(float(v) for v in self.workspace_scale))
+        garments(self.garment_shift)  # raises for a shift out of range
         if self.width and not self.resolution <= self.width <= 4 * self.resolution:
             raise ValueError(f"width {self.width} must be 0 (square) or from the height ({self.resolution}) to 4x it")
 
@@ -124,7 +128,7 @@ def _motion(config: SynthConfig):
     hands = config.preset if config.preset in ("turns", "one_hand_still") else "together"
     wall = (0.3 * config.seconds, 0.7 * config.seconds) if config.preset == "plain_wall" else None
     return fold_motion(np.random.default_rng([config.seed, 3]), config.seconds, speed, board, hands,
-                       config.workspace_scale, wall)
+                       config.workspace_scale, wall, config.garment_shift)
 
 
 def camera_poses(motion, side: str, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -167,7 +171,7 @@ class CameraRenderer:
         self.camera = fisheye_for(config.resolution, config.width)
         self.geometry = GripperGeometry()
         quads = build_scene(np.random.default_rng([config.seed, 1]), config.world_tag_spec, config.preset,
-                            config.seconds, config.workspace_scale)
+                            config.seconds, config.workspace_scale, config.garment_shift)
         self.quads = quads if config.world_tag else [q for q in quads if q.layer != TAG_LAYER]
         self.motion = _motion(config)
         self.renderer = FisheyeRenderer(self.camera, THETA_MAX)

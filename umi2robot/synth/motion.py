@@ -18,6 +18,17 @@ GARMENTS = [  # name, colour (RGB), centre xy (m), size xy (m)
     ("blue towel", (40, 80, 190), (0.29, 0.02), (0.30, 0.28)),
     ("green sweater", (40, 150, 70), (0.0, 0.29), (0.36, 0.20)),
 ]
+
+
+def garments(shift: float = 0.0) -> list[tuple[str, tuple[int, int, int], tuple[float, float], tuple[float, float]]]:
+    """The table's garments, every one moved `shift` m across the table (+x: to the demonstrator's
+    right): the task family's one layout parameter. A robot standing at one station at the table
+    (retarget.placement.PlacementConfig.stance) has to reach that much further for them."""
+    if not -0.2 <= shift <= 0.2:
+        raise ValueError(f"garment shift {shift} m must be from -0.2 to 0.2 (the garments stay on the table)")
+    return [(name, colour, (cx + shift, cy), size) for name, colour, (cx, cy), size in GARMENTS]
+
+
 REST = {"left": np.array([-0.2, -0.3, 0.22]), "right": np.array([0.2, -0.3, 0.22])}
 
 
@@ -107,22 +118,25 @@ HAND_STYLES = ("together", "turns", "one_hand_still")
 
 def fold_motion(rng: np.random.Generator, seconds: float, speed: float = 1.0,
                 look_at_board: tuple[float, float] | None = None, hands: str = "together",
-                workspace_scale: tuple[float, float] = (1.0, 1.0), look_at_wall: tuple[float, float] | None = None) -> Motion:
+                workspace_scale: tuple[float, float] = (1.0, 1.0), look_at_wall: tuple[float, float] | None = None,
+                garment_shift: float = 0.0) -> Motion:
     """Cycle through the garments: reach, grasp, lift, fold one side over, release, retreat.
     hands: both move together; or take turns (the left does each move, then the right); or the
     right steadies, still, while the left works (what defeats a clock sync by the hands' motion).
     workspace_scale: every hand position's x and y scaled about the table centre (the tag) by
-    these factors, heights and timing kept (the scene's garments scale alike). look_at_board /
+    these factors, heights and timing kept (the scene's garments scale alike). garment_shift: see
+    `garments` (the scene's garments must be built with the same). look_at_board /
     look_at_wall: within that time range, once, the left camera stares at a plain board close by /
     the right one raised to look across the room at its far wall for 2 s."""
     if hands not in HAND_STYLES:
         raise ValueError(f"hands {hands!r}: one of {', '.join(HAND_STYLES)}")
+    layout = garments(garment_shift)
     b = _Builder(rng, speed, hands)
     motion = Motion({})
     b.pause(0.8)
     cycle = 0
     while b.t < seconds - 1.0:
-        name, _, (cx, cy), (w, h) = GARMENTS[cycle % len(GARMENTS)]
+        name, _, (cx, cy), (w, h) = layout[cycle % len(layout)]
         start = b.t
         jitter = lambda: rng.normal(0, 0.01, 3) * [1, 1, 0]  # noqa: E731
         near = {"left": np.array([cx - w / 2 + 0.04, cy - h / 2 + 0.04, 0.0]),

@@ -19,12 +19,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from retarget.pipeline import Retargeter
+from retarget.pipeline import RetargetConfig, Retargeter
+from retarget.placement import PlacementConfig
 from retarget.states import build_episode
 from umi2robot.dataset import ShardWriter, assemble, robot_features
 from umi2robot.dataset.features import ACTION_MASK, STATE_MASK
 from umi2robot.embodiment import load_embodiment
-from umi2robot.episodes import cut_episodes, step_labels
+from umi2robot.episodes import EpisodeCut, cut_episodes, step_labels
 from umi2robot.fisheye import Fisheye
 from umi2robot.geometry import invert
 from umi2robot.outputs import check_output, claim_output
@@ -32,12 +33,13 @@ from umi2robot.robot_model import frame_poses
 from umi2robot.session import Segment
 from umi2robot.synth import textures
 from umi2robot.synth.generate import THETA_MAX, fisheye_for
-from umi2robot.synth.motion import fold_motion
+from umi2robot.synth.motion import fold_motion, garments
 from umi2robot.synth.render import FisheyeRenderer
 from umi2robot.synth.scene import GripperGeometry, build_scene, finger_quads, gripper_body
 from umi2robot.trajectory import SIDES, TRACKED, BimanualTrajectory, HandTrack
 
 FPS = 30
+SUBTASKS = ("reach", "grasp", "lift", "fold one side over", "release", "retreat")  # synth.motion.fold_motion's steps
 HEAD_THETA_MAX = np.deg2rad(50.0)  # the head camera's half field of view
 
 
@@ -52,11 +54,34 @@ class RobotDemoConfig:
     policy_segment_s: tuple[float, float] = (1.0, 2.0)  # DAgger: policy segment length range
     human_segment_s: tuple[float, float] = (0.8, 1.5)
     drift_rad: float = 0.12  # DAgger: how far the arms drift during a policy segment
+    # each rollout's garment shift (m, synth.motion.garments) drawn uniformly from this range: a
+    # narrow range is a robot cell's narrow slice of the task family
+    garment_shift: tuple[float, float] = (0.0, 0.0)
+    # DAgger episodes of one sub-task each, (label, count) pairs: a DAgger budget allocated per
+    # sub-task (cotrain.mixture.allocate_trajectories); each is one rollout cut to that sub-task
+    dagger_subtasks: tuple[tuple[str, int], ...] = ()
+    # the robot's base pose (x, y, yaw) at the table, as retarget.placement.PlacementConfig.stance
+    stance: tuple[float, float, float] | None = None
+
+    def __post_init__(self):
+        lo, hi = self.garment_shift
+        if lo > hi:
+            raise ValueError(f"garment_shift {self.garment_shift}: give (low, high)")
+        garments(lo), garments(hi)  # raise for shifts out of range
+        unknown = {label for label, _ in self.dagger_subtasks} - set(SUBTASKS)
+        if unknown:
+            raise ValueError(f"dagger_subtasks: unknown sub-tasks {sorted(unknown)}; the task's are {', '.join(SUBTASKS)}")
+
+    def shift_for(self, seed: int) -> float:
+        """The garment shift of the rollout with this seed."""
+        lo, hi = self.garment_shift
+        return float(np.random.default_rng([seed, 5]).uniform(lo, hi)) if hi > lo else float(lo)
 
 
-def hand_trajectory(seed: int, seconds: float) -> tuple[BimanualTrajectory, list[Segment], list[Segment]]:
+def hand_trajectory(seed: int, seconds: float, garment_shift: float = 0.0
+                    ) -> tuple[BimanualTrajectory, list[Segment], list[Segment]]:
     """The folding motion on the 30 Hz grid, as a perfectly tracked trajectory, with its annotations."""
-    motion = fold_motion(np.random.default_rng([seed, 3]), seconds)
+    motion = fold_motion(np.random.default_rng([seed, 3]), seconds, garment_shift=garment_shift)
     t = np.arange(int(seconds * FPS)) / FPS
     hands = {}
     for side in SIDES:
@@ -72,10 +97,10 @@ def hand_trajectory(seed: int, seconds: float) -> tuple[BimanualTrajectory, list
 class RobotCameras:
     """Renders X2W's head and wrist cameras in the synthetic scene."""
 
-    def __init__(self, seed: int, seconds: float, resolution: int):
+    def __init__(self, seed: int, seconds: float, resolution: int, garment_shift: float = 0.0):
         cv2.setNumThreads(1)
         self.quads = build_scene(np.random.default_rng([seed, 1]), {"dictionary": "DICT_4X4_50", "id": 0, "size": 0.16},
-                                 "default", seconds)
+                                 "default", seconds, garment_shift=garment_shift)
         self.wrist = FisheyeRenderer(fisheye_for(resolution), THETA_MAX)
         f = (resolution / 2 - 2) / HEAD_THETA_MAX
         c = (resolution - 1) / 2
@@ -120,6 +145,34 @@ def dagger_drift(n: int, joints_in_arms: np.ndarray, rng: np.random.Generator, c
     return offset, human
 
 
+def correction(n: int, cuts: list[EpisodeCut], joints_in_arms: np.ndarray, rng: np.random.Generator,
+               config: RobotDemoConfig) -> tuple[np.ndarray, np.ndarray]:
+    """A sub-task's DAgger episode: the policy has left the arms off the demonstration (by up to
+    `drift_rad`) when the stretch starts, and the operator, in control for the whole stretch, brings
+    them back onto it within a human segment's length. (N, J) joint offsets, (N,) is_intervention."""
+    offset, human = np.zeros((n, len(joints_in_arms))), np.zeros(n, bool)
+    for cut in cuts:
+        length = len(cut)
+        back = min(length, max(2, int(rng.uniform(*config.human_segment_s) * FPS)))
+        s = np.linspace(0, 1, back)
+        start = rng.normal(0, config.drift_rad, len(joints_in_arms)) * joints_in_arms
+        offset[cut.start:cut.start + back] = start * (1 - (3 * s**2 - 2 * s**3))[:, None]
+        human[cut.start:cut.end] = True
+    return offset, human
+
+
+def _first_stretch(cuts: list[EpisodeCut], labels: np.ndarray, subtask: str) -> list[EpisodeCut]:
+    """The rollout's first stretch of frames labelled `subtask`, as one episode of its item's task."""
+    where = np.flatnonzero(labels == subtask)
+    if not len(where):
+        return []
+    start = end = int(where[0])
+    while end < len(labels) and labels[end] == subtask:
+        end += 1
+    task = next((c.task for c in cuts if c.start <= start < c.end), "fold the garment")
+    return [EpisodeCut(start, end, task)]
+
+
 def _camera_frames(renderer, camera: str, frame: str, views: list[dict], apertures: dict[str, np.ndarray],
                    times: np.ndarray):
     """One camera's rendered frames, lazily, from arguments only (the writer consumes them later)."""
@@ -138,30 +191,37 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
     check_output(out, "synth-robot")  # before any rendering: refused folders cost nothing
     emb = load_embodiment(robot)
     features = robot_features(emb)
-    retargeter = Retargeter(emb)
+    retargeter = Retargeter(emb, RetargetConfig(placement=PlacementConfig(stance=config.stance)))
     cams = emb.spec.cameras
     shard = claim_output(out.with_name(out.name + ".work"), "synth-robot-work") / "demos"
     writer = ShardWriter(shard, features, codec=config.codec)
     arm_joints = np.array([any(j in emb.spec.groups.get(g, []) for g in ("left_arm", "right_arm")) for j in emb.joints], float)
     gripper_index = {s: emb.joints.index(emb.spec.grippers[s].joint) for s in SIDES}
-    rollouts = [("robot", i) for i in range(config.episodes)] + [("dagger", i) for i in range(config.dagger_rollouts)]
+    rollouts = ([("robot", i, None) for i in range(config.episodes)]
+                + [("dagger", i, None) for i in range(config.dagger_rollouts)]
+                + [("dagger", i, label) for label, count in config.dagger_subtasks for i in range(count)])
     try:
-        for source, i in rollouts:
-            seed = config.seed * 1000 + (i if source == "robot" else 500 + i)
-            trajectory, items, steps = hand_trajectory(seed, config.seconds)
+        for number, (source, i, subtask) in enumerate(rollouts):
+            seed = config.seed * 1000 + (i if source == "robot" else 500 + number - config.episodes)
+            shift = config.shift_for(seed)
+            trajectory, items, steps = hand_trajectory(seed, config.seconds, shift)
             result = retargeter.run(trajectory)
             joints, human = result.joints, np.zeros(len(trajectory), bool)
             lower, upper = retargeter.robot.lower_upper()
-            if source == "dagger":
-                offset, human = dagger_drift(len(joints), arm_joints, np.random.default_rng([seed, 17]), config)
-                joints = np.clip(joints + offset, lower, upper)
-            episode = build_episode(retargeter.robot, joints, result.T_world_base, 1 / FPS)
-            renderer = RobotCameras(seed, config.seconds, config.resolution)
-            qs = retargeter.robot.q_from_joints(joints)
             labels = np.array(step_labels(trajectory.t, steps), dtype=object)
             cuts, _ = cut_episodes(trajectory.t, np.ones(len(trajectory), bool), items, "fold the garment")
-            if source == "dagger":  # a rollout is one episode: its segments only make sense together
-                cuts = [type(cuts[0])(cuts[0].start, cuts[-1].end, cuts[0].task)] if cuts else []
+            drift_rng = np.random.default_rng([seed, 17])
+            if subtask:
+                cuts = _first_stretch(cuts, labels, subtask)
+                offset, human = correction(len(joints), cuts, arm_joints, drift_rng, config)
+                joints = np.clip(joints + offset, lower, upper)
+            elif source == "dagger":  # a rollout is one episode: its segments only make sense together
+                offset, human = dagger_drift(len(joints), arm_joints, drift_rng, config)
+                joints = np.clip(joints + offset, lower, upper)
+                cuts = [EpisodeCut(cuts[0].start, cuts[-1].end, cuts[0].task)] if cuts else []
+            episode = build_episode(retargeter.robot, joints, result.T_world_base, 1 / FPS)
+            renderer = RobotCameras(seed, config.seconds, config.resolution, shift)
+            qs = retargeter.robot.q_from_joints(joints)
             for cut in cuts:
                 k = np.arange(cut.start, cut.end)
                 n = len(k)
@@ -177,7 +237,8 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
                 videos = {f"observation.images.{c}": _camera_frames(renderer, c, cams[c], views, apertures, trajectory.t[k])
                           for c in ("head", "left_wrist", "right_wrist")}
                 writer.add_episode(cut.task, columns, videos, extra={"source": source, "rollout": i, "seed": seed,
-                                                                       "rollout_start_frame": int(cut.start)})
+                                                                       "rollout_start_frame": int(cut.start),
+                                                                       "garment_shift": shift})
             if progress:
                 progress()
         writer.close()

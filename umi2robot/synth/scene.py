@@ -14,7 +14,7 @@ import numpy as np
 
 from umi2robot.fisheye import Fisheye
 from umi2robot.synth import textures
-from umi2robot.synth.motion import GARMENTS
+from umi2robot.synth.motion import garments
 from umi2robot.synth.render import Quad
 
 TABLE = (-0.8, 0.8, -0.45, 0.45)  # x0 x1 y0 y1, top at z = 0
@@ -74,7 +74,7 @@ def _box(rng, center, size, layer=STANDING_LAYER) -> list[Quad]:
 
 
 def build_scene(rng: np.random.Generator, world_tag: dict, preset: str, duration: float,
-                workspace_scale: tuple[float, float] = (1.0, 1.0)) -> list[Quad]:
+                workspace_scale: tuple[float, float] = (1.0, 1.0), garment_shift: float = 0.0) -> list[Quad]:
     x0, x1, y0, y1 = ROOM
     zf, zc = FLOOR_Z, CEILING_Z
     quads = [
@@ -100,7 +100,7 @@ def build_scene(rng: np.random.Generator, world_tag: dict, preset: str, duration
                       _texture_for(table_size, 800, lambda h, w: textures.table_top(rng, h, w)), TABLE_LAYER))
     quads.append(Quad(_rect(((tx0 + tx1) / 2, ty0, -0.05), (1, 0, 0), (0, 0, -1), table_size[0] / 2, 0.05),
                       _texture_for((table_size[0], 0.1), 600, lambda h, w: textures.box_face(rng, h, w)), TABLE_LAYER))
-    for _, color, centre, size in GARMENTS:
+    for _, color, centre, size in garments(garment_shift):
         (gx, gy), (gw, gh) = (workspace_scale * np.array(centre), workspace_scale * np.array(size))  # see fold_motion
         tex = _texture_for((gw, gh), 800, lambda h, w: textures.cloth(rng, h, w, color))
         quads.append(Quad(_rect((gx, gy, 0.002), (1, 0, 0), (0, -1, 0), gw / 2, gh / 2), tex, FLAT_LAYER))
