@@ -18,6 +18,7 @@ retarget:
     self_collisions: true   # keep the embodiment's curated link pairs 1.1 cm apart
   placement:
     table_height: 0.75      # m: the UMI world's z = 0 (the table tag) above the robot's floor
+    stance: null            # [x, y, yaw] of the base in the UMI world, the same every episode; null: searched
 
 episodes:
   min_frames: 24            # episode pieces shorter than this are dropped

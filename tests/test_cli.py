@@ -23,3 +23,14 @@ def test_robot_verb_prints_the_layouts():
     info = json.loads(done.stdout)
     assert info["action_dim"] == 25 and info["state_dim"] == 89
     assert info["state_names"][-1] == "wheel_2.effort"
+
+
+def test_synth_robot_refuses_bad_corrections_before_writing(tmp_path):
+    out = tmp_path / "demos"
+    for args, message in ((["--dagger-subtask", "grasp"], "give LABEL=N"),
+                          (["--dagger-subtask", "fold=2"], "unknown sub-tasks ['fold']"),
+                          (["--garment-shift", "0.1", "0.5"], "garment shift 0.5")):
+        done = subprocess.run([sys.executable, "-m", "umi2robot.cli", "synth-robot", str(out), "--episodes", "1", *args],
+                              capture_output=True, text=True)
+        assert done.returncode != 0 and message in done.stderr + done.stdout, (args, done.stderr)
+    assert not out.exists()

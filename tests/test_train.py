@@ -114,8 +114,14 @@ def test_delta_actions_round_trip_through_training_and_the_policy(datasets, tmp_
     chunk, state = ep.actions[5:13], ep.states[5]
     delta = t.encode(chunk, state)
     np.testing.assert_allclose(t.decode(delta, state), chunk, atol=1e-6)
-    assert np.abs(delta[0, :22]).max() < 0.1 < np.abs(chunk[0, :22]).max()  # the next target is near the pose
+    from umi2robot.embodiment import load_embodiment
+
+    emb = load_embodiment("x2w")
+    grippers = [emb.joints.index(g.joint) for g in emb.spec.grippers.values()]
+    arms = [j for j in range(22) if j not in grippers]
+    assert np.abs(delta[0, arms]).max() < 0.1 < np.abs(chunk[0, arms]).max()  # the next target is near the pose
     np.testing.assert_array_equal(delta[:, 22:], chunk[:, 22:])  # wheel velocities stay absolute
+    np.testing.assert_array_equal(delta[:, grippers], chunk[:, grippers])  # and the grippers' targets (openpi's mask)
     result = train(_config(datasets, tmp_path, actions="delta"), log=lambda *a: None)
     policy = Policy.load(result.checkpoint)
     assert policy.transform.kind == "delta"
@@ -124,6 +130,17 @@ def test_delta_actions_round_trip_through_training_and_the_policy(datasets, tmp_
     out = policy({"images": images, "state": state, "task": ep.task}, prefix)
     np.testing.assert_array_equal(out[:2], prefix)
     assert np.abs(out[2:, :22] - state[:22]).max() < 3.0  # decoded around the pose, in joint units
+    # a delta checkpoint that does not record its convention (made before the grippers stayed absolute) is refused
+    import json
+
+    from cotrain.policy import CheckpointError
+
+    config_path = result.checkpoint / "config.json"
+    saved = json.loads(config_path.read_text())
+    del saved["action_transforms"]
+    config_path.write_text(json.dumps(saved))
+    with pytest.raises(CheckpointError, match="another convention"):
+        Policy.load(result.checkpoint)
 
 
 def test_resume_reproduces_the_next_losses(datasets, tmp_path):
