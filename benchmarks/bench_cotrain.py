@@ -30,19 +30,23 @@ results.json and cotrain_experiment.png in the output folder.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import multiprocessing
 import os
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 from common import header
 
+from cotrain.data import load_episodes
 from cotrain.mixture import allocate_trajectories, dagger_allocation
 from cotrain.policy import Policy
 from cotrain.train import train
-from cotrain.train_config import load_train_config
+from cotrain.train_config import DatasetEntry, load_train_config
 from retarget.pipeline import RetargetConfig, Retargeter
 from retarget.placement import PlacementConfig
 from umi2robot.closed_loop import ClosedLoopConfig, evaluate_closed_loop, references
@@ -50,7 +54,8 @@ from umi2robot.convert.batch import convert_batch
 from umi2robot.embodiment import load_embodiment
 from umi2robot.pipeline import PipelineConfig, VideoSettings
 from umi2robot.synth.generate import SynthConfig, synthesize
-from umi2robot.synth.robot_demos import SUBTASKS, RobotDemoConfig, write_robot_demos
+from umi2robot.synth.motion import SUBTASKS
+from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
 
 SECONDS = 12.0
 STANCE = (0.0, -0.65, float(np.pi / 2))  # X2W's station at the table: where the searched placement puts it at w = 1
@@ -87,9 +92,6 @@ def _write_demos(job: tuple[Path, RobotDemoConfig]) -> None:
 
 def write_demo_sets(jobs: list[tuple[Path, RobotDemoConfig]], workers: int) -> None:
     """The robot datasets not written yet, `workers` at a time."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
     todo = [job for job in jobs if not (job[0] / "meta" / "info.json").exists()]
     with ProcessPoolExecutor(max(1, min(workers, len(todo))), mp_context=multiprocessing.get_context("spawn")) as pool:
         list(pool.map(_write_demos, todo))
@@ -111,13 +113,16 @@ def make_data(root: Path, args) -> None:
         convert_batch(sessions, root / "umi", pipeline, workers=args.workers)
 
 
+@functools.lru_cache(maxsize=None)
+def test_episodes(dataset: Path, image_size: int) -> list:
+    """A test set's episodes, decoded once per process (every run of a worker evaluates on them)."""
+    return load_episodes(DatasetEntry(path=str(dataset), source="robot"), image_size)[0]
+
+
 def offline_error(policy: Policy, dataset: Path, frames_per_episode: int = 24) -> dict:
     """Held-out action error (mean absolute joint-target error over the chunk, rad) of the policy
     and of holding still, on a robot dataset's frames."""
-    from cotrain.data import load_episodes
-    from cotrain.train_config import DatasetEntry
-
-    episodes, _ = load_episodes(DatasetEntry(path=str(dataset), source="robot"), policy.spec.image_size)
+    episodes = test_episodes(dataset, policy.spec.image_size)
     emb = load_embodiment(policy.embodiment.layout)
     joints, state_joints = emb.action.block("joint_position").slice, emb.state.block("joint_position").slice
     errors, still = [], []
@@ -168,14 +173,9 @@ def run_job(job: dict) -> dict:
 
 def run_all(jobs: list[dict], workers: int, describe) -> list[dict]:
     """The runs, `workers` at a time (each trains on one thread when several run), in job order."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
     results: list[dict | None] = [None] * len(jobs)
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
-        from concurrent.futures import as_completed
-
         for future in as_completed(futures):
             i = futures[future]
             results[i] = future.result()

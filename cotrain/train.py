@@ -327,6 +327,7 @@ def evaluate(model: XR2, ema: dict | None, normaliser: Normaliser, episodes: lis
 def _evaluate_embodiment(model: XR2, normaliser: Normaliser, episodes: list[EpisodeData], config: TrainConfig,
                          emb: DataEmbodiment, index: dict[str, int]) -> dict:
     chunk, vocab = model.config.expert.chunk, model.config.backbone.vocab_size
+    device = next(model.parameters()).device
     groups = emb.action_groups()
     first, whole = {g: [] for g in groups}, {g: [] for g in groups}
     by_subtask: dict[str, list[float]] = {}
@@ -337,7 +338,6 @@ def _evaluate_embodiment(model: XR2, normaliser: Normaliser, episodes: list[Epis
             # errors in the model's representation equal errors in joint targets: the state offset cancels
             obs, actions, action_mask, frame_mask = make_batch(samples, normaliser, chunk, vocab, config.actions, index)
             noise = torch.randn(actions.shape, generator=torch.Generator().manual_seed(1000 * e_index + start))
-            device = next(model.parameters()).device
             predicted = model.sample(obs.to(device), action_mask.to(device), noise=noise).cpu().numpy()
             group_key = f"{ep.embodiment}/{ep.source}"
             truth = normaliser.unnormalise(group_key, "action", actions.numpy())[..., :emb.action_dim]

@@ -34,10 +34,6 @@ class ActionTransform:
     def to_dict(self) -> dict:
         return {"kind": self.kind, "action_dims": list(self.action_dims), "state_dims": list(self.state_dims)}
 
-    @staticmethod
-    def from_dict(d: dict) -> "ActionTransform":
-        return ActionTransform(d["kind"], tuple(d["action_dims"]), tuple(d["state_dims"]))
-
     def encode(self, actions: np.ndarray, state: np.ndarray) -> np.ndarray:
         return actions if not self.action_dims else self._shift(actions, state, -1.0)
 

@@ -170,16 +170,16 @@ def place_base(maps: dict[str, ReachMap], targets: dict[str, np.ndarray], valid:
     n = len(t)
     if not valid.any():
         return Placement(np.repeat(np.eye(4)[None], n, axis=0), 0.0, False, "no valid frame to place the robot for")
-    # Initial guess: face the way the grippers point, stand back from the hands' centroid.
-    approach = np.concatenate([targets[s][valid, :3, 2] for s in targets])
-    heading = approach[:, :2].mean(axis=0)
-    yaw0 = float(np.arctan2(heading[1], heading[0])) if np.linalg.norm(heading) > 1e-3 else 0.0
-    centroid = np.concatenate([targets[s][valid, :3, 3] for s in targets]).mean(axis=0)
     checked = _subsample(valid, cfg.verified_frames)
     if cfg.stance is not None:
         poses = np.repeat(planar_pose(*cfg.stance, z)[None], n, axis=0)
         _, reach = verify(poses, checked)
         return Placement(poses, reach, False, f"the given stance reaches {reach:.0%} of the checked frames")
+    # Initial guess: face the way the grippers point, stand back from the hands' centroid.
+    approach = np.concatenate([targets[s][valid, :3, 2] for s in targets])
+    heading = approach[:, :2].mean(axis=0)
+    yaw0 = float(np.arctan2(heading[1], heading[0])) if np.linalg.norm(heading) > 1e-3 else 0.0
+    centroid = np.concatenate([targets[s][valid, :3, 3] for s in targets]).mean(axis=0)
     best = None
     for (x, y, yaw), _ in _stance_candidates(maps, targets, valid, centroid, yaw0, cfg, z):
         poses = np.repeat(planar_pose(x, y, yaw, z)[None], n, axis=0)

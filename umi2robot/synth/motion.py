@@ -114,6 +114,7 @@ class _Builder:
 
 
 HAND_STYLES = ("together", "turns", "one_hand_still")
+SUBTASKS = ("reach", "grasp", "lift", "fold one side over", "release", "retreat")  # fold_motion's steps, in order
 
 
 def fold_motion(rng: np.random.Generator, seconds: float, speed: float = 1.0,

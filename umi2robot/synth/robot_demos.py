@@ -33,13 +33,12 @@ from umi2robot.robot_model import frame_poses
 from umi2robot.session import Segment
 from umi2robot.synth import textures
 from umi2robot.synth.generate import THETA_MAX, fisheye_for
-from umi2robot.synth.motion import fold_motion, garments
+from umi2robot.synth.motion import SUBTASKS, fold_motion, garments
 from umi2robot.synth.render import FisheyeRenderer
 from umi2robot.synth.scene import GripperGeometry, build_scene, finger_quads, gripper_body
 from umi2robot.trajectory import SIDES, TRACKED, BimanualTrajectory, HandTrack
 
 FPS = 30
-SUBTASKS = ("reach", "grasp", "lift", "fold one side over", "release", "retreat")  # synth.motion.fold_motion's steps
 HEAD_THETA_MAX = np.deg2rad(50.0)  # the head camera's half field of view
 
 
