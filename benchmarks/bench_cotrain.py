@@ -62,6 +62,9 @@ STANCE = (0.0, -0.65, float(np.pi / 2))  # X2W's station at the table: where the
 FAMILY = (-0.15, 0.15)  # garment shifts (m) the task family spans, every one feasible for X2W at the stance
 ROBOT_SLICE = (-0.15, -0.09)
 OUTSIDE = (0.06, 0.15)
+# what the policies see of the 89-D state: no joint velocities or efforts (with them a policy crawls in
+# closed loop, continuing the motion it sees; validation success inside 0.25 with them, 0.33-0.58 without)
+SEEN_STATE = ("joint_position", "left_ee_pose", "right_ee_pose", "wheel_position")
 SETS = {  # name: (RobotDemoConfig seed, episodes, garment shift range)
     "inside": (97, 3, ROBOT_SLICE),
     "outside": (99, 3, OUTSIDE),
@@ -142,6 +145,7 @@ def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: 
         "model": {"preset": args.preset, "backbone": {"image_size": args.image_size}, "expert": {"chunk": args.chunk}},
         "batch_size": args.batch, "steps": args.steps, "checkpoint_dir": str(root / "runs" / name), "log_every": 10**9,
         "optimiser": {"lr": args.lr, "warmup_steps": 50}, "eval": {"held_out_episodes": 0}, "device": args.device,
+        "state_blocks": None if args.state_blocks == ["all"] else args.state_blocks,
         "threads": args.threads})
     return train(config, resume=True, log=lambda *a: None).checkpoint  # a kept, finished run is reused
 
@@ -238,6 +242,8 @@ def main() -> None:
     parser.add_argument("--preset", default="tiny")
     parser.add_argument("--image-size", type=int, default=32)
     parser.add_argument("--chunk", type=int, default=16, help="actions per chunk (default: 16)")
+    parser.add_argument("--state-blocks", nargs="+", default=list(SEEN_STATE),
+                        help=f"the state blocks the policies see, or 'all' (default: {' '.join(SEEN_STATE)})")
     parser.add_argument("--device", default="cpu", help="cpu, cuda, or auto (default: cpu)")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads per run (default: the cores / workers)")
     parser.add_argument("--workers", type=int, default=2, help="runs at a time, each in its own process (default: 2)")
@@ -253,7 +259,8 @@ def main() -> None:
     loops = {name: closed_loop_config(name, args.image_size) for name in SETS}
     refs = {name: references(loop, retargeter) for name, loop in loops.items()}
     print(f"data ready in {time.perf_counter() - start:.0f} s; {args.preset} preset at {args.image_size} px, chunk "
-          f"{args.chunk}, {args.steps} steps x {args.batch}, lr {args.lr}, delta actions, device {args.device}", flush=True)
+          f"{args.chunk}, {args.steps} steps x {args.batch}, lr {args.lr}, delta actions, state {' '.join(args.state_blocks)}, "
+          f"device {args.device}", flush=True)
     if args.threads is None and args.workers > 1 and args.device == "cpu":
         args.threads = max(1, (os.cpu_count() or 1) // args.workers)
     robot = {"path": str(root / "robot"), "source": "robot"}

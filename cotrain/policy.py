@@ -97,7 +97,7 @@ class Policy:
     stay inside), its normaliser group `<embodiment>/<source>` and its embodiment token."""
 
     def __init__(self, model, normaliser, embodiment: DataEmbodiment, index: int = 0, source: str = "robot",
-                 actions: str = "absolute"):
+                 actions: str = "absolute", state_inputs: list[int] | None = None):
         import torch
 
         self.model, self.normaliser, self.embodiment, self.index = model.eval(), normaliser, embodiment, index
@@ -108,6 +108,11 @@ class Policy:
         self.spec = PolicySpec(embodiment.name, embodiment.action_dim, embodiment.state_dim, c.expert.chunk,
                                c.expert.max_delay, CAMERA_SLOTS, c.backbone.image_size)
         self.transform = action_transform(actions, embodiment.layout)
+        # the state dims the model was trained to see; the others are masked as they were in training
+        self.state_seen = np.ones(model.config.expert.state_dim, bool)
+        if state_inputs is not None:
+            self.state_seen[:] = False
+            self.state_seen[list(state_inputs)] = True
         self.generator = torch.Generator().manual_seed(0)
 
     @staticmethod
@@ -147,7 +152,8 @@ class Policy:
         if actions == "delta" and recorded != action_transform(actions, emb.layout).to_dict():
             raise CheckpointError(f"{folder}: trained on delta actions of another convention (before the grippers "
                                   "stayed absolute); this version would decode its grippers wrongly: train it again")
-        return Policy(model, normaliser, emb, known.index(embodiment), source, actions)
+        seen = saved.get("state_inputs", {}).get(embodiment)  # absent (older checkpoints): every dim was seen
+        return Policy(model, normaliser, emb, known.index(embodiment), source, actions, seen)
 
     def __call__(self, observation: dict, prefix: np.ndarray | None = None) -> np.ndarray:
         """observation: images {slot: (H, W, 3) uint8} (missing slots are masked), state (S,) with
@@ -161,7 +167,7 @@ class Policy:
         state = np.full(e.state_dim, np.nan, np.float32)  # the model's padded size: dims past this robot's are unknown
         state[:s.state_dim] = np.asarray(observation["state"], np.float32)
         images = observation.get("images", {})
-        state_mask = np.isfinite(state)
+        state_mask = np.isfinite(state) & self.state_seen
         known = np.nan_to_num(state).astype(np.float64)
         arrays = encode_observation(images, known, state_mask, observation.get("task", ""), self.normaliser, self.group,
                                     self.model.config.backbone.vocab_size, s.image_size)

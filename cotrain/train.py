@@ -29,7 +29,7 @@ from cotrain.embodiments import DataEmbodiment, check_consistent, dataset_embodi
 from cotrain.mixture import MixtureSampler, Trajectory
 from cotrain.model import XR2
 from cotrain.train_config import TrainConfig
-from cotrain.transforms import action_transform
+from cotrain.transforms import action_transform, state_inputs
 from umi2robot.dataset.reader import LeRobotV3
 
 
@@ -104,10 +104,17 @@ def load_data(config: TrainConfig, image_size: int, progress=None) -> RunData:
     for entry, emb in zip(config.datasets, found):
         keep = config.eval.held_out_episodes if entry.source == "robot" else 0
         a, b = load_episodes(entry, image_size, keep, progress, emb, config.fps)
+        seen = state_inputs(config.state_blocks, emb.layout, emb.state_dim)
+        for episode in a + b:
+            episode.state_mask &= seen
         train_eps += a
         held_out += b
     if config.eval.dataset is not None:
-        held_out += load_episodes(config.eval.dataset, image_size, 0, progress, found[-1], config.fps)[0]
+        extra = load_episodes(config.eval.dataset, image_size, 0, progress, found[-1], config.fps)[0]
+        seen = state_inputs(config.state_blocks, found[-1].layout, found[-1].state_dim)
+        for episode in extra:
+            episode.state_mask &= seen
+        held_out += extra
     if not train_eps:
         raise ValueError("the datasets leave no training episodes (all held out?)")
     action_dim = max(e.action_dim for e in embodiments.values())
@@ -180,7 +187,10 @@ def train(config: TrainConfig, resume: bool = True, progress: bool = False, log=
              "embodiment_specs": {n: e.to_dict() for n, e in run.data.embodiments.items()},
              # which action dims were made relative to which state dims (checked when the policy loads)
              "action_transforms": {n: action_transform(config.actions, e.layout).to_dict()
-                                   for n, e in run.data.embodiments.items() if e.layout or config.actions == "absolute"}}
+                                   for n, e in run.data.embodiments.items() if e.layout or config.actions == "absolute"},
+             # the state dims the model saw (the rest masked), applied again when the policy serves
+             "state_inputs": {n: np.flatnonzero(state_inputs(config.state_blocks, e.layout, e.state_dim)).tolist()
+                              for n, e in run.data.embodiments.items()}}
     held_out = run.data.held_out
     while run.step < config.steps:
         start = time.perf_counter()

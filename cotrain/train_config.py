@@ -83,6 +83,10 @@ class TrainConfig(StrictModel):
     model: ModelSection = Field(default_factory=ModelSection)
     actions: Literal["absolute", "delta"] = Field("absolute", description="what the model predicts: joint targets, or "
                                                   "joint targets relative to the state's joint positions")
+    state_blocks: Optional[list[str]] = Field(None, description="the state blocks the model sees (the embodiment's "
+                                              "names, e.g. [joint_position, left_ee_pose, right_ee_pose, wheel_position]); "
+                                              "the others are masked. Default: all. Velocities and efforts let a policy "
+                                              "continue its own motion in closed loop (copycat)")
     optimiser: OptimiserConfig = Field(default_factory=OptimiserConfig)
     batch_size: int = Field(8, ge=1)
     grad_accumulation: int = Field(1, ge=1)

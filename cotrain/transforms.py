@@ -11,6 +11,12 @@ not a step from where the fingers are; relative, its rare large changes dwarf th
 range and went unlearnt). With delta actions holding still is the zero action whatever the arm
 pose, so the model need not relearn each pose's absolute joint values from a handful of demos.
 A checkpoint records the dims it made relative (`ActionTransform.to_dict`).
+
+What the model sees of the state is a transform too: `state_inputs(blocks, layout, dim)` keeps the
+named state blocks and masks the others (a masked dim reaches the expert as "unknown", as a dim a
+source lacks does). Joint velocities and efforts are the usual ones to drop: with them a policy
+learns to continue the motion it sees, and in closed loop, starting from rest, it crawls (the
+copycat problem). A checkpoint records the dims it keeps (`state_inputs` in its config).
 """
 
 from __future__ import annotations
@@ -69,3 +75,22 @@ def action_transform(kind: str, layout: str | None) -> ActionTransform:
     grippers = {emb.joints.index(g.joint) for g in emb.spec.grippers.values()}
     joints = [j for j in range(a.stop - a.start) if j not in grippers]
     return ActionTransform(kind, tuple(a.start + j for j in joints), tuple(s.start + j for j in joints))
+
+
+def state_inputs(blocks: tuple[str, ...] | None, layout: str | None, state_dim: int) -> np.ndarray:
+    """(state_dim,) bool: the state dims the model sees, from the embodiment's block names (None: all)."""
+    keep = np.ones(state_dim, bool)
+    if blocks is None:
+        return keep
+    if layout is None:
+        raise ValueError("state_blocks names the embodiment's state blocks, and a generic embodiment has none "
+                         "(leave state_blocks unset, or give the dataset an embodiment YAML)")
+    layout_state = load_embodiment(layout).state
+    names = [b.name for b in layout_state.blocks]
+    unknown = [b for b in blocks if b not in names]
+    if unknown:
+        raise ValueError(f"state_blocks: {', '.join(unknown)} not in the {layout} state; its blocks are {', '.join(names)}")
+    keep[:] = False
+    for b in blocks:
+        keep[layout_state.block(b).slice] = True
+    return keep

@@ -143,6 +143,47 @@ def test_delta_actions_round_trip_through_training_and_the_policy(datasets, tmp_
         Policy.load(result.checkpoint)
 
 
+def test_state_blocks_hide_velocities_in_training_and_serving(datasets, tmp_path):
+    from cotrain.data import load_episodes
+    from cotrain.policy import Policy
+    from cotrain.train import train
+    from cotrain.train_config import DatasetEntry
+    from umi2robot.embodiment import load_embodiment
+
+    seen = ["joint_position", "left_ee_pose", "right_ee_pose", "wheel_position"]
+    with pytest.raises(ValueError, match="joint_speed not in the x2w state"):
+        train(_config(datasets, tmp_path, state_blocks=["joint_position", "joint_speed"]), log=lambda *a: None)
+    state = load_embodiment("x2w").state
+    expected = np.zeros(89, bool)
+    for name in seen:
+        expected[state.block(name).slice] = True
+    ep = load_episodes(DatasetEntry(path=str(datasets / "robot"), source="robot"), 32)[0][0]
+    observation = {"images": {s: ep.images[s][5] for s in ep.images}, "state": ep.states[5].astype(np.float64), "task": ep.task}
+    moving = dict(observation, state=observation["state"].copy())
+    moving["state"][state.block("joint_velocity").slice] += 2.0  # the arm now "moves" at 2 rad/s
+
+    def served(policy):
+        """What the expert is given of each observation's state, and the chunks."""
+        given, sample = [], policy.model.sample
+        policy.model.sample = lambda obs, *a, **k: given.append((obs.state[0].numpy(), obs.state_mask[0].numpy())) or sample(obs, *a, **k)
+        chunks = []
+        for obs in (observation, moving):
+            policy.generator.manual_seed(0)
+            chunks.append(policy(obs))
+        return given, chunks
+
+    hidden = Policy.load(train(_config(datasets, tmp_path, state_blocks=seen), log=lambda *a: None).checkpoint)
+    np.testing.assert_array_equal(hidden.state_seen, expected)
+    given, chunks = served(hidden)
+    for normed, mask in given:
+        np.testing.assert_array_equal(mask, expected & np.isfinite(ep.states[5]))
+        assert not normed[~expected].any()  # hidden dims reach the expert as masked zeros
+    np.testing.assert_array_equal(chunks[0], chunks[1])  # so what the model never saw cannot steer it
+    given, _ = served(Policy.load(train(_config(datasets, tmp_path / "all"), log=lambda *a: None).checkpoint))
+    velocity = state.block("joint_velocity").slice
+    assert given[0][1][velocity].all() and not np.allclose(given[0][0][velocity], given[1][0][velocity])  # by default it sees them
+
+
 def test_resume_reproduces_the_next_losses(datasets, tmp_path):
     from cotrain.train import train
 
