@@ -187,8 +187,8 @@ def run_all(jobs: list[dict], workers: int, describe) -> list[dict]:
     return results
 
 
-def spread(values: list[float]) -> str:
-    return f"{np.mean(values):.2f} ({min(values):.2f}–{max(values):.2f})"
+def spread(values: list[float], digits: int = 2) -> str:
+    return f"{np.mean(values):.{digits}f} ({min(values):.{digits}f}–{max(values):.{digits}f})"
 
 
 def plot(results: dict, path: Path) -> None:
@@ -281,7 +281,7 @@ def main() -> None:
     print("|---|---|---|---|---|")
     for share, runs in results["shares"].items():
         cells = [spread([r[n]["success"] for r in runs]) for n in ("outside", "inside")]
-        errors = [f"{spread([r[n]['error']['policy'] for r in runs])} ({runs[0][n]['error']['hold_still']:.3f})"
+        errors = [f"{spread([r[n]['error']['policy'] for r in runs], 3)} ({runs[0][n]['error']['hold_still']:.3f})"
                   for n in ("outside", "inside")]
         print(f"| {share} | {cells[0]} | {cells[1]} | {errors[0]} | {errors[1]} |")
     print(f"\n| UMI share | success per sub-task outside the slice ({', '.join(SUBTASKS)}) | inside |")
@@ -293,8 +293,8 @@ def main() -> None:
     print("\n| UMI share | reach outside the slice: closest approach, mm | inside | every sub-task outside | inside |")
     print("|---|---|---|---|---|")
     for share, runs in results["shares"].items():
-        cells = [spread([r[n]["closest_mm_per_subtask"]["reach"] for r in runs]) for n in ("outside", "inside")]
-        cells += [spread([r[n]["closest_mm"] for r in runs]) for n in ("outside", "inside")]
+        cells = [spread([r[n]["closest_mm_per_subtask"]["reach"] for r in runs], 0) for n in ("outside", "inside")]
+        cells += [spread([r[n]["closest_mm"] for r in runs], 0) for n in ("outside", "inside")]
         print(f"| {share} | {' | '.join(cells)} |")
     if args.dagger_budget and "0" in results["shares"]:
         results["dagger"] = dagger_runs(robot, results["shares"]["0"], common, args)
