@@ -23,13 +23,15 @@ Runs (the same steps and batch each, i.e. the same compute; three training seeds
 0 (robot only), 0.25, 0.5, 0.75; then robot + DAgger corrections (`synth-robot`'s per-sub-task
 correction episodes, 1:1 with the demos by trajectory count) with a budget of B episodes split by
 XR-2's rule from the robot-only policies' validation success, against the same budget split
-uniformly. Printed: tables (mean and min–max over seeds), the machine and the command; written:
+uniformly, judged inside the slice and, on the weakest sub-task alone, on 12 more held-out items.
+Printed: tables (mean and min–max over seeds), the machine and the command; written:
 results.json and cotrain_experiment.png in the output folder.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
 import multiprocessing
@@ -70,7 +72,11 @@ SETS = {  # name: (RobotDemoConfig seed, episodes, garment shift range)
     "outside": (99, 3, OUTSIDE),
     "validation": (96, 2, ROBOT_SLICE),  # what DAgger's budget rule reads; with the next, what the settings were chosen on
     "validation-outside": (95, 2, OUTSIDE),
+    # DAgger's target is one sub-task (the weakest on validation); 3 items a seed cannot tell one success
+    # from two, so the DAgger runs are also judged on that sub-task alone over 12 more held-out items
+    "weakest": (98, 12, ROBOT_SLICE),
 }
+WITH_DATASETS = ("inside", "outside")  # the test sets also written as datasets, for the offline action error
 
 
 def demo_config(seed: int, episodes: int, shifts: tuple[float, float], size: int, **extra) -> RobotDemoConfig:
@@ -104,7 +110,7 @@ def make_data(root: Path, args) -> None:
     """Robot demos, the test sets as datasets (for the offline error) and the UMI sessions."""
     size = args.image_size
     write_demo_sets([(root / "robot", demo_config(1, args.robot_rollouts, ROBOT_SLICE, size))]
-                    + [(root / f"test-{name}", demo_config(*SETS[name], size)) for name in ("inside", "outside")],
+                    + [(root / f"test-{name}", demo_config(*SETS[name], size)) for name in WITH_DATASETS],
                     args.workers)
     if not (root / "umi" / "meta" / "info.json").exists():
         shifts = np.linspace(*FAMILY, args.umi_sessions)
@@ -159,7 +165,7 @@ def evaluate(checkpoint: Path, root: Path, refs: dict, loops: dict, names: tuple
                    for s in loop["per_subtask"]}  # the worse hand's closest approach to the sub-task's goal
         out[name] = {"success": loop["overall"], "per_subtask": loop["per_subtask"], "closest_mm": loop["closest_mm"],
                      "closest_mm_per_subtask": closest}
-        if not name.startswith("validation"):
+        if name in WITH_DATASETS:
             out[name]["error"] = offline_error(policy, root / f"test-{name}")
     return out
 
@@ -221,8 +227,10 @@ def plot(results: dict, path: Path) -> None:
         weakest = labels.index(results["dagger"]["weakest"])
         b.axvspan(weakest - 0.5, weakest + 0.5, color="gold", alpha=0.25, label="weakest (validation)")
         b.set_xticks(range(len(labels)), [s.replace(" one side over", "") for s in labels])
+        more = {rule: np.mean([r["weakest"]["success"] for r in results["dagger"][rule]["runs"]]) for rule in ("budget rule", "uniform")}
         b.set(ylabel="closed-loop success inside the slice", ylim=(0, 1.05),
-              title=f"DAgger: {results['dagger']['budget']} correction episodes, split two ways")
+              title=f"DAgger: {results['dagger']['budget']} correction episodes, split two ways\n"
+                    f"(weakest on {SETS['weakest'][1]} more items: budget rule {more['budget rule']:.2f}, uniform {more['uniform']:.2f})")
         b.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -311,6 +319,9 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
     success = [float(np.mean([r["validation"]["per_subtask"].get(s, 0.0) for r in robot_only])) for s in SUBTASKS]
     weakest = SUBTASKS[int(np.argmin(success))]
     out = {"budget": args.dagger_budget, "validation_success": dict(zip(SUBTASKS, success)), "weakest": weakest}
+    refs = {**common["refs"], "weakest": [dataclasses.replace(r, subtasks=[x for x in r.subtasks if x[2] == weakest])
+                                          for r in common["refs"]["weakest"]]}
+    common = {**common, "refs": refs}
     splits = {"budget rule": allocate_trajectories(dagger_allocation(success), args.dagger_budget),
               "uniform": allocate_trajectories(np.full(len(SUBTASKS), 1 / len(SUBTASKS)), args.dagger_budget)}
     jobs = []
@@ -322,7 +333,7 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
         folder = folders[rule]
         out[rule] = {"counts": [int(c) for c in counts]}
         jobs += [{**common, "rule": rule, "seed": seed, "name": f"dagger-{rule.replace(' ', '-')}-seed{seed}", "mixture": {},
-                  "datasets": [robot, {"path": str(folder), "source": "dagger"}], "sets": ("inside",)}
+                  "datasets": [robot, {"path": str(folder), "source": "dagger"}], "sets": ("inside", "weakest")}
                  for seed in range(args.seeds)]
     done = run_all(jobs, args.workers, lambda j, r: f"DAgger {j['rule']}, seed {j['seed']}: {weakest} "
                                                     f"{r['inside']['per_subtask'].get(weakest, 0.0):.2f}, all {r['inside']['success']:.2f}")
@@ -330,12 +341,14 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
         out[job["rule"]].setdefault("runs", []).append(result)
     print(f"\nDAgger, {args.dagger_budget} correction episodes; validation success of the robot-only policies per sub-task: "
           + ", ".join(f"{s} {v:.2f}" for s, v in zip(SUBTASKS, success)))
-    print(f"| split | episodes per sub-task ({', '.join(SUBTASKS)}) | {weakest} (weakest) | all sub-tasks |")
-    print("|---|---|---|---|")
+    more = len(refs["weakest"])
+    print(f"| split | episodes per sub-task ({', '.join(SUBTASKS)}) | {weakest} (weakest) | {weakest}, {more} more items "
+          "| all sub-tasks |")
+    print("|---|---|---|---|---|")
     for rule in splits:
         runs = out[rule]["runs"]
         print(f"| {rule} | {out[rule]['counts']} | {spread([r['inside']['per_subtask'].get(weakest, 0.0) for r in runs])} | "
-              f"{spread([r['inside']['success'] for r in runs])} |")
+              f"{spread([r['weakest']['success'] for r in runs])} | {spread([r['inside']['success'] for r in runs])} |")
     return out
 
 
