@@ -227,10 +227,12 @@ def plot(results: dict, path: Path) -> None:
         weakest = labels.index(results["dagger"]["weakest"])
         b.axvspan(weakest - 0.5, weakest + 0.5, color="gold", alpha=0.25, label="weakest (validation)")
         b.set_xticks(range(len(labels)), [s.replace(" one side over", "") for s in labels])
-        more = {rule: np.mean([r["weakest"]["success"] for r in results["dagger"][rule]["runs"]]) for rule in ("budget rule", "uniform")}
+        more = {rule: np.mean([r["weakest"]["success"] for r in results["dagger"][rule]["runs"]])
+                for rule in ("budget rule", "uniform", "robot only")}
         b.set(ylabel="closed-loop success inside the slice", ylim=(0, 1.05),
               title=f"DAgger: {results['dagger']['budget']} correction episodes, split two ways\n"
-                    f"(weakest on {SETS['weakest'][1]} more items: budget rule {more['budget rule']:.2f}, uniform {more['uniform']:.2f})")
+                    f"(weakest on {SETS['weakest'][1]} more items: budget rule {more['budget rule']:.2f}, uniform "
+                    f"{more['uniform']:.2f}, no DAgger {more['robot only']:.2f})")
         b.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -335,9 +337,15 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
         jobs += [{**common, "rule": rule, "seed": seed, "name": f"dagger-{rule.replace(' ', '-')}-seed{seed}", "mixture": {},
                   "datasets": [robot, {"path": str(folder), "source": "dagger"}], "sets": ("inside", "weakest")}
                  for seed in range(args.seeds)]
-    done = run_all(jobs, args.workers, lambda j, r: f"DAgger {j['rule']}, seed {j['seed']}: {weakest} "
-                                                    f"{r['inside']['per_subtask'].get(weakest, 0.0):.2f}, all {r['inside']['success']:.2f}")
+    # the baseline on the extra items: the robot-only runs (kept, so only evaluated) without any DAgger data
+    jobs += [{**common, "rule": "robot only", "seed": seed, "name": f"umi0-seed{seed}", "mixture": {"umi_share": 0.0},
+              "datasets": [robot], "sets": ("weakest",)} for seed in range(args.seeds)]
+    out["robot only"] = {"counts": [0] * len(SUBTASKS)}
+    done = run_all(jobs, args.workers, lambda j, r: f"DAgger {j['rule']}, seed {j['seed']}: {weakest} on the "
+                                                    f"{len(refs['weakest'])} more items {r['weakest']['success']:.2f}")
     for job, result in zip(jobs, done):
+        if job["rule"] == "robot only":
+            result = {**robot_only[job["seed"]], "weakest": result["weakest"]}
         out[job["rule"]].setdefault("runs", []).append(result)
     print(f"\nDAgger, {args.dagger_budget} correction episodes; validation success of the robot-only policies per sub-task: "
           + ", ".join(f"{s} {v:.2f}" for s, v in zip(SUBTASKS, success)))
@@ -345,7 +353,7 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
     print(f"| split | episodes per sub-task ({', '.join(SUBTASKS)}) | {weakest} (weakest) | {weakest}, {more} more items "
           "| all sub-tasks |")
     print("|---|---|---|---|---|")
-    for rule in splits:
+    for rule in ("robot only", *splits):
         runs = out[rule]["runs"]
         print(f"| {rule} | {out[rule]['counts']} | {spread([r['inside']['per_subtask'].get(weakest, 0.0) for r in runs])} | "
               f"{spread([r['weakest']['success'] for r in runs])} | {spread([r['inside']['success'] for r in runs])} |")
