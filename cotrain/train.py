@@ -98,23 +98,25 @@ def resolve_embodiments(config: TrainConfig) -> tuple[list[DataEmbodiment], dict
     return found, by_name
 
 
+def _hide_state(episodes: list[EpisodeData], config: TrainConfig, emb: DataEmbodiment) -> list[EpisodeData]:
+    """The episodes with the state blocks the model must not see (config.state_blocks) masked."""
+    seen = state_inputs(config.state_blocks, emb.layout, emb.state_dim)
+    for episode in episodes:
+        episode.state_mask &= seen
+    return episodes
+
+
 def load_data(config: TrainConfig, image_size: int, progress=None) -> RunData:
     found, embodiments = resolve_embodiments(config)
     train_eps, held_out = [], []
     for entry, emb in zip(config.datasets, found):
         keep = config.eval.held_out_episodes if entry.source == "robot" else 0
         a, b = load_episodes(entry, image_size, keep, progress, emb, config.fps)
-        seen = state_inputs(config.state_blocks, emb.layout, emb.state_dim)
-        for episode in a + b:
-            episode.state_mask &= seen
-        train_eps += a
-        held_out += b
+        train_eps += _hide_state(a, config, emb)
+        held_out += _hide_state(b, config, emb)
     if config.eval.dataset is not None:
         extra = load_episodes(config.eval.dataset, image_size, 0, progress, found[-1], config.fps)[0]
-        seen = state_inputs(config.state_blocks, found[-1].layout, found[-1].state_dim)
-        for episode in extra:
-            episode.state_mask &= seen
-        held_out += extra
+        held_out += _hide_state(extra, config, found[-1])
     if not train_eps:
         raise ValueError("the datasets leave no training episodes (all held out?)")
     action_dim = max(e.action_dim for e in embodiments.values())
