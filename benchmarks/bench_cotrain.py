@@ -171,14 +171,15 @@ def evaluate(checkpoint: Path, root: Path, refs: dict, loops: dict, names: tuple
 
 
 def run_job(job: dict) -> dict:
-    """One run in a worker process: train, then evaluate on the named sets."""
+    """One run in a worker process: train (or take the job's finished checkpoint), then evaluate on the named sets."""
     from umi2robot.processes import exit_with_parent
 
     exit_with_parent()
     t0 = time.perf_counter()
-    checkpoint = train_run(job["root"], job["name"], job["datasets"], job["mixture"], job["seed"], job["args"])
+    checkpoint = job.get("checkpoint") or train_run(job["root"], job["name"], job["datasets"], job["mixture"], job["seed"],
+                                                    job["args"])
     result = evaluate(checkpoint, job["root"], job["refs"], job["loops"], job["sets"])
-    return {**result, "seconds": time.perf_counter() - t0}
+    return {**result, "checkpoint": str(checkpoint), "seconds": time.perf_counter() - t0}
 
 
 def run_all(jobs: list[dict], workers: int, describe) -> list[dict]:
@@ -337,9 +338,9 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
         jobs += [{**common, "rule": rule, "seed": seed, "name": f"dagger-{rule.replace(' ', '-')}-seed{seed}", "mixture": {},
                   "datasets": [robot, {"path": str(folder), "source": "dagger"}], "sets": ("inside", "weakest")}
                  for seed in range(args.seeds)]
-    # the baseline on the extra items: the robot-only runs (kept, so only evaluated) without any DAgger data
-    jobs += [{**common, "rule": "robot only", "seed": seed, "name": f"umi0-seed{seed}", "mixture": {"umi_share": 0.0},
-              "datasets": [robot], "sets": ("weakest",)} for seed in range(args.seeds)]
+    # the baseline on the extra items: the robot-only runs' checkpoints, without any DAgger data, only evaluated
+    jobs += [{**common, "rule": "robot only", "seed": seed, "checkpoint": run["checkpoint"], "sets": ("weakest",)}
+             for seed, run in enumerate(robot_only)]
     out["robot only"] = {"counts": [0] * len(SUBTASKS)}
     done = run_all(jobs, args.workers, lambda j, r: f"DAgger {j['rule']}, seed {j['seed']}: {weakest} on the "
                                                     f"{len(refs['weakest'])} more items {r['weakest']['success']:.2f}")
