@@ -243,10 +243,38 @@ def _start(config: TrainConfig, resume: bool, rank: int, world: int, device: tor
         ema = {k: v.to(device) for k, v in ema_loaded.items()} if config.ema and ema_loaded else None
         if rank == 0:
             log(f"resumed from {found} at step {step}")
+    elif config.init_from:
+        normaliser = _start_from(config, model, normaliser)
+        ema = {k: v.detach().clone() for k, v in model.state_dict().items()} if config.ema else None
+        if rank == 0:
+            log(f"post-training from {config.init_from}")
     ids = [device.index] if device.type == "cuda" else None
     net = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids) if world > 1 else model
     return _Run(config, data, model, net, device, optimiser, normaliser, ema, _sampler(config, data.episodes), step,
                 rank, world)
+
+
+def _start_from(config: TrainConfig, model: XR2, fitted: Normaliser) -> Normaliser:
+    """Post-training: the checkpoint's served weights (its EMA where it has one) into `model`; its
+    statistics for the groups it has (its weights were learned on them), the fresh fit for the rest."""
+    from cotrain.policy import checkpoint_folder
+
+    folder = checkpoint_folder(config.init_from)
+    saved = json.loads((folder / "config.json").read_text()).get("train", {})
+    if saved.get("actions", "absolute") != config.actions:
+        raise ValueError(f"init_from {folder} predicts {saved.get('actions', 'absolute')} actions; this run asks for "
+                         f"{config.actions}")
+    try:
+        _, ema, normaliser = load_checkpoint(folder, model)
+        if ema is not None:
+            model.load_state_dict(ema)
+    except RuntimeError as e:  # torch's size-mismatch report, one line of it
+        raise ValueError(f"init_from {folder}: its weights do not fit this run's model (set the same model "
+                         f"settings): {str(e).splitlines()[-1].strip()[:200]}") from None
+    for group in fitted.centre:
+        if group not in normaliser.centre:
+            normaliser.centre[group], normaliser.half_range[group] = fitted.centre[group], fitted.half_range[group]
+    return normaliser
 
 
 def _step(run: _Run, lr: float) -> float:

@@ -87,6 +87,9 @@ class TrainConfig(StrictModel):
                                               "names, e.g. [joint_position, left_ee_pose, right_ee_pose, wheel_position]); "
                                               "the others are masked. Default: all. Velocities and efforts let a policy "
                                               "continue its own motion in closed loop (copycat)")
+    init_from: Optional[str] = Field(None, description="post-training (XR-2's DAgger stage): start from this "
+                                     "checkpoint's served weights (its EMA) and its normalisation statistics for the "
+                                     "groups it has, with a fresh optimiser and step count; the model settings must match")
     optimiser: OptimiserConfig = Field(default_factory=OptimiserConfig)
     batch_size: int = Field(8, ge=1)
     grad_accumulation: int = Field(1, ge=1)

@@ -184,6 +184,48 @@ def test_state_blocks_hide_velocities_in_training_and_serving(datasets, tmp_path
     assert given[0][1][velocity].all() and not np.allclose(given[0][0][velocity], given[1][0][velocity])  # by default it sees them
 
 
+def test_post_training_starts_from_the_checkpoint(datasets, tmp_path):
+    from safetensors.torch import load_file
+
+    from cotrain.checkpoint import load_checkpoint
+    from cotrain.model import XR2
+    from cotrain.train import train
+
+    robot = [{"path": str(datasets / "robot"), "source": "robot"}]
+    # no EMA here: over 60 steps an EMA of 0.99 would still be half the initial weights
+    trained = train(_config(datasets, tmp_path / "a", datasets=robot, steps=60, ema=None,
+                            optimiser={"lr": 3e-3, "warmup_steps": 5}), log=lambda *a: None)
+    fresh = train(_config(datasets, tmp_path / "b", datasets=robot, steps=5), log=lambda *a: None)
+    post = train(_config(datasets, tmp_path / "c", datasets=robot, steps=5, init_from=str(trained.checkpoint)), log=lambda *a: None)
+    assert post.first_step == 0  # a fresh step count, not a resume
+    # it starts where the checkpoint left off, not from scratch
+    assert np.mean(post.losses) < 0.7 * np.mean(fresh.losses)
+    assert np.mean(post.losses) < 1.5 * np.mean(trained.losses[-10:])
+    _, _, before = load_checkpoint(trained.checkpoint, XR2.load(trained.checkpoint))
+    _, _, after = load_checkpoint(post.checkpoint, XR2.load(post.checkpoint))
+    np.testing.assert_array_equal(after.centre["x2w/robot"]["action"], before.centre["x2w/robot"]["action"])
+    both = train(_config(datasets, tmp_path / "g", steps=1, init_from=str(trained.checkpoint)), log=lambda *a: None)
+    _, _, mixed = load_checkpoint(both.checkpoint, XR2.load(both.checkpoint))
+    assert set(mixed.centre) - set(before.centre)  # the UMI data's group: fitted fresh
+    np.testing.assert_array_equal(mixed.centre["x2w/robot"]["state"], before.centre["x2w/robot"]["state"])
+    # what it starts from is the checkpoint's served weights, its EMA where it has one: one step at a
+    # vanishing rate leaves them as they were
+    with_ema = train(_config(datasets, tmp_path / "d", datasets=robot, steps=3), log=lambda *a: None).checkpoint
+    still = train(_config(datasets, tmp_path / "e", datasets=robot, steps=1, ema=None, init_from=str(with_ema),
+                          optimiser={"lr": 1e-12, "warmup_steps": 0}), log=lambda *a: None)
+    ema, weights = load_file(str(with_ema / "ema.safetensors")), load_file(str(still.checkpoint / "model.safetensors"))
+    raw = load_file(str(with_ema / "model.safetensors"))
+    moved = [n for n in ema if not np.allclose(raw[n].numpy(), ema[n].numpy())]
+    assert moved  # the EMA differs from the raw weights, so the check below tells them apart
+    for name in moved:
+        np.testing.assert_allclose(weights[name].numpy(), ema[name].numpy(), atol=1e-6)
+    with pytest.raises(ValueError, match="do not fit"):
+        train(_config(datasets, tmp_path / "h", init_from=str(trained.checkpoint), model={
+            "preset": "mini", "backbone": {"image_size": 32}}), log=lambda *a: None)
+    with pytest.raises(ValueError, match="predicts absolute actions"):
+        train(_config(datasets, tmp_path / "f", actions="delta", init_from=str(trained.checkpoint)), log=lambda *a: None)
+
+
 def test_resume_reproduces_the_next_losses(datasets, tmp_path):
     from cotrain.train import train
 
