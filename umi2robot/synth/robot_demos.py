@@ -8,7 +8,9 @@ gripper's: the appearance gap co-training has to bridge.
 
 DAgger rollouts alternate policy and human segments: during a policy segment the arms drift away
 from the demonstration (an imperfect policy), during the human segment that follows the operator
-brings them back; `is_intervention` marks the human frames.
+brings them back; `is_intervention` marks the human frames. Sub-task DAgger episodes come either
+from a random drift (`dagger_subtasks`) or from where a real policy left the arms when the operator
+took over (`takeovers`, collected by `umi2robot.interventions`).
 """
 
 from __future__ import annotations
@@ -59,6 +61,10 @@ class RobotDemoConfig:
     # DAgger episodes of one sub-task each, (label, count) pairs: a DAgger budget allocated per
     # sub-task (cotrain.mixture.allocate_trajectories); each is one rollout cut to that sub-task
     dagger_subtasks: tuple[tuple[str, int], ...] = ()
+    # DAgger episodes from a policy's own rollouts (umi2robot.interventions.Takeover.as_tuple): (rollout
+    # seed, sub-task, frame into it, joint offsets in rad); the operator takes over at that frame, where
+    # the policy had left the joints off the demonstration by the offsets, and brings them back
+    takeovers: tuple[tuple[int, str, int, tuple[float, ...]], ...] = ()
     # the robot's base pose (x, y, yaw) at the table, as retarget.placement.PlacementConfig.stance
     stance: tuple[float, float, float] | None = None
 
@@ -67,9 +73,9 @@ class RobotDemoConfig:
         if lo > hi:
             raise ValueError(f"garment_shift {self.garment_shift}: give (low, high)")
         garments(lo), garments(hi)  # raise for shifts out of range
-        unknown = {label for label, _ in self.dagger_subtasks} - set(SUBTASKS)
+        unknown = ({label for label, _ in self.dagger_subtasks} | {t[1] for t in self.takeovers}) - set(SUBTASKS)
         if unknown:
-            raise ValueError(f"dagger_subtasks: unknown sub-tasks {sorted(unknown)}; the task's are {', '.join(SUBTASKS)}")
+            raise ValueError(f"dagger_subtasks/takeovers: unknown sub-tasks {sorted(unknown)}; the task's are {', '.join(SUBTASKS)}")
 
     def shift_for(self, seed: int) -> float:
         """The garment shift of the rollout with this seed."""
@@ -145,16 +151,18 @@ def dagger_drift(n: int, joints_in_arms: np.ndarray, rng: np.random.Generator, c
 
 
 def correction(n: int, cuts: list[EpisodeCut], joints_in_arms: np.ndarray, rng: np.random.Generator,
-               config: RobotDemoConfig) -> tuple[np.ndarray, np.ndarray]:
-    """A sub-task's DAgger episode: the policy has left the arms off the demonstration (by up to
-    `drift_rad`) when the stretch starts, and the operator, in control for the whole stretch, brings
-    them back onto it within a human segment's length. (N, J) joint offsets, (N,) is_intervention."""
+               config: RobotDemoConfig, start_offset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A sub-task's DAgger episode: the policy has left the joints off the demonstration when the
+    stretch starts (by `start_offset`, or a random drift of up to `drift_rad` in the arms), and the
+    operator, in control for the whole stretch, brings them back onto it within a human segment's
+    length. (N, J) joint offsets, (N,) is_intervention."""
     offset, human = np.zeros((n, len(joints_in_arms))), np.zeros(n, bool)
     for cut in cuts:
         length = len(cut)
         back = min(length, max(2, int(rng.uniform(*config.human_segment_s) * FPS)))
         s = np.linspace(0, 1, back)
-        start = rng.normal(0, config.drift_rad, len(joints_in_arms)) * joints_in_arms
+        start = (rng.normal(0, config.drift_rad, len(joints_in_arms)) * joints_in_arms if start_offset is None
+                 else np.asarray(start_offset, float))
         offset[cut.start:cut.start + back] = start * (1 - (3 * s**2 - 2 * s**3))[:, None]
         human[cut.start:cut.end] = True
     return offset, human
@@ -196,12 +204,14 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
     writer = ShardWriter(shard, features, codec=config.codec)
     arm_joints = np.array([any(j in emb.spec.groups.get(g, []) for g in ("left_arm", "right_arm")) for j in emb.joints], float)
     gripper_index = {s: emb.joints.index(emb.spec.grippers[s].joint) for s in SIDES}
-    rollouts = ([("robot", i, None) for i in range(config.episodes)]
-                + [("dagger", i, None) for i in range(config.dagger_rollouts)]
-                + [("dagger", i, label) for label, count in config.dagger_subtasks for i in range(count)])
+    rollouts = ([("robot", i, None, None) for i in range(config.episodes)]
+                + [("dagger", i, None, None) for i in range(config.dagger_rollouts)]
+                + [("dagger", i, label, None) for label, count in config.dagger_subtasks for i in range(count)]
+                + [("dagger", i, t[1], t) for i, t in enumerate(config.takeovers)])
     try:
-        for number, (source, i, subtask) in enumerate(rollouts):
-            seed = config.seed * 1000 + (i if source == "robot" else 500 + number - config.episodes)
+        for number, (source, i, subtask, takeover) in enumerate(rollouts):
+            seed = (takeover[0] if takeover else
+                    config.seed * 1000 + (i if source == "robot" else 500 + number - config.episodes))
             shift = config.shift_for(seed)
             trajectory, items, steps = hand_trajectory(seed, config.seconds, shift)
             result = retargeter.run(trajectory)
@@ -210,7 +220,14 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
             labels = np.array(step_labels(trajectory.t, steps), dtype=object)
             cuts, _ = cut_episodes(trajectory.t, np.ones(len(trajectory), bool), items, "fold the garment")
             drift_rng = np.random.default_rng([seed, 17])
-            if subtask:
+            if takeover:  # the stretch from the operator's takeover on, starting where the policy left the joints
+                cuts = [EpisodeCut(c.start + takeover[2], c.end, c.task) for c in _first_stretch(cuts, labels, subtask)
+                        if c.start + takeover[2] < c.end - 1]
+                if len(takeover[3]) != len(joints[0]):
+                    raise ValueError(f"a takeover's offsets have {len(takeover[3])} joints; {robot} has {len(joints[0])}")
+                offset, human = correction(len(joints), cuts, arm_joints, drift_rng, config, np.array(takeover[3]))
+                joints = np.clip(joints + offset, lower, upper)
+            elif subtask:
                 cuts = _first_stretch(cuts, labels, subtask)
                 offset, human = correction(len(joints), cuts, arm_joints, drift_rng, config)
                 joints = np.clip(joints + offset, lower, upper)

@@ -1,0 +1,64 @@
+"""DAgger from a policy's own rollouts: where the operator takes over, and the correction synth-robot writes from there."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+K = 16  # chunk length of the scripted policies
+
+
+@pytest.fixture(scope="module")
+def demonstration():
+    from retarget.pipeline import Retargeter
+    from umi2robot.closed_loop import ClosedLoopConfig, references
+    from umi2robot.embodiment import load_embodiment
+
+    config = ClosedLoopConfig(seeds=(99000, 99001), seconds=6.0, resolution=32)
+    return config, references(config, Retargeter(load_embodiment("x2w")))
+
+
+def hold(observation, prefix):
+    """Holds the joints where they are: a policy that has not learnt to move."""
+    return np.tile(np.concatenate([observation["state"][:22], np.zeros(3)]), (K, 1))
+
+
+def test_takeover_where_the_policy_strays(demonstration, tmp_path):
+    from umi2robot.closed_loop import ReplayPolicy
+    from umi2robot.dataset import LeRobotV3
+    from umi2robot.interventions import collect_takeovers
+    from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
+
+    config, refs = demonstration
+    replayed = collect_takeovers(ReplayPolicy(refs), config, {"lift": 2}, refs=refs)
+    assert [t.seed for t in replayed] == [99000, 99001]
+    for t in replayed:  # the demonstration itself never strays: taken over where it is furthest, within the
+        # judge's tolerance (the runtime's first chunks are timed on a delay estimate still settling)
+        assert not t.strayed and t.stray_mm < 30 and np.abs(t.offsets).max() < 0.05
+
+    with pytest.raises(ValueError, match="need 3 demonstrations"):
+        collect_takeovers(hold, config, {"lift": 3}, refs=refs)
+    still = collect_takeovers(hold, config, {"reach": 1, "lift": 1}, refs=refs)
+    reference = refs[0]
+    for t in still:
+        start, end, _ = next(s for s in reference.subtasks if s[2] == t.subtask)
+        assert t.strayed and 50 < t.stray_mm < 80 and 0 < t.frame < end - start - 1
+        # the held joints are the sub-task's first; the offsets are those minus the demonstration's at the takeover
+        np.testing.assert_allclose(t.offsets, reference.joints[start] - reference.joints[start + t.frame], atol=1e-9)
+        assert t.base_stray_mm < 1e-6
+
+    out = tmp_path / "corrections"
+    write_robot_demos(out, RobotDemoConfig(episodes=0, seconds=6.0, resolution=32, codec="h264",
+                                           takeovers=tuple(t.as_tuple() for t in still)))
+    data = LeRobotV3(out)
+    assert len(data.episodes) == 2
+    for i, t in enumerate(still):
+        ep = data.episode(i)
+        start, end, _ = next(s for s in reference.subtasks if s[2] == t.subtask)
+        assert len(ep["action"]) == end - start - t.frame and ep["is_intervention"].all()
+        assert set(ep["annotation.step"]) == {t.subtask}
+        # the correction starts where the policy was and ends on the demonstration
+        np.testing.assert_allclose(ep["observation.state"][0, :22], reference.joints[start], atol=1e-5)
+        np.testing.assert_allclose(ep["observation.state"][-1, :22], reference.joints[end - 1], atol=1e-5)
+    with pytest.raises(ValueError, match="unknown sub-tasks"):
+        RobotDemoConfig(takeovers=((1, "juggle", 3, (0.0,) * 22),))
