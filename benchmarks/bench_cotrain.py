@@ -20,10 +20,13 @@ Every episode, robot or UMI, is retargeted onto X2W standing at one station at t
   settings were chosen on, and (inside) what the DAgger budget rule reads its success from.
 
 Runs (the same steps and batch each, i.e. the same compute; three training seeds each): UMI share
-0 (robot only), 0.25, 0.5, 0.75; then robot + DAgger corrections (`synth-robot`'s per-sub-task
-correction episodes, 1:1 with the demos by trajectory count) with a budget of B episodes split by
-XR-2's rule from the robot-only policies' validation success, against the same budget split
-uniformly, judged inside the slice and, on the weakest sub-task alone, on 12 more held-out items.
+0 (robot only), 0.25, 0.5, 0.75. Then XR-2's DAgger stage on each robot-only policy: rolled out on
+6 collection demonstrations inside the slice, an operator takes over each sub-task where the
+policy strays 5 cm from the demonstration (`umi2robot.interventions`; `synth-robot` writes the
+correction from the policy's joints there), and the policy is post-trained on its demos and B of
+its corrections (1:1 by trajectory count) for the same steps whichever way B is split: by XR-2's
+rule from the robot-only policies' validation success, uniformly, or not at all (demos only).
+Judged inside the slice and, on the weakest sub-task alone, on 12 more held-out items.
 Printed: tables (mean and min–max over seeds), the machine and the command; written:
 results.json and cotrain_experiment.png in the output folder.
 """
@@ -75,6 +78,9 @@ SETS = {  # name: (RobotDemoConfig seed, episodes, garment shift range)
     # DAgger's target is one sub-task (the weakest on validation); 3 items a seed cannot tell one success
     # from two, so the DAgger runs are also judged on that sub-task alone over 12 more held-out items
     "weakest": (98, 12, ROBOT_SLICE),
+    # DAgger's collection: demonstrations the robot-only policies are rolled out on for the operator's
+    # takeovers (the k-th takeover of a sub-task on the k-th; a split gives no sub-task more than 6)
+    "collection": (94, 6, ROBOT_SLICE),
 }
 WITH_DATASETS = ("inside", "outside")  # the test sets also written as datasets, for the offline action error
 
@@ -145,12 +151,15 @@ def offline_error(policy: Policy, dataset: Path, frames_per_episode: int = 24) -
     return {"policy": float(np.mean(errors)), "hold_still": float(np.mean(still))}
 
 
-def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: int, args) -> Path:
+def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: int, args, post: dict | None = None) -> Path:
+    """A run from scratch, or (`post`: init_from, steps, lr) post-training from a checkpoint."""
+    post = post or {"init_from": None, "steps": args.steps, "lr": args.lr}
     config = load_train_config(None, data={
-        "datasets": datasets, "mixture": mixture, "actions": "delta", "seed": seed,
+        "datasets": datasets, "mixture": mixture, "actions": "delta", "seed": seed, "init_from": post["init_from"],
         "model": {"preset": args.preset, "backbone": {"image_size": args.image_size}, "expert": {"chunk": args.chunk}},
-        "batch_size": args.batch, "steps": args.steps, "checkpoint_dir": str(root / "runs" / name), "log_every": 10**9,
-        "optimiser": {"lr": args.lr, "warmup_steps": 50}, "eval": {"held_out_episodes": 0}, "device": args.device,
+        "batch_size": args.batch, "steps": post["steps"], "checkpoint_dir": str(root / "runs" / name), "log_every": 10**9,
+        "optimiser": {"lr": post["lr"], "warmup_steps": 50 if post["init_from"] is None else 20},
+        "eval": {"held_out_episodes": 0}, "device": args.device,
         "state_blocks": None if args.state_blocks == ["all"] else args.state_blocks,
         "threads": args.threads})
     return train(config, resume=True, log=lambda *a: None).checkpoint  # a kept, finished run is reused
@@ -177,7 +186,7 @@ def run_job(job: dict) -> dict:
     exit_with_parent()
     t0 = time.perf_counter()
     checkpoint = job.get("checkpoint") or train_run(job["root"], job["name"], job["datasets"], job["mixture"], job["seed"],
-                                                    job["args"])
+                                                    job["args"], job.get("post"))
     result = evaluate(checkpoint, job["root"], job["refs"], job["loops"], job["sets"])
     return {**result, "checkpoint": str(checkpoint), "seconds": time.perf_counter() - t0}
 
@@ -218,22 +227,23 @@ def plot(results: dict, path: Path) -> None:
     a.legend()
     if results.get("dagger"):
         labels = list(SUBTASKS)
-        width = 0.38
-        for i, (rule, colour) in enumerate((("uniform", "tab:grey"), ("budget rule", "tab:green"))):
+        width = 0.27
+        for i, (rule, colour) in enumerate((("demos only", "tab:blue"), ("uniform", "tab:grey"),
+                                            ("budget rule", "tab:green"))):
             runs = results["dagger"][rule]["runs"]
             per = np.array([[r["inside"]["per_subtask"].get(s, 0.0) for s in labels] for r in runs])
-            b.bar(np.arange(len(labels)) + (i - 0.5) * width, per.mean(axis=0), width,
+            b.bar(np.arange(len(labels)) + (i - 1) * width, per.mean(axis=0), width,
                   yerr=[per.mean(axis=0) - per.min(axis=0), per.max(axis=0) - per.mean(axis=0)], capsize=3,
-                  color=colour, label=f"{rule}: {results['dagger'][rule]['counts']} episodes")
+                  color=colour, label=f"{rule}: {results['dagger'][rule]['counts']} corrections")
         weakest = labels.index(results["dagger"]["weakest"])
         b.axvspan(weakest - 0.5, weakest + 0.5, color="gold", alpha=0.25, label="weakest (validation)")
         b.set_xticks(range(len(labels)), [s.replace(" one side over", "") for s in labels])
         more = {rule: np.mean([r["weakest"]["success"] for r in results["dagger"][rule]["runs"]])
-                for rule in ("budget rule", "uniform", "robot only")}
+                for rule in ("budget rule", "uniform", "demos only", "robot only")}
         b.set(ylabel="closed-loop success inside the slice", ylim=(0, 1.05),
-              title=f"DAgger: {results['dagger']['budget']} correction episodes, split two ways\n"
+              title=f"DAgger post-training: {results['dagger']['budget']} takeovers per policy, split two ways\n"
                     f"(weakest on {SETS['weakest'][1]} more items: budget rule {more['budget rule']:.2f}, uniform "
-                    f"{more['uniform']:.2f}, no DAgger {more['robot only']:.2f})")
+                    f"{more['uniform']:.2f}, demos only {more['demos only']:.2f}, before {more['robot only']:.2f})")
         b.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -244,7 +254,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=3, help="training seeds per run (default: 3)")
     parser.add_argument("--shares", type=float, nargs="+", default=[0.0, 0.25, 0.5, 0.75], help="UMI shares swept")
-    parser.add_argument("--dagger-budget", type=int, default=12, help="DAgger correction episodes (0: no DAgger runs)")
+    parser.add_argument("--dagger-budget", type=int, default=12, help="DAgger corrections per policy (0: no DAgger runs)")
+    parser.add_argument("--post-steps", type=int, default=500, help="DAgger post-training steps (default: 500)")
+    parser.add_argument("--post-lr", type=float, default=1e-3, help="DAgger post-training learning rate (default: 1e-3)")
     parser.add_argument("--robot-rollouts", type=int, default=8)
     parser.add_argument("--umi-sessions", type=int, default=8)
     parser.add_argument("--steps", type=int, default=1500)
@@ -315,49 +327,90 @@ def main() -> None:
     tmp.cleanup()
 
 
+def _collect(job: dict) -> list[dict]:
+    """One robot-only policy's takeovers on the collection demonstrations (in a worker process)."""
+    from umi2robot.interventions import collect_takeovers
+    from umi2robot.processes import exit_with_parent
+
+    exit_with_parent()
+    policy = Policy.load(job["checkpoint"])
+    return [dataclasses.asdict(t) for t in collect_takeovers(policy, job["loop"], job["counts"], refs=job["refs"])]
+
+
 def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict:
-    """The budget rule against a uniform split of the same DAgger budget, from the robot-only
-    policies' per-sub-task success on the validation set (ties: the earlier sub-task is the weaker)."""
+    """XR-2's DAgger stage: each robot-only policy is rolled out on collection demonstrations, an
+    operator takes over where it strays (`umi2robot.interventions`), and it is post-trained on its
+    demos and those corrections, 1:1 by trajectory count; the budget split by XR-2's rule from the
+    robot-only policies' per-sub-task validation success (ties: the earlier sub-task is the weaker)
+    against the same budget split uniformly, and against post-training on the demos alone for the
+    same steps (equal compute). Judged inside the slice and on the weakest sub-task over 12 more items."""
     root = common["root"]
     success = [float(np.mean([r["validation"]["per_subtask"].get(s, 0.0) for r in robot_only])) for s in SUBTASKS]
     weakest = SUBTASKS[int(np.argmin(success))]
-    out = {"budget": args.dagger_budget, "validation_success": dict(zip(SUBTASKS, success)), "weakest": weakest}
+    out = {"budget": args.dagger_budget, "validation_success": dict(zip(SUBTASKS, success)), "weakest": weakest,
+           "post_steps": args.post_steps, "post_lr": args.post_lr}
     refs = {**common["refs"], "weakest": [dataclasses.replace(r, subtasks=[x for x in r.subtasks if x[2] == weakest])
                                           for r in common["refs"]["weakest"]]}
     common = {**common, "refs": refs}
     splits = {"budget rule": allocate_trajectories(dagger_allocation(success), args.dagger_budget),
               "uniform": allocate_trajectories(np.full(len(SUBTASKS), 1 / len(SUBTASKS)), args.dagger_budget)}
-    jobs = []
-    folders = {rule: root / f"dagger-{rule.replace(' ', '-')}" for rule in splits}
-    write_demo_sets([(folders[rule], demo_config(3, 0, ROBOT_SLICE, args.image_size,
-                                                 dagger_subtasks=tuple((s, int(c)) for s, c in zip(SUBTASKS, counts) if c)))
-                     for rule, counts in splits.items()], args.workers)
+    # the k-th takeover of a sub-task is on the k-th collection demonstration, so both splits share their first ones
+    union = {s: int(max(counts[i] for counts in splits.values())) for i, s in enumerate(SUBTASKS)}
+    union = {s: c for s, c in union.items() if c}
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        collected = list(pool.map(_collect, [{"checkpoint": run["checkpoint"], "loop": common["loops"]["collection"],
+                                              "refs": common["refs"]["collection"], "counts": union} for run in robot_only]))
+    out["takeovers"] = collected
+    print(f"\ntakeovers collected in {time.perf_counter() - t0:.0f} s: per sub-task, over the robot-only seeds, the share "
+          "where the policy strayed 5 cm (else: taken over where it strayed furthest), the median frame and distance")
+    for s in union:
+        mine = [t for seed in collected for t in seed if t["subtask"] == s]
+        print(f"  {s}: strayed {np.mean([t['strayed'] for t in mine]):.2f}, frame {np.median([t['frame'] for t in mine]):.0f}, "
+              f"{np.median([t['stray_mm'] for t in mine]):.0f} mm, base moved {max(t['base_stray_mm'] for t in mine):.0f} mm at most")
+    folders, demo_sets = {}, []
     for rule, counts in splits.items():
-        folder = folders[rule]
         out[rule] = {"counts": [int(c) for c in counts]}
-        jobs += [{**common, "rule": rule, "seed": seed, "name": f"dagger-{rule.replace(' ', '-')}-seed{seed}", "mixture": {},
-                  "datasets": [robot, {"path": str(folder), "source": "dagger"}], "sets": ("inside", "weakest")}
-                 for seed in range(args.seeds)]
-    # the baseline on the extra items: the robot-only runs' checkpoints, without any DAgger data, only evaluated
+        for seed, takeovers in enumerate(collected):
+            chosen = [t for i, s in enumerate(SUBTASKS) for t in [t for t in takeovers if t["subtask"] == s][:counts[i]]]
+            folders[rule, seed] = root / f"dagger-{rule.replace(' ', '-')}-seed{seed}"
+            demo_sets.append((folders[rule, seed], demo_config(3, 0, ROBOT_SLICE, args.image_size, takeovers=tuple(
+                (t["seed"], t["subtask"], t["frame"], tuple(t["offsets"])) for t in chosen))))
+    write_demo_sets(demo_sets, args.workers)
+    post = {"init_from": None, "steps": args.post_steps, "lr": args.post_lr}
+    jobs = []
+    for rule in splits:
+        jobs += [{**common, "rule": rule, "seed": seed, "name": f"post-{rule.replace(' ', '-')}-seed{seed}", "mixture": {},
+                  "datasets": [robot, {"path": str(folders[rule, seed]), "source": "dagger"}], "sets": ("inside", "weakest"),
+                  "post": {**post, "init_from": robot_only[seed]["checkpoint"]}} for seed in range(args.seeds)]
+    # equal compute without corrections: the same post-training steps on the demos alone
+    jobs += [{**common, "rule": "demos only", "seed": seed, "name": f"post-demos-only-seed{seed}", "mixture": {},
+              "datasets": [robot], "sets": ("inside", "weakest"), "post": {**post, "init_from": run["checkpoint"]}}
+             for seed, run in enumerate(robot_only)]
+    # and the robot-only policies themselves on the extra items (no post-training)
     jobs += [{**common, "rule": "robot only", "seed": seed, "checkpoint": run["checkpoint"], "sets": ("weakest",)}
              for seed, run in enumerate(robot_only)]
+    out["demos only"] = {"counts": [0] * len(SUBTASKS)}
     out["robot only"] = {"counts": [0] * len(SUBTASKS)}
-    done = run_all(jobs, args.workers, lambda j, r: f"DAgger {j['rule']}, seed {j['seed']}: {weakest} on the "
+    done = run_all(jobs, args.workers, lambda j, r: f"{j['rule']}, seed {j['seed']}: {weakest} on the "
                                                     f"{len(refs['weakest'])} more items {r['weakest']['success']:.2f}")
     for job, result in zip(jobs, done):
         if job["rule"] == "robot only":
             result = {**robot_only[job["seed"]], "weakest": result["weakest"]}
         out[job["rule"]].setdefault("runs", []).append(result)
-    print(f"\nDAgger, {args.dagger_budget} correction episodes; validation success of the robot-only policies per sub-task: "
+    print(f"\nDAgger: {args.dagger_budget} corrections per policy, post-training {args.post_steps} steps at lr {args.post_lr}; "
+          "validation success of the robot-only policies per sub-task: "
           + ", ".join(f"{s} {v:.2f}" for s, v in zip(SUBTASKS, success)))
     more = len(refs["weakest"])
-    print(f"| split | episodes per sub-task ({', '.join(SUBTASKS)}) | {weakest} (weakest) | {weakest}, {more} more items "
-          "| all sub-tasks |")
+    print(f"| post-training | corrections per sub-task ({', '.join(SUBTASKS)}) | {weakest} (weakest), inside | "
+          f"{weakest}, {more} more items (successes) | all sub-tasks inside |")
     print("|---|---|---|---|---|")
-    for rule in ("robot only", *splits):
+    for rule in ("robot only", "demos only", *splits):
         runs = out[rule]["runs"]
+        wins = sum(round(r["weakest"]["success"] * more) for r in runs)
         print(f"| {rule} | {out[rule]['counts']} | {spread([r['inside']['per_subtask'].get(weakest, 0.0) for r in runs])} | "
-              f"{spread([r['weakest']['success'] for r in runs])} | {spread([r['inside']['success'] for r in runs])} |")
+              f"{spread([r['weakest']['success'] for r in runs])} ({wins} of {more * len(runs)}) | "
+              f"{spread([r['inside']['success'] for r in runs])} |")
     return out
 
 
