@@ -188,7 +188,10 @@ def _chunk_samples(episodes: list[EpisodeData], actions: str, chunk: int, stride
 
 
 def _group(e: EpisodeData) -> str:
-    return f"{e.embodiment}/{e.source}"
+    """The normalisation group: DAgger corrections are their robot's own teleoperation, normalised with
+    its statistics (the policy is served with them; apart, a correction's state and action would mean
+    something else to the model than the same state and action served)."""
+    return f"{e.embodiment}/{'robot' if e.source == 'dagger' else e.source}"
 
 
 def tokenize(text: str, vocab: int, length: int = TOKENS) -> tuple[np.ndarray, np.ndarray]:

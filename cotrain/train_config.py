@@ -50,8 +50,9 @@ class NormalisationConfig(StrictModel):
     low: str = "q01"
     high: str = "q99"
     min_range: float = Field(1e-3, gt=0, description="a dimension whose q99 - q01 is smaller is only centred")
-    per_source: bool = Field(True, description="statistics per embodiment and source; false: one set per embodiment, "
-                                               "pooled over its sources (same physical action, same normalised value)")
+    per_source: bool = Field(True, description="statistics per embodiment and source (DAgger counting as its robot's "
+                                               "data); false: one set per embodiment, pooled over its sources (same "
+                                               "physical action, same normalised value)")
 
 
 class ModelSection(StrictModel):

@@ -81,6 +81,13 @@ def test_batches_mask_what_a_source_lacks(datasets):
     lo, hi = np.quantile(both, [0.01, 0.99])
     assert pooled.centre["x2w/umi"]["action"][0] == pytest.approx((lo + hi) / 2, abs=1e-6)
     assert not np.allclose(norm.centre["x2w/robot"]["action"], norm.centre["x2w/umi"]["action"])
+    # DAgger corrections are the robot's own data: fitted with it, normalised as it is served
+    dagger, _ = load_episodes(DatasetEntry(path=str(datasets / "robot"), source="dagger"), 32)
+    assert dagger[0].source == "dagger"
+    served = Normaliser.fit(robot + dagger, NormalisationConfig())
+    assert set(served.centre) == {"x2w/robot"}
+    obs, actions, _, _ = make_batch([(dagger[0], 3), (robot[0], 3)], served, 8, 512)
+    np.testing.assert_array_equal(actions[0].numpy(), actions[1].numpy())  # the same frame, the same numbers
 
 
 @pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="checks the message a machine without a GPU gives")
