@@ -16,6 +16,8 @@ Every episode, robot or UMI, is retargeted onto X2W standing at one station at t
 - held-out evaluation (seeds never trained on): 3 demonstrations inside the slice (the control),
   3 outside it (s 0.06–0.15); closed loop in the kinematic X2W (`umi2robot.closed_loop`), each
   sub-task from the demonstration's state, plus the offline action error on the same episodes;
+  and, for power, 12 more demonstrations inside and 12 outside (added after the second run from
+  nothing, no policy or setting changed for them);
 - validation sets (2 demonstrations inside the slice, 2 outside), never a test set: what the
   settings were chosen on, and (inside) what the DAgger budget rule reads its success from.
 
@@ -78,6 +80,11 @@ SETS = {  # name: (RobotDemoConfig seed, episodes, garment shift range)
     # DAgger's target is one sub-task (the weakest on validation); 3 items a seed cannot tell one success
     # from two, so the DAgger runs are also judged on that sub-task alone over 12 more held-out items
     "weakest": (98, 12, ROBOT_SLICE),
+    # 3 items a seed make a seed's success a coarse figure (one attempt is 0.06): the share runs are
+    # also judged on 12 more held-out demonstrations outside and inside the slice (added after the
+    # second run from nothing, which changed no policy or setting)
+    "outside-more": (92, 12, OUTSIDE),
+    "inside-more": (91, 12, ROBOT_SLICE),
     # DAgger's collection: demonstrations the robot-only policies are rolled out on for the operator's
     # takeovers (the k-th takeover of a sub-task on the k-th; a split gives no sub-task more than 6)
     "collection": (94, 6, ROBOT_SLICE),
@@ -173,7 +180,7 @@ def evaluate(checkpoint: Path, root: Path, refs: dict, loops: dict, names: tuple
         closest = {s: float(np.median([a["closest_mm"] for a in loop["attempts"] if a["subtask"] == s]))
                    for s in loop["per_subtask"]}  # the worse hand's closest approach to the sub-task's goal
         out[name] = {"success": loop["overall"], "per_subtask": loop["per_subtask"], "closest_mm": loop["closest_mm"],
-                     "closest_mm_per_subtask": closest}
+                     "closest_mm_per_subtask": closest, "attempts": len(loop["attempts"])}
         if name in WITH_DATASETS:
             out[name]["error"] = offline_error(policy, root / f"test-{name}")
     return out
@@ -203,6 +210,11 @@ def run_all(jobs: list[dict], workers: int, describe) -> list[dict]:
     return results
 
 
+def pooled(run: dict, names: tuple[str, ...]) -> float:
+    """A run's success over several sets' attempts together."""
+    return sum(run[n]["success"] * run[n]["attempts"] for n in names) / sum(run[n]["attempts"] for n in names)
+
+
 def spread(values: list[float], digits: int = 2) -> str:
     return f"{np.mean(values):.{digits}f} ({min(values):.{digits}f}–{max(values):.{digits}f})"
 
@@ -214,15 +226,16 @@ def plot(results: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    items = SETS["outside"][1] + SETS["outside-more"][1]
     shares = sorted(results["shares"], key=float)
     for name, colour in (("outside", "tab:red"), ("inside", "tab:blue")):
-        runs = [[r[name]["success"] for r in results["shares"][s]] for s in shares]
+        runs = [[pooled(r, (name, f"{name}-more")) for r in results["shares"][s]] for s in shares]
         x = [float(s) for s in shares]
         mean = [np.mean(v) for v in runs]
         a.errorbar(x, mean, yerr=[[m - min(v) for m, v in zip(mean, runs)], [max(v) - m for m, v in zip(mean, runs)]],
                    marker="o", capsize=4, color=colour, label=f"{name} the robot slice")
     a.axhline(0, color="grey", lw=1, ls=":", label="holding still")
-    a.set(xlabel="UMI share of the training samples", ylabel="closed-loop sub-task success",
+    a.set(xlabel="UMI share of the training samples", ylabel=f"closed-loop sub-task success, {items} held-out items",
           title="robot demos narrow, UMI wide: success vs UMI share", ylim=(-0.05, 1.05))
     a.legend()
     if results.get("dagger"):
@@ -292,10 +305,11 @@ def main() -> None:
     jobs = [{**common, "share": share, "seed": seed, "name": f"umi{share:g}-seed{seed}", "mixture": {"umi_share": share},
              "datasets": [robot, umi] if share > 0 else [robot],
              # validation: what DAgger's budget rule reads (robot only)
-             "sets": ("inside", "outside", "validation") if share == 0 else ("inside", "outside")}
+             "sets": ("inside", "outside", "outside-more", "inside-more") + (("validation",) if share == 0 else ())}
             for share in args.shares for seed in range(args.seeds)]
     done = run_all(jobs, args.workers, lambda j, r: f"UMI share {j['share']:g}, seed {j['seed']}: outside "
-                                                    f"{r['outside']['success']:.2f}, inside {r['inside']['success']:.2f}")
+                                                    f"{r['outside']['success']:.2f} (12 more items {r['outside-more']['success']:.2f}), "
+                                                    f"inside {r['inside']['success']:.2f} ({r['inside-more']['success']:.2f})")
     results: dict = {"shares": {}, "settings": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}}
     for job, result in zip(jobs, done):
         results["shares"].setdefault(f"{job['share']:g}", []).append(result)
@@ -307,12 +321,21 @@ def main() -> None:
         errors = [f"{spread([r[n]['error']['policy'] for r in runs], 3)} ({runs[0][n]['error']['hold_still']:.3f})"
                   for n in ("outside", "inside")]
         print(f"| {share} | {cells[0]} | {cells[1]} | {errors[0]} | {errors[1]} |")
-    print(f"\n| UMI share | success per sub-task outside the slice ({', '.join(SUBTASKS)}) | inside |")
-    print("|---|---|---|")
+    more = SETS["outside-more"][1]
+    print(f"\n| UMI share | success outside the slice, {more} more items | all {SETS['outside'][1] + more} | inside, "
+          f"{more} more items | all {SETS['inside'][1] + more} |")
+    print("|---|---|---|---|---|")
+    for share, runs in results["shares"].items():
+        cells = [spread(v) for n in ("outside", "inside") for v in
+                 ([r[f"{n}-more"]["success"] for r in runs], [pooled(r, (n, f"{n}-more")) for r in runs])]
+        print(f"| {share} | {' | '.join(cells)} |")
+    print(f"\n| UMI share | success per sub-task outside the slice ({', '.join(SUBTASKS)}) | outside, {more} more items "
+          f"| inside | inside, {more} more items |")
+    print("|---|---|---|---|---|")
     for share, runs in results["shares"].items():
         per = [" / ".join(f"{np.mean([r[n]['per_subtask'].get(s, 0.0) for r in runs]):.2f}" for s in SUBTASKS)
-               for n in ("outside", "inside")]
-        print(f"| {share} | {per[0]} | {per[1]} |")
+               for n in ("outside", "outside-more", "inside", "inside-more")]
+        print(f"| {share} | {' | '.join(per)} |")
     print("\n| UMI share | reach outside the slice: closest approach, mm | inside | every sub-task outside | inside |")
     print("|---|---|---|---|---|")
     for share, runs in results["shares"].items():
