@@ -239,25 +239,25 @@ def plot(results: dict, path: Path) -> None:
           title="robot demos narrow, UMI wide: success vs UMI share", ylim=(-0.05, 1.05))
     a.legend()
     if results.get("dagger"):
-        labels = list(SUBTASKS)
-        width = 0.27
-        for i, (rule, colour) in enumerate((("demos only", "tab:blue"), ("uniform", "tab:grey"),
-                                            ("budget rule", "tab:green"))):
-            runs = results["dagger"][rule]["runs"]
-            per = np.array([[r["inside"]["per_subtask"].get(s, 0.0) for s in labels] for r in runs])
-            b.bar(np.arange(len(labels)) + (i - 1) * width, per.mean(axis=0), width,
-                  yerr=[per.mean(axis=0) - per.min(axis=0), per.max(axis=0) - per.mean(axis=0)], capsize=3,
-                  color=colour, label=f"{rule}: {results['dagger'][rule]['counts']} corrections")
-        weakest = labels.index(results["dagger"]["weakest"])
-        b.axvspan(weakest - 0.5, weakest + 0.5, color="gold", alpha=0.25, label="weakest (validation)")
-        b.set_xticks(range(len(labels)), [s.replace(" one side over", "") for s in labels])
-        more = {rule: np.mean([r["weakest"]["success"] for r in results["dagger"][rule]["runs"]])
-                for rule in ("budget rule", "uniform", "demos only", "robot only")}
-        b.set(ylabel="closed-loop success inside the slice", ylim=(0, 1.05),
-              title=f"DAgger post-training: {results['dagger']['budget']} takeovers per policy, split two ways\n"
-                    f"(weakest on {SETS['weakest'][1]} more items: budget rule {more['budget rule']:.2f}, uniform "
-                    f"{more['uniform']:.2f}, demos only {more['demos only']:.2f}, before {more['robot only']:.2f})")
-        b.legend(fontsize=7)
+        dagger = results["dagger"]
+        rules = (("robot only", "before post-training", "tab:blue"), ("demos only", "post-trained on demos only", "tab:cyan"),
+                 ("uniform", "+ corrections, uniform", "tab:grey"), ("budget rule", "+ corrections, budget rule", "tab:green"))
+        groups = (("weakest", f"{dagger['weakest']}, {SETS['weakest'][1]} more items"), ("inside", "every sub-task, inside"))
+        width = 0.2
+        for i, (rule, label, colour) in enumerate(rules):
+            runs = dagger[rule]["runs"]
+            values = np.array([[r[g]["success"] for r in runs] for g, _ in groups if all(g in r for r in runs)])
+            x = np.arange(len(values)) + (i - 1.5) * width
+            mean = values.mean(axis=1)
+            counts = "" if rule in ("robot only", "demos only") else f" {dagger[rule]['counts']}"
+            b.bar(x, mean, width, yerr=[mean - values.min(axis=1), values.max(axis=1) - mean], capsize=3, color=colour,
+                  label=label + counts)
+            for k, v in enumerate(values):  # each seed (the same base policy across the bars)
+                b.plot(np.full(len(v), x[k]), v, "k.", ms=4)
+        b.set_xticks(range(len(groups)), [g[1] for g in groups])
+        b.set(ylabel="closed-loop success", ylim=(0, 1.05),
+              title=f"DAgger: {dagger['budget']} takeovers per policy, {dagger['post_steps']} steps of post-training")
+        b.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
