@@ -168,6 +168,7 @@ def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: 
         "optimiser": {"lr": post["lr"], "warmup_steps": 50 if post["init_from"] is None else 20},
         "eval": {"held_out_episodes": 0}, "device": args.device,
         "state_blocks": None if args.state_blocks == ["all"] else args.state_blocks,
+        "normalisation": {"per_source": args.normalisation == "per-source"},
         "threads": args.threads})
     return train(config, resume=True, log=lambda *a: None).checkpoint  # a kept, finished run is reused
 
@@ -176,6 +177,8 @@ def evaluate(checkpoint: Path, root: Path, refs: dict, loops: dict, names: tuple
     policy = Policy.load(checkpoint)
     out = {}
     for name in names:
+        # the flow's noise afresh per set: a set's figures must not depend on which sets ran before it
+        policy.generator.manual_seed(0)
         loop = evaluate_closed_loop(policy, loops[name], refs=refs[name])
         closest = {s: float(np.median([a["closest_mm"] for a in loop["attempts"] if a["subtask"] == s]))
                    for s in loop["per_subtask"]}  # the worse hand's closest approach to the sub-task's goal
@@ -278,6 +281,8 @@ def main() -> None:
     parser.add_argument("--preset", default="tiny")
     parser.add_argument("--image-size", type=int, default=32)
     parser.add_argument("--chunk", type=int, default=16, help="actions per chunk (default: 16)")
+    parser.add_argument("--normalisation", choices=("per-source", "pooled"), default="per-source",
+                        help="statistics per source (UMI its own), or pooled over robot and UMI (default: per-source)")
     parser.add_argument("--state-blocks", nargs="+", default=list(SEEN_STATE),
                         help=f"the state blocks the policies see, or 'all' (default: {' '.join(SEEN_STATE)})")
     parser.add_argument("--device", default="cpu", help="cpu, cuda, or auto (default: cpu)")
@@ -296,13 +301,16 @@ def main() -> None:
     refs = {name: references(loop, retargeter) for name, loop in loops.items()}
     print(f"data ready in {time.perf_counter() - start:.0f} s; {args.preset} preset at {args.image_size} px, chunk "
           f"{args.chunk}, {args.steps} steps x {args.batch}, lr {args.lr}, delta actions, state {' '.join(args.state_blocks)}, "
+          f"normalisation {args.normalisation}, "
           f"device {args.device}", flush=True)
     if args.threads is None and args.workers > 1 and args.device == "cpu":
         args.threads = max(1, (os.cpu_count() or 1) // args.workers)
     robot = {"path": str(root / "robot"), "source": "robot"}
     umi = {"path": str(root / "umi"), "source": "umi"}
     common = {"root": root, "args": args, "refs": refs, "loops": loops}
-    jobs = [{**common, "share": share, "seed": seed, "name": f"umi{share:g}-seed{seed}", "mixture": {"umi_share": share},
+    pooled_name = "-pooled" if args.normalisation == "pooled" else ""
+    jobs = [{**common, "share": share, "seed": seed, "name": f"umi{share:g}{pooled_name if share else ''}-seed{seed}",
+             "mixture": {"umi_share": share},
              "datasets": [robot, umi] if share > 0 else [robot],
              # validation: what DAgger's budget rule reads (robot only)
              "sets": ("inside", "outside", "outside-more", "inside-more") + (("validation",) if share == 0 else ())}
