@@ -281,8 +281,9 @@ def main() -> None:
     parser.add_argument("--preset", default="tiny")
     parser.add_argument("--image-size", type=int, default=32)
     parser.add_argument("--chunk", type=int, default=16, help="actions per chunk (default: 16)")
-    parser.add_argument("--normalisation", choices=("per-source", "pooled"), default="per-source",
-                        help="statistics per source (UMI its own), or pooled over robot and UMI (default: per-source)")
+    parser.add_argument("--normalisation", choices=("per-source", "pooled"), default="pooled",
+                        help="statistics pooled over robot and UMI (chosen on validation: docs/cotrain_experiment.md), or "
+                             "per source, UMI its own (default: pooled)")
     parser.add_argument("--state-blocks", nargs="+", default=list(SEEN_STATE),
                         help=f"the state blocks the policies see, or 'all' (default: {' '.join(SEEN_STATE)})")
     parser.add_argument("--device", default="cpu", help="cpu, cuda, or auto (default: cpu)")
@@ -404,14 +405,15 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
         out[rule] = {"counts": [int(c) for c in counts]}
         for seed, takeovers in enumerate(collected):
             chosen = [t for i, s in enumerate(SUBTASKS) for t in [t for t in takeovers if t["subtask"] == s][:counts[i]]]
-            folders[rule, seed] = root / f"dagger-{rule.replace(' ', '-')}-seed{seed}"
+            # named by the split: a kept folder from another allocation is never taken for this one
+            folders[rule, seed] = root / f"dagger-{rule.replace(' ', '-')}-{'-'.join(map(str, counts))}-seed{seed}"
             demo_sets.append((folders[rule, seed], demo_config(3, 0, ROBOT_SLICE, args.image_size, takeovers=tuple(
                 (t["seed"], t["subtask"], t["frame"], tuple(t["offsets"])) for t in chosen))))
     write_demo_sets(demo_sets, args.workers)
     post = {"init_from": None, "steps": args.post_steps, "lr": args.post_lr}
     jobs = []
     for rule in splits:
-        jobs += [{**common, "rule": rule, "seed": seed, "name": f"post-{rule.replace(' ', '-')}-seed{seed}", "mixture": {},
+        jobs += [{**common, "rule": rule, "seed": seed, "name": f"post-{folders[rule, seed].name}", "mixture": {},
                   "datasets": [robot, {"path": str(folders[rule, seed]), "source": "dagger"}], "sets": ("inside", "weakest"),
                   "post": {**post, "init_from": robot_only[seed]["checkpoint"]}} for seed in range(args.seeds)]
     # equal compute without corrections: the same post-training steps on the demos alone

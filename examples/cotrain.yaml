@@ -12,6 +12,7 @@ mixture:
   dagger_to_expert: 1.0
 normalisation: {low: q01, high: q99, min_range: 0.001, per_source: true}   # false: pooled per embodiment
 state_blocks: null        # all; e.g. [joint_position, left_ee_pose, right_ee_pose, wheel_position] hides velocities and efforts
+init_from: null           # post-training (DAgger): a checkpoint to start from, e.g. runs/cotrain
 model:
   preset: tiny            # tiny / mini / small on CPU; paper = Qwen3-VL-4B + 18 x 1024 expert (GPU)
   backbone: {image_size: 32}
