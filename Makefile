@@ -24,7 +24,7 @@ test-slow: $(BIN)/umi2robot
 
 bench: $(BIN)/umi2robot
 	$(BIN)/pip install -q -c constraints.txt -e '.[bench]'
-	cd benchmarks && ../$(BIN)/python bench_synth.py && ../$(BIN)/python bench_retarget.py && ../$(BIN)/python bench_model.py && ../$(BIN)/python bench_slam.py --work /tmp/umi2robot-sessions && ../$(BIN)/python bench_convert.py --work /tmp/umi2robot-sessions && ../$(BIN)/python bench_identity.py --work /tmp/umi2robot-sessions && ../$(BIN)/python bench_view.py && ../$(BIN)/python bench_cotrain.py --keep /tmp/umi2robot-cotrain && ../$(BIN)/python bench_runtime.py --checkpoint /tmp/umi2robot-cotrain/run-robot8-umi
+	cd benchmarks && ../$(BIN)/python bench_synth.py && ../$(BIN)/python bench_retarget.py && ../$(BIN)/python bench_model.py && ../$(BIN)/python bench_slam.py --work /tmp/umi2robot-sessions && ../$(BIN)/python bench_convert.py --work /tmp/umi2robot-sessions && ../$(BIN)/python bench_identity.py --work /tmp/umi2robot-sessions && ../$(BIN)/python bench_view.py && ../$(BIN)/python bench_cotrain.py --keep /tmp/umi2robot-cotrain && ../$(BIN)/python bench_runtime.py --checkpoint /tmp/umi2robot-cotrain/runs/umi0.75-pooled-seed0
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT)

@@ -1,6 +1,6 @@
 """Asynchronous runtime (issue: async inference runtime and closed-loop evaluation).
 
-    python benchmarks/bench_runtime.py --checkpoint /tmp/cotrain/runs/umi0.5-seed0   # from bench_cotrain.py --keep
+    python benchmarks/bench_runtime.py --checkpoint /tmp/cotrain/runs/umi0.75-pooled-seed0   # from bench_cotrain.py --keep
     python benchmarks/bench_runtime.py                                                # trains its own mini policy first
 
 1. On the wall clock, with 0-300 ms of latency injected into each inference of the real model:
