@@ -164,6 +164,11 @@ def apertures(robot, joints: np.ndarray) -> dict[str, float]:
     return out
 
 
+def runtime_for(policy) -> RuntimeConfig:
+    """The runtime a policy runs under in simulation: its checkpoint's d_max (a scripted policy: 10)."""
+    return RuntimeConfig(max_delay=getattr(getattr(policy, "spec", None), "max_delay", 10))
+
+
 def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), latency_s: float = 0.0,
                          runtime: RuntimeConfig | None = None, progress=None, refs: list[Reference] | None = None) -> dict:
     """Success per sub-task over the held-out items, with `latency_s` injected into every inference."""
@@ -171,8 +176,7 @@ def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), 
 
     retargeter = Retargeter(load_embodiment(config.robot), RetargetConfig(placement=PlacementConfig(stance=config.stance)))
     robot = retargeter.robot
-    max_delay = getattr(getattr(policy, "spec", None), "max_delay", 10)
-    runtime = runtime or RuntimeConfig(max_delay=max_delay)
+    runtime = runtime or runtime_for(policy)
     per_subtask: dict[str, list[bool]] = {}
     attempts, delays = [], []
     for index, reference in enumerate(refs if refs is not None else references(config, retargeter)):

@@ -22,7 +22,7 @@ import numpy as np
 from cotrain.runtime import RuntimeConfig, simulate_latency
 from retarget.pipeline import RetargetConfig, Retargeter
 from retarget.placement import PlacementConfig
-from umi2robot.closed_loop import ClosedLoopConfig, KinematicX2W, Reference, references, tcp_world
+from umi2robot.closed_loop import ClosedLoopConfig, KinematicX2W, Reference, references, runtime_for, tcp_world
 from umi2robot.embodiment import load_embodiment
 from umi2robot.trajectory import SIDES
 
@@ -68,8 +68,8 @@ def find_takeover(policy, robot, reference: Reference, segment: tuple[int, int, 
             worst.update(frame=frame, stray=stray, joints=sim.joints[-1].copy(), base=sim.bases[-1].copy())
         return stray <= stray_tol
 
-    runtime = runtime or RuntimeConfig(max_delay=getattr(getattr(policy, "spec", None), "max_delay", 10))
-    simulate_latency(policy, observe, act, sim.hold_action(), end - start - 1, runtime, lambda _: 0.0)
+    simulate_latency(policy, observe, act, sim.hold_action(), end - start - 1, runtime or runtime_for(policy),
+                     lambda _: 0.0)
     k = start + worst["frame"]
     return Takeover(reference.seed, label, int(worst["frame"]),
                     tuple(float(x) for x in worst["joints"] - reference.joints[k]), worst["stray"] * 1000,
