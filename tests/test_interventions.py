@@ -60,5 +60,10 @@ def test_takeover_where_the_policy_strays(demonstration, tmp_path):
         # the correction starts where the policy was and ends on the demonstration
         np.testing.assert_allclose(ep["observation.state"][0, :22], reference.joints[start], atol=1e-5)
         np.testing.assert_allclose(ep["observation.state"][-1, :22], reference.joints[end - 1], atol=1e-5)
+    bad = tmp_path / "bad"
+    with pytest.raises(ValueError, match="offsets have 3 joints; x2w has 22"):
+        write_robot_demos(bad, RobotDemoConfig(episodes=0, seconds=6.0, resolution=32, codec="h264",
+                                               takeovers=((99000, "lift", 3, (0.0,) * 3),)))
+    assert not bad.exists() and not bad.with_name("bad.work").exists()  # refused before anything is written
     with pytest.raises(ValueError, match="unknown sub-tasks"):
         RobotDemoConfig(takeovers=((1, "juggle", 3, (0.0,) * 22),))

@@ -197,6 +197,9 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
     out = Path(out).resolve()
     check_output(out, "synth-robot")  # before any rendering: refused folders cost nothing
     emb = load_embodiment(robot)
+    wrong = [len(t[3]) for t in config.takeovers if len(t[3]) != len(emb.joints)]
+    if wrong:  # before anything is written or rendered
+        raise ValueError(f"a takeover's offsets have {wrong[0]} joints; {robot} has {len(emb.joints)}")
     features = robot_features(emb)
     retargeter = Retargeter(emb, RetargetConfig(placement=PlacementConfig(stance=config.stance)))
     cams = emb.spec.cameras
@@ -223,8 +226,6 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
             if takeover:  # the stretch from the operator's takeover on, starting where the policy left the joints
                 cuts = [EpisodeCut(c.start + takeover[2], c.end, c.task) for c in _first_stretch(cuts, labels, subtask)
                         if c.start + takeover[2] < c.end - 1]
-                if len(takeover[3]) != len(joints[0]):
-                    raise ValueError(f"a takeover's offsets have {len(takeover[3])} joints; {robot} has {len(joints[0])}")
                 offset, human = correction(len(joints), cuts, arm_joints, drift_rng, config, np.array(takeover[3]))
                 joints = np.clip(joints + offset, lower, upper)
             elif subtask:
