@@ -59,6 +59,7 @@ from retarget.placement import PlacementConfig
 from umi2robot.closed_loop import ClosedLoopConfig, evaluate_closed_loop, references
 from umi2robot.convert.batch import convert_batch
 from umi2robot.embodiment import load_embodiment
+from umi2robot.interventions import Takeover
 from umi2robot.pipeline import PipelineConfig, VideoSettings
 from umi2robot.synth.generate import SynthConfig, synthesize
 from umi2robot.synth.motion import SUBTASKS
@@ -408,7 +409,7 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
             # named by the split: a kept folder from another allocation is never taken for this one
             folders[rule, seed] = root / f"dagger-{rule.replace(' ', '-')}-{'-'.join(map(str, counts))}-seed{seed}"
             demo_sets.append((folders[rule, seed], demo_config(3, 0, ROBOT_SLICE, args.image_size, takeovers=tuple(
-                (t["seed"], t["subtask"], t["frame"], tuple(t["offsets"])) for t in chosen))))
+                Takeover(**t).as_tuple() for t in chosen))))
     write_demo_sets(demo_sets, args.workers)
     post = {"init_from": None, "steps": args.post_steps, "lr": args.post_lr}
     jobs = []

@@ -41,7 +41,7 @@ class Takeover:
 
     def as_tuple(self) -> tuple:
         """What `RobotDemoConfig.takeovers` holds."""
-        return self.seed, self.subtask, self.frame, self.offsets
+        return self.seed, self.subtask, self.frame, tuple(self.offsets)
 
 
 def find_takeover(policy, robot, reference: Reference, segment: tuple[int, int, str], cameras,
