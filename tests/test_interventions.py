@@ -55,11 +55,19 @@ def test_takeover_where_the_policy_strays(demonstration, tmp_path):
     for i, t in enumerate(still):
         ep = data.episode(i)
         start, end, _ = next(s for s in reference.subtasks if s[2] == t.subtask)
-        assert len(ep["action"]) == end - start - t.frame and ep["is_intervention"].all()
+        left = end - start - t.frame  # the demonstration's frames from the takeover to the sub-task's end
+        # the operator's recovery takes a human segment (0.8 s at least) however little of the sub-task is left:
+        # the demonstration's last frame is held until it is done
+        assert len(ep["action"]) >= max(left, 0.8 * 30) and ep["is_intervention"].all()
         assert set(ep["annotation.step"]) == {t.subtask}
         # the correction starts where the policy was and ends on the demonstration
         np.testing.assert_allclose(ep["observation.state"][0, :22], reference.joints[start], atol=1e-5)
         np.testing.assert_allclose(ep["observation.state"][-1, :22], reference.joints[end - 1], atol=1e-5)
+        if t.subtask == "lift":  # a quick sub-task: a hold-still policy strays with fewer frames left than that
+            assert left < len(ep["action"])
+            # the held frames carry the operator's last stretch towards the sub-task's end, never away from it
+            gap = np.abs(ep["observation.state"][left - 1:, :22] - reference.joints[end - 1]).max(axis=1)
+            assert gap[0] > 0.01 and (np.diff(gap) <= 1e-9).all()
     bad = tmp_path / "bad"
     with pytest.raises(ValueError, match="offsets have 3 joints; x2w has 22"):
         write_robot_demos(bad, RobotDemoConfig(episodes=0, seconds=6.0, resolution=32, codec="h264",

@@ -136,14 +136,13 @@ def dagger_drift(n: int, joints_in_arms: np.ndarray, rng: np.random.Generator, c
     while k < n:
         lo, hi = config.policy_segment_s if policy else config.human_segment_s
         length = min(n - k, max(2, int(rng.uniform(lo, hi) * FPS)))
-        s = np.linspace(0, 1, length)
         if policy:  # drift smoothly towards a random offset
             start = offset[k - 1] if k else np.zeros(len(joints_in_arms))
             goal = start + rng.normal(0, config.drift_rad, len(joints_in_arms)) * joints_in_arms
-            offset[k:k + length] = start + (goal - start) * (3 * s**2 - 2 * s**3)[:, None]
+            offset[k:k + length] = start + (goal - start) * (1 - _fade(length))[:, None]
         else:  # the operator takes over and brings the arms back onto the demonstration
             start = offset[k - 1] if k else np.zeros(len(joints_in_arms))
-            offset[k:k + length] = start * (1 - (3 * s**2 - 2 * s**3))[:, None]
+            offset[k:k + length] = start * _fade(length)[:, None]
             human[k:k + length] = True
         k += length
         policy = not policy
@@ -151,21 +150,45 @@ def dagger_drift(n: int, joints_in_arms: np.ndarray, rng: np.random.Generator, c
 
 
 def correction(n: int, cuts: list[EpisodeCut], joints_in_arms: np.ndarray, rng: np.random.Generator,
-               config: RobotDemoConfig, start_offset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """A sub-task's DAgger episode: the policy has left the joints off the demonstration when the
-    stretch starts (by `start_offset`, or a random drift of up to `drift_rad` in the arms), and the
-    operator, in control for the whole stretch, brings them back onto it within a human segment's
-    length. (N, J) joint offsets, (N,) is_intervention."""
+               config: RobotDemoConfig) -> tuple[np.ndarray, np.ndarray]:
+    """A sub-task's DAgger episode: the policy has left the arms off the demonstration by a random
+    drift of up to `drift_rad` when the stretch starts, and the operator, in control for the whole
+    stretch, brings them back onto it within a human segment's length. (N, J) joint offsets, (N,)
+    is_intervention."""
     offset, human = np.zeros((n, len(joints_in_arms))), np.zeros(n, bool)
     for cut in cuts:
-        length = len(cut)
-        back = min(length, max(2, int(rng.uniform(*config.human_segment_s) * FPS)))
-        s = np.linspace(0, 1, back)
-        start = (rng.normal(0, config.drift_rad, len(joints_in_arms)) * joints_in_arms if start_offset is None
-                 else np.asarray(start_offset, float))
-        offset[cut.start:cut.start + back] = start * (1 - (3 * s**2 - 2 * s**3))[:, None]
+        back = min(len(cut), _recovery_frames(rng, config))
+        offset[cut.start:cut.start + back] = rng.normal(0, config.drift_rad, len(joints_in_arms)) * joints_in_arms \
+            * _fade(back)[:, None]
         human[cut.start:cut.end] = True
     return offset, human
+
+
+def takeover_correction(joints: np.ndarray, cut: EpisodeCut, frame: int, offsets: np.ndarray,
+                        rng: np.random.Generator, config: RobotDemoConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The operator's correction from a takeover `frame` frames into a sub-task's stretch `cut`, where
+    the policy had left the joints off the demonstration by `offsets`: the demonstration's frames from
+    there to the stretch's end, then its last frame held (the scene as the sub-task leaves it) for as
+    long as the operator still needs, since bringing the joints back takes a human segment's length
+    however little of the stretch is left (a policy lagging a quick lift strays on its last frames).
+    (rollout frames shown, (F, J) joints per frame)."""
+    start = cut.start + frame
+    back = _recovery_frames(rng, config)
+    frames = np.concatenate([np.arange(start, cut.end), np.full(max(0, back - (cut.end - start)), cut.end - 1)])
+    offset = np.zeros((len(frames), joints.shape[1]))
+    offset[:back] = np.asarray(offsets, float) * _fade(back)[:, None]
+    return frames, joints[frames] + offset
+
+
+def _recovery_frames(rng: np.random.Generator, config: RobotDemoConfig) -> int:
+    """How many frames the operator takes to bring the arms back onto the demonstration."""
+    return max(2, int(rng.uniform(*config.human_segment_s) * FPS))
+
+
+def _fade(n: int) -> np.ndarray:
+    """1 → 0 over n frames, smoothly (zero velocity at both ends)."""
+    s = np.linspace(0, 1, n)
+    return 1 - (3 * s**2 - 2 * s**3)
 
 
 def _first_stretch(cuts: list[EpisodeCut], labels: np.ndarray, subtask: str) -> list[EpisodeCut]:
@@ -223,39 +246,45 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
             labels = np.array(step_labels(trajectory.t, steps), dtype=object)
             cuts, _ = cut_episodes(trajectory.t, np.ones(len(trajectory), bool), items, "fold the garment")
             drift_rng = np.random.default_rng([seed, 17])
-            if takeover:  # the stretch from the operator's takeover on, starting where the policy left the joints
-                cuts = [EpisodeCut(c.start + takeover[2], c.end, c.task) for c in _first_stretch(cuts, labels, subtask)
-                        if c.start + takeover[2] < c.end - 1]
-                offset, human = correction(len(joints), cuts, arm_joints, drift_rng, config, np.array(takeover[3]))
-                joints = np.clip(joints + offset, lower, upper)
-            elif subtask:
-                cuts = _first_stretch(cuts, labels, subtask)
-                offset, human = correction(len(joints), cuts, arm_joints, drift_rng, config)
-                joints = np.clip(joints + offset, lower, upper)
-            elif source == "dagger":  # a rollout is one episode: its segments only make sense together
-                offset, human = dagger_drift(len(joints), arm_joints, drift_rng, config)
-                joints = np.clip(joints + offset, lower, upper)
-                cuts = [EpisodeCut(cuts[0].start, cuts[-1].end, cuts[0].task)] if cuts else []
-            episode = build_episode(retargeter.robot, joints, result.T_world_base, 1 / FPS)
+            if takeover:  # from the operator's takeover on, starting where the policy left the joints
+                pieces = []
+                for cut in _first_stretch(cuts, labels, subtask):
+                    if cut.start + takeover[2] >= cut.end - 1:
+                        continue
+                    k, moved = takeover_correction(joints, cut, takeover[2], np.array(takeover[3]), drift_rng, config)
+                    moved = np.clip(moved, lower, upper)
+                    ep = build_episode(retargeter.robot, moved, result.T_world_base[k], 1 / FPS)
+                    pieces.append((cut.task, k, moved, ep.state, ep.action, np.ones(len(k), bool)))
+            else:
+                if subtask:
+                    cuts = _first_stretch(cuts, labels, subtask)
+                    offset, human = correction(len(joints), cuts, arm_joints, drift_rng, config)
+                    joints = np.clip(joints + offset, lower, upper)
+                elif source == "dagger":  # a rollout is one episode: its segments only make sense together
+                    offset, human = dagger_drift(len(joints), arm_joints, drift_rng, config)
+                    joints = np.clip(joints + offset, lower, upper)
+                    cuts = [EpisodeCut(cuts[0].start, cuts[-1].end, cuts[0].task)] if cuts else []
+                episode = build_episode(retargeter.robot, joints, result.T_world_base, 1 / FPS)
+                pieces = [(cut.task, k, joints[k], episode.state[k], episode.action[k], human[k])
+                          for cut in cuts for k in [np.arange(cut.start, cut.end)]]
             renderer = RobotCameras(seed, config.seconds, config.resolution, shift)
-            qs = retargeter.robot.q_from_joints(joints)
-            for cut in cuts:
-                k = np.arange(cut.start, cut.end)
+            for task, k, piece_joints, state, action, operator in pieces:
                 n = len(k)
+                qs = retargeter.robot.q_from_joints(piece_joints)
                 # each camera's pose per frame, in the world, and its gripper's aperture (wrist cameras)
                 views = [{c: result.T_world_base[j] @ p for c, p in
-                          frame_poses(retargeter.robot, qs[j], list(cams.values())).items()} for j in k]
-                apertures = {side: np.array([emb.aperture_for_joint(side, joints[j, g], (lower[g], upper[g])) for j in k])
+                          frame_poses(retargeter.robot, q, list(cams.values())).items()} for j, q in zip(k, qs)]
+                apertures = {side: np.array([emb.aperture_for_joint(side, q, (lower[g], upper[g])) for q in piece_joints[:, g]])
                              for side, g in gripper_index.items()}
-                columns = {"action": episode.action[k], "observation.state": episode.state[k],
+                columns = {"action": action, "observation.state": state,
                            ACTION_MASK: np.ones((n, emb.action.dim), bool),
                            STATE_MASK: np.ones((n, emb.state.dim), bool),
-                           "annotation.step": labels[k], "source": [source] * n, "is_intervention": human[k]}
+                           "annotation.step": labels[k], "source": [source] * n, "is_intervention": operator}
                 videos = {f"observation.images.{c}": _camera_frames(renderer, c, cams[c], views, apertures, trajectory.t[k])
                           for c in ("head", "left_wrist", "right_wrist")}
-                writer.add_episode(cut.task, columns, videos, extra={"source": source, "rollout": i, "seed": seed,
-                                                                       "rollout_start_frame": int(cut.start),
-                                                                       "garment_shift": shift})
+                writer.add_episode(task, columns, videos, extra={"source": source, "rollout": i, "seed": seed,
+                                                                  "rollout_start_frame": int(k[0]),
+                                                                  "garment_shift": shift})
             if progress:
                 progress()
         writer.close()
