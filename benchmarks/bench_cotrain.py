@@ -2,7 +2,7 @@
 
     python benchmarks/bench_cotrain.py --keep /tmp/cotrain          # the whole experiment, ~1 h on 2 cores
     python benchmarks/bench_cotrain.py --seeds 1 --steps 200 --shares 0 0.5 --dagger-budget 0   # a quick look
-    python benchmarks/bench_cotrain.py --device cuda --steps 15000 --preset small --image-size 64   # on a GPU
+    python benchmarks/bench_cotrain.py --device cuda --steps 30000 --preset small --image-size 64   # on a GPU
 
 The task family (fixed before the first run; docs/cotrain_experiment.md): fold the garments on the
 table, the garments moved s metres across it (`synth.motion.garments`), s from -0.15 to 0.15.
@@ -18,16 +18,17 @@ Every episode, robot or UMI, is retargeted onto X2W standing at one station at t
   sub-task from the demonstration's state, plus the offline action error on the same episodes;
   and, for power, 12 more demonstrations inside and 12 outside (added after the second run from
   nothing, no policy or setting changed for them);
-- validation sets (2 demonstrations inside the slice, 2 outside), never a test set: what the
+- validation sets (8 demonstrations inside the slice, 8 outside), never a test set: what the
   settings were chosen on, and (inside) what the DAgger budget rule reads its success from.
 
 Runs (the same steps and batch each, i.e. the same compute; three training seeds each): UMI share
 0 (robot only), 0.25, 0.5, 0.75. Then XR-2's DAgger stage on each robot-only policy: rolled out on
-6 collection demonstrations inside the slice, an operator takes over each sub-task where the
+8 collection demonstrations inside the slice, an operator takes over each sub-task where the
 policy strays 5 cm from the demonstration (`umi2robot.interventions`; `synth-robot` writes the
-correction from the policy's joints there), and the policy is post-trained on its demos and B of
-its corrections (1:1 by trajectory count) for the same steps whichever way B is split: by XR-2's
-rule from the robot-only policies' validation success, uniformly, or not at all (demos only).
+correction from the policy's joints there, over a human's recovery time), and the policy is
+post-trained on its demos and B (24) of its corrections (1:1 by trajectory count) for the same
+steps whichever way B is split: by XR-2's rule from the robot-only policies' validation success,
+uniformly, or not at all (demos only).
 Judged inside the slice and, on the weakest sub-task alone, on 12 more held-out items.
 Printed: tables (mean and min–max over seeds), the machine and the command; written:
 results.json and cotrain_experiment.png in the output folder.
@@ -76,8 +77,10 @@ SEEN_STATE = ("joint_position", "left_ee_pose", "right_ee_pose", "wheel_position
 SETS = {  # name: (RobotDemoConfig seed, episodes, garment shift range)
     "inside": (97, 3, ROBOT_SLICE),
     "outside": (99, 3, OUTSIDE),
-    "validation": (96, 2, ROBOT_SLICE),  # what DAgger's budget rule reads; with the next, what the settings were chosen on
-    "validation-outside": (95, 2, OUTSIDE),
+    # what DAgger's budget rule reads; with the next, what the settings were chosen on (2 items a side at
+    # first, 8 since the normalisation was chosen: 2 items a seed gave the rule 6 attempts a sub-task)
+    "validation": (96, 8, ROBOT_SLICE),
+    "validation-outside": (95, 8, OUTSIDE),
     # DAgger's target is one sub-task (the weakest on validation); 3 items a seed cannot tell one success
     # from two, so the DAgger runs are also judged on that sub-task alone over 12 more held-out items
     "weakest": (98, 12, ROBOT_SLICE),
@@ -87,8 +90,9 @@ SETS = {  # name: (RobotDemoConfig seed, episodes, garment shift range)
     "outside-more": (92, 12, OUTSIDE),
     "inside-more": (91, 12, ROBOT_SLICE),
     # DAgger's collection: demonstrations the robot-only policies are rolled out on for the operator's
-    # takeovers (the k-th takeover of a sub-task on the k-th; a split gives no sub-task more than 6)
-    "collection": (94, 6, ROBOT_SLICE),
+    # takeovers (the k-th takeover of a sub-task on the k-th; more of them, the first 8 the same, where a
+    # split gives a sub-task more than 8)
+    "collection": (94, 8, ROBOT_SLICE),
 }
 WITH_DATASETS = ("inside", "outside")  # the test sets also written as datasets, for the offline action error
 
@@ -98,8 +102,10 @@ def demo_config(seed: int, episodes: int, shifts: tuple[float, float], size: int
                            garment_shift=shifts, stance=STANCE, **extra)
 
 
-def closed_loop_config(name: str, size: int) -> ClosedLoopConfig:
-    seed, episodes, shifts = SETS[name]
+def closed_loop_config(name: str, size: int, episodes: int | None = None) -> ClosedLoopConfig:
+    """A set's demonstrations as a closed-loop config (`episodes`: that many instead of the set's own)."""
+    seed, count, shifts = SETS[name]
+    episodes = episodes or count
     demos = demo_config(seed, episodes, shifts, size)
     seeds = tuple(seed * 1000 + i for i in range(episodes))  # the rollout seeds write_robot_demos uses
     return ClosedLoopConfig(seeds=seeds, seconds=SECONDS, resolution=size, garment_shifts=tuple(demos.shift_for(s) for s in seeds),
@@ -271,12 +277,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=3, help="training seeds per run (default: 3)")
     parser.add_argument("--shares", type=float, nargs="+", default=[0.0, 0.25, 0.5, 0.75], help="UMI shares swept")
-    parser.add_argument("--dagger-budget", type=int, default=12, help="DAgger corrections per policy (0: no DAgger runs)")
+    parser.add_argument("--dagger-budget", type=int, default=24, help="DAgger corrections per policy (0: no DAgger runs)")
     parser.add_argument("--post-steps", type=int, default=500, help="DAgger post-training steps (default: 500)")
     parser.add_argument("--post-lr", type=float, default=1e-3, help="DAgger post-training learning rate (default: 1e-3)")
     parser.add_argument("--robot-rollouts", type=int, default=8)
     parser.add_argument("--umi-sessions", type=int, default=8)
-    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--steps", type=int, default=3000, help="training steps per run (default: 3000, chosen on validation)")
     parser.add_argument("--batch", type=int, default=32)
     parser.add_argument("--lr", type=float, default=3e-3)
     parser.add_argument("--preset", default="tiny")
@@ -391,9 +397,13 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
     union = {s: int(max(counts[i] for counts in splits.values())) for i, s in enumerate(SUBTASKS)}
     union = {s: c for s, c in union.items() if c}
     t0 = time.perf_counter()
+    loop, collection = common["loops"]["collection"], common["refs"]["collection"]
+    if max(union.values()) > len(collection):  # a lopsided split: more collection demonstrations, the first ones the same
+        loop = closed_loop_config("collection", args.image_size, max(union.values()))
+        collection = references(loop, Retargeter(load_embodiment("x2w"), RetargetConfig(placement=PlacementConfig(stance=STANCE))))
     with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        collected = list(pool.map(_collect, [{"checkpoint": run["checkpoint"], "loop": common["loops"]["collection"],
-                                              "refs": common["refs"]["collection"], "counts": union} for run in robot_only]))
+        collected = list(pool.map(_collect, [{"checkpoint": run["checkpoint"], "loop": loop, "refs": collection,
+                                              "counts": union} for run in robot_only]))
     out["takeovers"] = collected
     print(f"\ntakeovers collected in {time.perf_counter() - t0:.0f} s: per sub-task, over the robot-only seeds, the share "
           "where the policy strayed 5 cm (else: taken over where it strayed furthest), the median frame and distance")
