@@ -296,13 +296,18 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="cpu, cuda, or auto (default: cpu)")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads per run (default: the cores / workers)")
     parser.add_argument("--workers", type=int, default=2, help="runs at a time, each in its own process (default: 2)")
-    parser.add_argument("--keep", type=Path, help="keep data, checkpoints and results here (reused when already there)")
+    parser.add_argument("--keep", type=Path, help="keep data, checkpoints and results here (reused when already there; "
+                                                  "a folder made with other training settings is refused)")
+    parser.add_argument("--validation-only", action="store_true",
+                        help="train the share runs and judge them on the validation sets alone (how settings are chosen: "
+                             "no test set is touched, no DAgger)")
     args = parser.parse_args()
     header("co-training for coverage: robot demos in a narrow slice, UMI sessions across the task family")
     start = time.perf_counter()
     tmp = tempfile.TemporaryDirectory()
     root = args.keep or Path(tmp.name)
     root.mkdir(parents=True, exist_ok=True)
+    check_kept(root, args)
     make_data(root, args)
     retargeter = Retargeter(load_embodiment("x2w"), RetargetConfig(placement=PlacementConfig(stance=STANCE)))
     loops = {name: closed_loop_config(name, args.image_size) for name in SETS}
@@ -323,6 +328,10 @@ def main() -> None:
              # validation: what DAgger's budget rule reads (robot only)
              "sets": ("inside", "outside", "outside-more", "inside-more") + (("validation",) if share == 0 else ())}
             for share in args.shares for seed in range(args.seeds)]
+    if args.validation_only:
+        validation_runs([{**job, "sets": ("validation", "validation-outside")} for job in jobs], root, args)
+        print(f"total {time.perf_counter() - start:.0f} s")
+        return
     done = run_all(jobs, args.workers, lambda j, r: f"UMI share {j['share']:g}, seed {j['seed']}: outside "
                                                     f"{r['outside']['success']:.2f} (12 more items {r['outside-more']['success']:.2f}), "
                                                     f"inside {r['inside']['success']:.2f} ({r['inside-more']['success']:.2f})")
@@ -364,6 +373,47 @@ def main() -> None:
     plot(results, root / "cotrain_experiment.png")
     print(f"\nwritten: {root / 'results.json'}, {root / 'cotrain_experiment.png'}; total {time.perf_counter() - start:.0f} s")
     tmp.cleanup()
+
+
+# what a run's training depends on besides its share and seed: a kept folder's runs are reused by name
+TRAINING_SETTINGS = ("steps", "batch", "lr", "preset", "image_size", "chunk", "normalisation", "state_blocks",
+                     "robot_rollouts", "umi_sessions", "post_steps", "post_lr", "device")
+
+
+def check_kept(root: Path, args) -> None:
+    """Refuse a kept folder whose runs were trained with other settings (they would be reused as these)."""
+    path = root / "bench_cotrain_settings.json"
+    mine = json.loads(json.dumps({k: getattr(args, k) for k in TRAINING_SETTINGS}))
+    if path.exists():
+        theirs = json.loads(path.read_text())
+        other = [f"{k} {theirs.get(k)} (now {v})" for k, v in mine.items() if theirs.get(k) != v]
+        if other:
+            raise SystemExit(f"{root} holds runs trained with other settings: {', '.join(other)}; give another --keep folder")
+    elif (root / "runs").exists():
+        raise SystemExit(f"{root} holds runs whose training settings were not recorded; give another --keep folder")
+    elif any(root.iterdir()) and not (root / "robot").exists():
+        raise SystemExit(f"{root} is not empty and was not written by bench_cotrain; give an empty or new --keep folder")
+    else:
+        path.write_text(json.dumps(mine, indent=1))
+
+
+def validation_runs(jobs: list[dict], root: Path, args) -> None:
+    """The share runs judged on the validation sets alone: success inside and outside, per sub-task."""
+    done = run_all(jobs, args.workers, lambda j, r: f"UMI share {j['share']:g}, seed {j['seed']}: validation inside "
+                                                    f"{r['validation']['success']:.2f}, outside {r['validation-outside']['success']:.2f}")
+    shares: dict = {}
+    for job, result in zip(jobs, done):
+        shares.setdefault(f"{job['share']:g}", []).append(result)
+    n_in, n_out = SETS["validation"][1], SETS["validation-outside"][1]
+    print(f"\n{args.steps} steps x {args.batch}, lr {args.lr}, {args.preset} at {args.image_size} px")
+    print(f"| UMI share | validation success inside ({n_in} items) | outside ({n_out}) | per sub-task inside ({', '.join(SUBTASKS)}) |")
+    print("|---|---|---|---|")
+    for share, runs in shares.items():
+        per = " / ".join(f"{np.mean([r['validation']['per_subtask'].get(s, 0.0) for r in runs]):.2f}" for s in SUBTASKS)
+        print(f"| {share} | {spread([r['validation']['success'] for r in runs])} | "
+              f"{spread([r['validation-outside']['success'] for r in runs])} | {per} |")
+    (root / "results-validation.json").write_text(json.dumps({"shares": shares, "settings": {
+        k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}}, indent=1))
 
 
 def _collect(job: dict) -> list[dict]:
