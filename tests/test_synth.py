@@ -178,13 +178,25 @@ def _digest(folder) -> dict[str, str]:
             for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-def test_same_seed_same_files(tmp_path):
+def _pictures(folder, video: str) -> np.ndarray:
+    return np.stack(list(read_frames(folder / video))).astype(int)
+
+
+def test_same_seed_same_session(tmp_path):
     config = SynthConfig(seed=9, seconds=0.5, resolution=160)
-    a = _digest(synthesize(tmp_path / "a", config))
-    b = _digest(synthesize(tmp_path / "b", config, workers=1))
-    c = _digest(synthesize(tmp_path / "c", SynthConfig(seed=10, seconds=0.5, resolution=160)))
-    assert a == b
-    assert a["cameras/left/video.mp4"] != c["cameras/left/video.mp4"]
+    folders = [synthesize(tmp_path / "a", config), synthesize(tmp_path / "b", config, workers=1),
+               synthesize(tmp_path / "c", SynthConfig(seed=10, seconds=0.5, resolution=160))]
+    a, b, c = (_digest(f) for f in folders)
+    videos = {name for name in a if name.endswith(".mp4")}
+    assert set(a) == set(b) and videos
+    # every file but the videos byte for byte; libx264 does not give the same bytes for the same
+    # pictures every time in a long-lived process (measured: about 1 encode in 10 here, the first
+    # frame a few bytes apart, decoded up to 6 levels off in a pixel, 0.008 on average)
+    assert {k: v for k, v in a.items() if k not in videos} == {k: v for k, v in b.items() if k not in videos}
+    for video in sorted(videos):
+        same, other = (np.abs(_pictures(folders[0], video) - _pictures(f, video)) for f in folders[1:])
+        assert same.max() <= 12 and same.mean() < 0.1, video
+        assert other.mean() > 5, video  # another seed is another session
 
 
 def test_tag_occluded_preset_hides_the_world_tag(tmp_path):
