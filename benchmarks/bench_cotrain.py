@@ -1,7 +1,8 @@
 """What UMI data is for: a co-training experiment about coverage (issue 23).
 
-    python benchmarks/bench_cotrain.py --keep /tmp/cotrain          # the whole experiment, ~1 h on 2 cores
+    python benchmarks/bench_cotrain.py --keep /tmp/cotrain          # the whole experiment, ~35 min on 2 cores
     python benchmarks/bench_cotrain.py --seeds 1 --steps 200 --shares 0 0.5 --dagger-budget 0   # a quick look
+    python benchmarks/bench_cotrain.py --validation-only --steps 1500 --keep /tmp/cotrain-1500  # choosing a setting
     python benchmarks/bench_cotrain.py --device cuda --steps 30000 --preset small --image-size 64   # on a GPU
 
 The task family (fixed before the first run; docs/cotrain_experiment.md): fold the garments on the
