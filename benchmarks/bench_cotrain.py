@@ -13,7 +13,7 @@ Every episode, robot or UMI, is retargeted onto X2W standing at one station at t
 - robot demos (`synth-robot`, head + wrist cameras, the robot's grey wrist): 8 rollouts, s in
   the robot cell's narrow slice -0.15 to -0.09 (the garments on its left);
 - UMI sessions (ground-truth trajectories, wrist cameras only, the UMI gripper with tagged
-  fingers): 8 sessions, s spread evenly over the whole family;
+  fingers): 16 sessions, s spread evenly over the whole family;
 - held-out evaluation (seeds never trained on): 3 demonstrations inside the slice (the control),
   3 outside it (s 0.06–0.15); closed loop in the kinematic X2W (`umi2robot.closed_loop`), each
   sub-task from the demonstration's state, plus the offline action error on the same episodes;
@@ -282,7 +282,9 @@ def main() -> None:
     parser.add_argument("--post-steps", type=int, default=500, help="DAgger post-training steps (default: 500)")
     parser.add_argument("--post-lr", type=float, default=1e-3, help="DAgger post-training learning rate (default: 1e-3)")
     parser.add_argument("--robot-rollouts", type=int, default=8)
-    parser.add_argument("--umi-sessions", type=int, default=8)
+    parser.add_argument("--umi-sessions", type=int, default=16,
+                        help="UMI sessions across the family (default: 16, twice the robot rollouts, as XR-2 has about "
+                             "twice the hours; chosen on validation over 8)")
     parser.add_argument("--steps", type=int, default=3000, help="training steps per run (default: 3000, chosen on validation)")
     parser.add_argument("--batch", type=int, default=32)
     parser.add_argument("--lr", type=float, default=3e-3)
