@@ -103,6 +103,11 @@ def demo_config(seed: int, episodes: int, shifts: tuple[float, float], size: int
                            garment_shift=shifts, stance=STANCE, **extra)
 
 
+def station_retargeter() -> Retargeter:
+    """X2W's retargeter at the table's station, as every episode and reference of the experiment uses it."""
+    return Retargeter(load_embodiment("x2w"), RetargetConfig(placement=PlacementConfig(stance=STANCE)))
+
+
 def closed_loop_config(name: str, size: int, episodes: int | None = None) -> ClosedLoopConfig:
     """A set's demonstrations as a closed-loop config (`episodes`: that many instead of the set's own)."""
     seed, count, shifts = SETS[name]
@@ -312,7 +317,7 @@ def main() -> None:
     root.mkdir(parents=True, exist_ok=True)
     check_kept(root, args)
     make_data(root, args)
-    retargeter = Retargeter(load_embodiment("x2w"), RetargetConfig(placement=PlacementConfig(stance=STANCE)))
+    retargeter = station_retargeter()
     loops = {name: closed_loop_config(name, args.image_size) for name in SETS}
     refs = {name: references(loop, retargeter) for name, loop in loops.items()}
     print(f"data ready in {time.perf_counter() - start:.0f} s; {args.preset} preset at {args.image_size} px, chunk "
@@ -453,7 +458,7 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
     loop, collection = common["loops"]["collection"], common["refs"]["collection"]
     if max(union.values()) > len(collection):  # a lopsided split: more collection demonstrations, the first ones the same
         loop = closed_loop_config("collection", args.image_size, max(union.values()))
-        collection = references(loop, Retargeter(load_embodiment("x2w"), RetargetConfig(placement=PlacementConfig(stance=STANCE))))
+        collection = references(loop, station_retargeter())
     with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         collected = list(pool.map(_collect, [{"checkpoint": run["checkpoint"], "loop": loop, "refs": collection,
                                               "counts": union} for run in robot_only]))

@@ -186,7 +186,7 @@ def test_same_seed_same_session(tmp_path):
     config = SynthConfig(seed=9, seconds=0.5, resolution=160)
     folders = [synthesize(tmp_path / "a", config), synthesize(tmp_path / "b", config, workers=1),
                synthesize(tmp_path / "c", SynthConfig(seed=10, seconds=0.5, resolution=160))]
-    a, b, c = (_digest(f) for f in folders)
+    a, b = (_digest(f) for f in folders[:2])
     videos = {name for name in a if name.endswith(".mp4")}
     assert set(a) == set(b) and videos
     # every file but the videos byte for byte; libx264 does not give the same bytes for the same
