@@ -3,6 +3,7 @@
     python benchmarks/bench_cotrain.py --keep /tmp/cotrain          # the whole experiment, ~35 min on 2 cores
     python benchmarks/bench_cotrain.py --seeds 1 --steps 200 --shares 0 0.5 --dagger-budget 0   # a quick look
     python benchmarks/bench_cotrain.py --validation-only --steps 1500 --keep /tmp/cotrain-1500  # choosing a setting
+    python benchmarks/bench_cotrain.py --shares 0 --dagger-rounds 3 --keep /tmp/cotrain-dagger  # DAgger as XR-2 ran it
     python benchmarks/bench_cotrain.py --device cuda --steps 30000 --preset small --image-size 64   # on a GPU
 
 The task family (fixed before the first run; docs/cotrain_experiment.md): fold the garments on the
@@ -29,8 +30,10 @@ policy strays 5 cm from the demonstration (`umi2robot.interventions`; `synth-rob
 correction from the policy's joints there, over a human's recovery time), and the policy is
 post-trained on its demos and B (24) of its corrections (1:1 by trajectory count) for the same
 steps whichever way B is split: by XR-2's rule from the robot-only policies' validation success,
-uniformly, or not at all (demos only).
-Judged inside the slice and, on the weakest sub-task alone, on 12 more held-out items.
+uniformly, or not at all (demos only). With `--dagger-rounds R` (XR-2 ran 3) this repeats: each
+round on fresh collection demonstrations, from the last round's policy, on every correction so far,
+the rule reading its own last policies' validation success.
+Judged each round inside the slice and, on the weakest sub-task alone, on 12 more held-out items.
 Printed: tables (mean and min–max over seeds), the machine and the command; written:
 results.json and cotrain_experiment.png in the output folder.
 """
@@ -108,10 +111,11 @@ def station_retargeter() -> Retargeter:
     return Retargeter(load_embodiment("x2w"), RetargetConfig(placement=PlacementConfig(stance=STANCE)))
 
 
-def closed_loop_config(name: str, size: int, episodes: int | None = None) -> ClosedLoopConfig:
-    """A set's demonstrations as a closed-loop config (`episodes`: that many instead of the set's own)."""
-    seed, count, shifts = SETS[name]
-    episodes = episodes or count
+def closed_loop_config(name: str, size: int, episodes: int | None = None, seed: int | None = None) -> ClosedLoopConfig:
+    """A set's demonstrations as a closed-loop config (`episodes`: that many instead of the set's own;
+    `seed`: another set of demonstrations like it)."""
+    own, count, shifts = SETS[name]
+    seed, episodes = seed or own, episodes or count
     demos = demo_config(seed, episodes, shifts, size)
     seeds = tuple(seed * 1000 + i for i in range(episodes))  # the rollout seeds write_robot_demos uses
     return ClosedLoopConfig(seeds=seeds, seconds=SECONDS, resolution=size, garment_shifts=tuple(demos.shift_for(s) for s in seeds),
@@ -133,12 +137,12 @@ def write_demo_sets(jobs: list[tuple[Path, RobotDemoConfig]], workers: int) -> N
 
 
 def make_data(root: Path, args) -> None:
-    """Robot demos, the test sets as datasets (for the offline error) and the UMI sessions."""
+    """Robot demos, the test sets as datasets (for the offline error) and, where a run reads them, the UMI sessions."""
     size = args.image_size
     write_demo_sets([(root / "robot", demo_config(1, args.robot_rollouts, ROBOT_SLICE, size))]
                     + [(root / f"test-{name}", demo_config(*SETS[name], size)) for name in WITH_DATASETS],
                     args.workers)
-    if not (root / "umi" / "meta" / "info.json").exists():
+    if any(share > 0 for share in args.shares) and not (root / "umi" / "meta" / "info.json").exists():
         shifts = np.linspace(*FAMILY, args.umi_sessions)
         sessions = [synthesize(root / "sessions" / f"s{i}", SynthConfig(seed=100 + i, seconds=SECONDS, resolution=64,
                                                                          garment_shift=float(w)), workers=args.workers)
@@ -241,7 +245,9 @@ def plot(results: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    dagger = results.get("dagger")
+    fig, axes = plt.subplots(1, 3 if dagger else 1, figsize=(16 if dagger else 6, 4.2), squeeze=False)
+    a = axes[0][0]
     items = SETS["outside"][1] + SETS["outside-more"][1]
     shares = sorted(results["shares"], key=float)
     for name, colour in (("outside", "tab:red"), ("inside", "tab:blue")):
@@ -254,26 +260,24 @@ def plot(results: dict, path: Path) -> None:
     a.set(xlabel="UMI share of the training samples", ylabel=f"closed-loop sub-task success, {items} held-out items",
           title="robot demos narrow, UMI wide: success vs UMI share", ylim=(-0.05, 1.05))
     a.legend()
-    if results.get("dagger"):
-        dagger = results["dagger"]
-        rules = (("robot only", "before post-training", "tab:blue"), ("demos only", "post-trained on demos only", "tab:cyan"),
-                 ("uniform", "+ corrections, uniform", "tab:grey"), ("budget rule", "+ corrections, budget rule", "tab:green"))
-        groups = (("weakest", f"{dagger['weakest']}, {SETS['weakest'][1]} more items"), ("inside", "every sub-task, inside"))
-        width = 0.2
-        for i, (rule, label, colour) in enumerate(rules):
-            runs = dagger[rule]["runs"]
-            values = np.array([[r[g]["success"] for r in runs] for g, _ in groups if all(g in r for r in runs)])
-            x = np.arange(len(values)) + (i - 1.5) * width
-            mean = values.mean(axis=1)
-            counts = "" if rule in ("robot only", "demos only") else f" {dagger[rule]['counts']}"
-            b.bar(x, mean, width, yerr=[mean - values.min(axis=1), values.max(axis=1) - mean], capsize=3, color=colour,
-                  label=label + counts)
-            for k, v in enumerate(values):  # each seed (the same base policy across the bars)
-                b.plot(np.full(len(v), x[k]), v, "k.", ms=4)
-        b.set_xticks(range(len(groups)), [g[1] for g in groups])
-        b.set(ylabel="closed-loop success", ylim=(0, 1.05),
-              title=f"DAgger: {dagger['budget']} takeovers per policy, {dagger['post_steps']} steps of post-training")
-        b.legend(fontsize=7, loc="upper left")
+    if dagger:
+        rules = (("demos only", "post-trained on demos only", "tab:cyan", -0.1), ("uniform", "+ corrections, uniform", "tab:grey", 0),
+                 ("budget rule", "+ corrections, budget rule", "tab:green", 0.1))
+        panels = (("weakest", f"{dagger['weakest']} alone, {SETS['weakest'][1]} more items"), ("inside", "every sub-task, inside"))
+        for axis, (group, title) in zip(axes[0][1:], panels):
+            for rule, label, colour, dx in rules:
+                rounds = [dagger["robot only"]["runs"]] + [r["runs"] for r in dagger[rule]["rounds"]]
+                values = [[run[group]["success"] for run in runs] for runs in rounds]
+                mean = [np.mean(v) for v in values]
+                x = np.arange(len(values)) + dx
+                axis.errorbar(x, mean, yerr=[[m - min(v) for m, v in zip(mean, values)], [max(v) - m for m, v in zip(mean, values)]],
+                              marker="o", capsize=3, color=colour, label=label)
+                for k, v in enumerate(values):  # each seed
+                    axis.plot(np.full(len(v), x[k]), v, "k.", ms=3)
+            axis.set_xticks(range(dagger["rounds"] + 1))
+            axis.set(xlabel="DAgger round (0: the robot-only policy)", ylabel="closed-loop success", ylim=(-0.05, 1.05),
+                     title=f"DAgger, {title}: {dagger['budget']} takeovers a round")
+            axis.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -284,7 +288,10 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3, help="training seeds per run (default: 3)")
     parser.add_argument("--shares", type=float, nargs="+", default=[0.0, 0.25, 0.5, 0.75], help="UMI shares swept")
     parser.add_argument("--dagger-budget", type=int, default=24, help="DAgger corrections per policy (0: no DAgger runs)")
-    parser.add_argument("--post-steps", type=int, default=500, help="DAgger post-training steps (default: 500)")
+    parser.add_argument("--dagger-rounds", type=int, default=1,
+                        help="DAgger rounds, each collecting the budget anew and post-training on every correction so far "
+                             "(default: 1)")
+    parser.add_argument("--post-steps", type=int, default=500, help="DAgger post-training steps a round (default: 500)")
     parser.add_argument("--post-lr", type=float, default=1e-3, help="DAgger post-training learning rate (default: 1e-3)")
     parser.add_argument("--robot-rollouts", type=int, default=8)
     parser.add_argument("--umi-sessions", type=int, default=16,
@@ -434,83 +441,123 @@ def _collect(job: dict) -> list[dict]:
     return [dataclasses.asdict(t) for t in collect_takeovers(policy, job["loop"], job["counts"], refs=job["refs"])]
 
 
+def collect_round(policies: dict, counts: dict, number: int, common: dict, args) -> dict:
+    """Round `number`'s takeovers of each policy (`policies`: key -> checkpoint; `counts`: key -> per
+    sub-task): a checkpoint that several keys share (the first round's robot-only policy, which every
+    split starts from) is rolled out once, for the most either split asks of a sub-task."""
+    union: dict[str, dict[str, int]] = {}
+    for key, checkpoint in policies.items():
+        mine = union.setdefault(checkpoint, {})
+        for i, s in enumerate(SUBTASKS):
+            mine[s] = max(mine.get(s, 0), int(counts[key][i]))
+    union = {c: {s: n for s, n in u.items() if n} for c, u in union.items()}
+    need = max(max(u.values(), default=0) for u in union.values())
+    # fresh collection demonstrations each round (a deployment meets new scenes), the first round's the collection set
+    loop = closed_loop_config("collection", args.image_size, max(need, SETS["collection"][1]),
+                              seed=SETS["collection"][0] + 100 * (number - 1))
+    collection = (common["refs"]["collection"] if number == 1 and need <= SETS["collection"][1]
+                  else references(loop, station_retargeter()))
+    with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        collected = dict(zip(union, pool.map(_collect, [{"checkpoint": c, "loop": loop, "refs": collection, "counts": u}
+                                                        for c, u in union.items()])))
+    return {key: collected[checkpoint] for key, checkpoint in policies.items()}
+
+
 def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict:
-    """XR-2's DAgger stage: each robot-only policy is rolled out on collection demonstrations, an
-    operator takes over where it strays (`umi2robot.interventions`), and it is post-trained on its
-    demos and those corrections, 1:1 by trajectory count; the budget split by XR-2's rule from the
-    robot-only policies' per-sub-task validation success (ties: the earlier sub-task is the weaker)
-    against the same budget split uniformly, and against post-training on the demos alone for the
-    same steps (equal compute). Judged inside the slice and on the weakest sub-task over 12 more items."""
+    """XR-2's DAgger stage, `args.dagger_rounds` rounds: each round every policy is rolled out on fresh
+    collection demonstrations, an operator takes over where it strays (`umi2robot.interventions`), and it
+    is post-trained from where it stands on its demos and every correction so far (dataset aggregation),
+    1:1 by trajectory count. The round's budget is split by XR-2's rule from that policy's per-sub-task
+    validation success (mean over seeds; ties: the earlier sub-task is the weaker), against the same
+    budget split uniformly, and against post-training on the demos alone for the same steps (equal
+    compute). Judged each round inside the slice and on the weakest sub-task (the robot-only policies'
+    on validation) over 12 more items."""
     root = common["root"]
-    success = [float(np.mean([r["validation"]["per_subtask"].get(s, 0.0) for r in robot_only])) for s in SUBTASKS]
+
+    def validation_success(runs: list[dict]) -> list[float]:
+        return [float(np.mean([r["validation"]["per_subtask"].get(s, 0.0) for r in runs])) for s in SUBTASKS]
+
+    success = validation_success(robot_only)
     weakest = SUBTASKS[int(np.argmin(success))]
-    out = {"budget": args.dagger_budget, "validation_success": dict(zip(SUBTASKS, success)), "weakest": weakest,
-           "post_steps": args.post_steps, "post_lr": args.post_lr}
+    out = {"budget": args.dagger_budget, "rounds": args.dagger_rounds, "validation_success": dict(zip(SUBTASKS, success)),
+           "weakest": weakest, "post_steps": args.post_steps, "post_lr": args.post_lr}
     refs = {**common["refs"], "weakest": [dataclasses.replace(r, subtasks=[x for x in r.subtasks if x[2] == weakest])
                                           for r in common["refs"]["weakest"]]}
     common = {**common, "refs": refs}
-    splits = {"budget rule": allocate_trajectories(dagger_allocation(success), args.dagger_budget),
-              "uniform": allocate_trajectories(np.full(len(SUBTASKS), 1 / len(SUBTASKS)), args.dagger_budget)}
-    # the k-th takeover of a sub-task is on the k-th collection demonstration, so both splits share their first ones
-    union = {s: int(max(counts[i] for counts in splits.values())) for i, s in enumerate(SUBTASKS)}
-    union = {s: c for s, c in union.items() if c}
-    t0 = time.perf_counter()
-    loop, collection = common["loops"]["collection"], common["refs"]["collection"]
-    if max(union.values()) > len(collection):  # a lopsided split: more collection demonstrations, the first ones the same
-        loop = closed_loop_config("collection", args.image_size, max(union.values()))
-        collection = references(loop, station_retargeter())
-    with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        collected = list(pool.map(_collect, [{"checkpoint": run["checkpoint"], "loop": loop, "refs": collection,
-                                              "counts": union} for run in robot_only]))
-    out["takeovers"] = collected
-    print(f"\ntakeovers collected in {time.perf_counter() - t0:.0f} s: per sub-task, over the robot-only seeds, the share "
-          "where the policy strayed 5 cm (else: taken over where it strayed furthest), the median frame and distance")
-    for s in union:
-        mine = [t for seed in collected for t in seed if t["subtask"] == s]
-        print(f"  {s}: strayed {np.mean([t['strayed'] for t in mine]):.2f}, frame {np.median([t['frame'] for t in mine]):.0f}, "
-              f"{np.median([t['stray_mm'] for t in mine]):.0f} mm, base moved {max(t['base_stray_mm'] for t in mine):.0f} mm at most")
-    folders, demo_sets = {}, []
-    for rule, counts in splits.items():
-        out[rule] = {"counts": [int(c) for c in counts]}
-        for seed, takeovers in enumerate(collected):
-            chosen = [t for i, s in enumerate(SUBTASKS) for t in [t for t in takeovers if t["subtask"] == s][:counts[i]]]
-            # named by the split: a kept folder from another allocation is never taken for this one
-            folders[rule, seed] = root / f"dagger-{rule.replace(' ', '-')}-{'-'.join(map(str, counts))}-seed{seed}"
-            demo_sets.append((folders[rule, seed], demo_config(3, 0, ROBOT_SLICE, args.image_size, takeovers=tuple(
-                Takeover(**t).as_tuple() for t in chosen))))
-    write_demo_sets(demo_sets, args.workers)
-    post = {"init_from": None, "steps": args.post_steps, "lr": args.post_lr}
-    jobs = []
-    for rule in splits:
-        jobs += [{**common, "rule": rule, "seed": seed, "name": f"post-{folders[rule, seed].name}", "mixture": {},
-                  "datasets": [robot, {"path": str(folders[rule, seed]), "source": "dagger"}], "sets": ("inside", "weakest"),
-                  "post": {**post, "init_from": robot_only[seed]["checkpoint"]}} for seed in range(args.seeds)]
-    # equal compute without corrections: the same post-training steps on the demos alone
-    jobs += [{**common, "rule": "demos only", "seed": seed, "name": f"post-demos-only-seed{seed}", "mixture": {},
-              "datasets": [robot], "sets": ("inside", "weakest"), "post": {**post, "init_from": run["checkpoint"]}}
-             for seed, run in enumerate(robot_only)]
-    # and the robot-only policies themselves on the extra items (no post-training)
-    jobs += [{**common, "rule": "robot only", "seed": seed, "checkpoint": run["checkpoint"], "sets": ("weakest",)}
-             for seed, run in enumerate(robot_only)]
-    out["demos only"] = {"counts": [0] * len(SUBTASKS)}
-    out["robot only"] = {"counts": [0] * len(SUBTASKS)}
-    done = run_all(jobs, args.workers, lambda j, r: f"{j['rule']}, seed {j['seed']}: {weakest} on the "
-                                                    f"{len(refs['weakest'])} more items {r['weakest']['success']:.2f}")
-    for job, result in zip(jobs, done):
-        if job["rule"] == "robot only":
-            result = {**robot_only[job["seed"]], "weakest": result["weakest"]}
-        out[job["rule"]].setdefault("runs", []).append(result)
-    print(f"\nDAgger: {args.dagger_budget} corrections per policy, post-training {args.post_steps} steps at lr {args.post_lr}; "
-          "validation success of the robot-only policies per sub-task: "
+    splits = {"budget rule": lambda s: allocate_trajectories(dagger_allocation(s), args.dagger_budget),
+              "uniform": lambda s: allocate_trajectories(np.full(len(SUBTASKS), 1 / len(SUBTASKS)), args.dagger_budget)}
+    seeds = range(len(robot_only))
+    # the robot-only policies themselves on the extra items: every rule's round 0
+    done = run_all([{**common, "rule": "robot only", "seed": seed, "checkpoint": run["checkpoint"], "sets": ("weakest",)}
+                    for seed, run in enumerate(robot_only)], args.workers,
+                   lambda j, r: f"robot only, seed {j['seed']}: {weakest} on the {len(refs['weakest'])} more items "
+                                f"{r['weakest']['success']:.2f}")
+    out["robot only"] = {"counts": [0] * len(SUBTASKS), "runs": [{**run, "weakest": r["weakest"]}
+                                                                 for run, r in zip(robot_only, done)]}
+    current = {(rule, seed): robot_only[seed]["checkpoint"] for rule in (*splits, "demos only") for seed in seeds}
+    read = {rule: success for rule in splits}  # the validation success each rule's next split reads
+    corrections = {(rule, seed): [] for rule in splits for seed in seeds}
+    history = {rule: [] for rule in splits}  # each round's counts: in the names, so no kept run is taken for another
+    for number in range(1, args.dagger_rounds + 1):
+        t0 = time.perf_counter()
+        counts = {rule: [int(c) for c in split(read[rule])] for rule, split in splits.items()}
+        keys = {(rule, seed): counts[rule] for rule in splits for seed in seeds}
+        collected = collect_round({key: current[key] for key in keys}, keys, number, common, args)
+        print(f"\nround {number}: takeovers collected in {time.perf_counter() - t0:.0f} s; per sub-task, over the policies, the "
+              "share where the policy strayed 5 cm (else: taken over where it strayed furthest) and the median distance")
+        everything = [t for seed_takeovers in collected.values() for t in seed_takeovers]
+        for s in SUBTASKS:
+            mine = [t for t in everything if t["subtask"] == s]
+            if mine:
+                print(f"  {s}: strayed {np.mean([t['strayed'] for t in mine]):.2f}, {np.median([t['stray_mm'] for t in mine]):.0f} mm")
+        demo_sets, folders = [], {}
+        for rule in splits:
+            history[rule].append(counts[rule])
+            tag = "_".join("-".join(map(str, c)) for c in history[rule])
+            for seed in seeds:
+                takeovers = collected[rule, seed]
+                corrections[rule, seed] += [t for i, s in enumerate(SUBTASKS)
+                                            for t in [t for t in takeovers if t["subtask"] == s][:counts[rule][i]]]
+                folders[rule, seed] = root / f"dagger-{rule.replace(' ', '-')}-{tag}-seed{seed}"
+                demo_sets.append((folders[rule, seed], demo_config(3, 0, ROBOT_SLICE, args.image_size, takeovers=tuple(
+                    Takeover(**t).as_tuple() for t in corrections[rule, seed]))))
+        write_demo_sets(demo_sets, args.workers)
+        last = number == args.dagger_rounds
+        post = {"steps": args.post_steps, "lr": args.post_lr}
+        jobs = [{**common, "rule": rule, "seed": seed, "name": f"post-{folders[rule, seed].name}", "mixture": {},
+                 "datasets": [robot, {"path": str(folders[rule, seed]), "source": "dagger"}],
+                 # the rule's next split reads its policies' validation success
+                 "sets": ("inside", "weakest") + (() if last or rule != "budget rule" else ("validation",)),
+                 "post": {**post, "init_from": current[rule, seed]}} for rule in splits for seed in seeds]
+        jobs += [{**common, "rule": "demos only", "seed": seed, "name": f"post-demos-only-r{number}-seed{seed}", "mixture": {},
+                  "datasets": [robot], "sets": ("inside", "weakest"), "post": {**post, "init_from": current["demos only", seed]}}
+                 for seed in seeds]
+        done = run_all(jobs, args.workers, lambda j, r: f"round {number}, {j['rule']}, seed {j['seed']}: {weakest} on the "
+                                                        f"{len(refs['weakest'])} more items {r['weakest']['success']:.2f}, "
+                                                        f"inside {r['inside']['success']:.2f}")
+        for job, result in zip(jobs, done):
+            current[job["rule"], job["seed"]] = result["checkpoint"]
+            rounds = out.setdefault(job["rule"], {"rounds": []})["rounds"]
+            if len(rounds) < number:
+                rounds.append({"counts": counts.get(job["rule"], [0] * len(SUBTASKS)), "runs": []})
+            rounds[-1]["runs"].append(result)
+        if not last:
+            read["budget rule"] = validation_success(out["budget rule"]["rounds"][-1]["runs"])
+    for rule in (*splits, "demos only"):  # the last round's policies, and every correction a policy was given
+        out[rule]["runs"] = out[rule]["rounds"][-1]["runs"]
+        out[rule]["counts"] = [int(sum(r["counts"][i] for r in out[rule]["rounds"])) for i in range(len(SUBTASKS))]
+    print(f"\nDAgger: {args.dagger_rounds} round(s) of {args.dagger_budget} corrections per policy, post-training "
+          f"{args.post_steps} steps at lr {args.post_lr} a round; validation success of the robot-only policies per sub-task: "
           + ", ".join(f"{s} {v:.2f}" for s, v in zip(SUBTASKS, success)))
     more = len(refs["weakest"])
-    print(f"| post-training | corrections per sub-task ({', '.join(SUBTASKS)}) | {weakest} (weakest), inside | "
+    print(f"| round | post-training | corrections this round ({', '.join(SUBTASKS)}) | {weakest} (weakest), inside | "
           f"{weakest}, {more} more items (successes) | all sub-tasks inside |")
-    print("|---|---|---|---|---|")
-    for rule in ("robot only", "demos only", *splits):
-        runs = out[rule]["runs"]
+    print("|---|---|---|---|---|---|")
+    for number, rule, entry in [(0, "robot only", out["robot only"])] + [
+            (k + 1, rule, out[rule]["rounds"][k]) for k in range(args.dagger_rounds) for rule in ("demos only", *splits)]:
+        runs = entry["runs"]
         wins = sum(round(r["weakest"]["success"] * more) for r in runs)
-        print(f"| {rule} | {out[rule]['counts']} | {spread([r['inside']['per_subtask'].get(weakest, 0.0) for r in runs])} | "
+        print(f"| {number} | {rule} | {entry['counts']} | {spread([r['inside']['per_subtask'].get(weakest, 0.0) for r in runs])} | "
               f"{spread([r['weakest']['success'] for r in runs])} ({wins} of {more * len(runs)}) | "
               f"{spread([r['inside']['success'] for r in runs])} |")
     return out
