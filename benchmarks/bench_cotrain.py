@@ -246,25 +246,28 @@ def plot(results: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     dagger = results.get("dagger")
-    fig, axes = plt.subplots(1, 3 if dagger else 1, figsize=(16 if dagger else 6, 4.2), squeeze=False)
+    shares = sorted(results["shares"], key=float)
+    sweep = len(shares) > 1 or not dagger  # one share and DAgger (`--shares 0`): the DAgger panels alone
+    panels = sweep + 2 * bool(dagger)
+    fig, axes = plt.subplots(1, panels, figsize=(5.4 * panels, 4.2), squeeze=False)
     a = axes[0][0]
     items = SETS["outside"][1] + SETS["outside-more"][1]
-    shares = sorted(results["shares"], key=float)
-    for name, colour in (("outside", "tab:red"), ("inside", "tab:blue")):
+    for name, colour in (("outside", "tab:red"), ("inside", "tab:blue")) if sweep else ():
         runs = [[pooled(r, (name, f"{name}-more")) for r in results["shares"][s]] for s in shares]
         x = [float(s) for s in shares]
         mean = [np.mean(v) for v in runs]
         a.errorbar(x, mean, yerr=[[m - min(v) for m, v in zip(mean, runs)], [max(v) - m for m, v in zip(mean, runs)]],
                    marker="o", capsize=4, color=colour, label=f"{name} the robot slice")
-    a.axhline(0, color="grey", lw=1, ls=":", label="holding still")
-    a.set(xlabel="UMI share of the training samples", ylabel=f"closed-loop sub-task success, {items} held-out items",
-          title="robot demos narrow, UMI wide: success vs UMI share", ylim=(-0.05, 1.05))
-    a.legend()
+    if sweep:
+        a.axhline(0, color="grey", lw=1, ls=":", label="holding still")
+        a.set(xlabel="UMI share of the training samples", ylabel=f"closed-loop sub-task success, {items} held-out items",
+              title="robot demos narrow, UMI wide: success vs UMI share", ylim=(-0.05, 1.05))
+        a.legend()
     if dagger:
         rules = (("demos only", "post-trained on demos only", "tab:cyan", -0.1), ("uniform", "+ corrections, uniform", "tab:grey", 0),
                  ("budget rule", "+ corrections, budget rule", "tab:green", 0.1))
-        panels = (("weakest", f"{dagger['weakest']} alone, {SETS['weakest'][1]} more items"), ("inside", "every sub-task, inside"))
-        for axis, (group, title) in zip(axes[0][1:], panels):
+        groups = (("weakest", f"{dagger['weakest']} alone, {SETS['weakest'][1]} more items"), ("inside", "every sub-task, inside"))
+        for axis, (group, title) in zip(axes[0][int(sweep):], groups):
             for rule, label, colour, dx in rules:
                 rounds = [dagger["robot only"]["runs"]] + [r["runs"] for r in dagger[rule]["rounds"]]
                 values = [[run[group]["success"] for run in runs] for runs in rounds]
