@@ -115,7 +115,7 @@ def closed_loop_config(name: str, size: int, episodes: int | None = None, seed: 
     """A set's demonstrations as a closed-loop config (`episodes`: that many instead of the set's own;
     `seed`: another set of demonstrations like it)."""
     own, count, shifts = SETS[name]
-    seed, episodes = seed or own, episodes or count
+    seed, episodes = own if seed is None else seed, episodes or count
     demos = demo_config(seed, episodes, shifts, size)
     seeds = tuple(seed * 1000 + i for i in range(episodes))  # the rollout seeds write_robot_demos uses
     return ClosedLoopConfig(seeds=seeds, seconds=SECONDS, resolution=size, garment_shifts=tuple(demos.shift_for(s) for s in seeds),
