@@ -320,6 +320,8 @@ def main() -> None:
                         help="train the share runs and judge them on the validation sets alone (how settings are chosen: "
                              "no test set is touched, no DAgger)")
     args = parser.parse_args()
+    if args.dagger_rounds < 1:
+        parser.error(f"--dagger-rounds must be 1 or more (got {args.dagger_rounds}); --dagger-budget 0 skips DAgger")
     header("co-training for coverage: robot demos in a narrow slice, UMI sessions across the task family")
     start = time.perf_counter()
     tmp = tempfile.TemporaryDirectory()
@@ -506,13 +508,15 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
         counts = {rule: [int(c) for c in split(read[rule])] for rule, split in splits.items()}
         keys = {(rule, seed): counts[rule] for rule in splits for seed in seeds}
         collected = collect_round({key: current[key] for key in keys}, keys, number, common, args)
+        out.setdefault("takeovers", []).append({f"{rule}, seed {seed}": t for (rule, seed), t in collected.items()})
         print(f"\nround {number}: takeovers collected in {time.perf_counter() - t0:.0f} s; per sub-task, over the policies, the "
-              "share where the policy strayed 5 cm (else: taken over where it strayed furthest) and the median distance")
+              "share where the policy strayed 5 cm (else: taken over where it strayed furthest), the median frame and distance")
         everything = [t for seed_takeovers in collected.values() for t in seed_takeovers]
         for s in SUBTASKS:
             mine = [t for t in everything if t["subtask"] == s]
             if mine:
-                print(f"  {s}: strayed {np.mean([t['strayed'] for t in mine]):.2f}, {np.median([t['stray_mm'] for t in mine]):.0f} mm")
+                print(f"  {s}: strayed {np.mean([t['strayed'] for t in mine]):.2f}, frame {np.median([t['frame'] for t in mine]):.0f}, "
+                      f"{np.median([t['stray_mm'] for t in mine]):.0f} mm, base moved {max(t['base_stray_mm'] for t in mine):.0f} mm at most")
         demo_sets, folders = [], {}
         for rule in splits:
             history[rule].append(counts[rule])
