@@ -56,18 +56,22 @@ def test_takeover_where_the_policy_strays(demonstration, tmp_path):
         ep = data.episode(i)
         start, end, _ = next(s for s in reference.subtasks if s[2] == t.subtask)
         left = end - start - t.frame  # the demonstration's frames from the takeover to the sub-task's end
-        # the operator's recovery takes a human segment (0.8 s at least) however little of the sub-task is left:
-        # the demonstration's last frame is held until it is done
-        assert len(ep["action"]) >= max(left, 0.8 * 30) and ep["is_intervention"].all()
-        assert set(ep["annotation.step"]) == {t.subtask}
-        # the correction starts where the policy was and ends on the demonstration
+        n = len(ep["action"])
+        # the operator's recovery takes a human segment (0.8 s at least) however little of the sub-task is left
+        assert n >= max(left, 0.8 * 30) and ep["is_intervention"].all()
+        # the correction starts where the policy was and follows the demonstration from the takeover on, the
+        # operator's offset fading to nothing: it ends on the demonstration
+        shown = start + t.frame + np.arange(n)
+        gap = np.abs(ep["observation.state"][:, :22] - reference.joints[shown]).max(axis=1)
         np.testing.assert_allclose(ep["observation.state"][0, :22], reference.joints[start], atol=1e-5)
-        np.testing.assert_allclose(ep["observation.state"][-1, :22], reference.joints[end - 1], atol=1e-5)
+        assert gap[-1] < 1e-5 and (np.diff(gap) <= 1e-5).all()
+        labels = [next(label for a, b, label in reference.subtasks if a <= k < b) for k in shown]
+        assert list(ep["annotation.step"]) == labels and labels[:left] == [t.subtask] * left
         if t.subtask == "lift":  # a quick sub-task: a hold-still policy strays with fewer frames left than that
-            assert left < len(ep["action"])
-            # the held frames carry the operator's last stretch towards the sub-task's end, never away from it
-            gap = np.abs(ep["observation.state"][left - 1:, :22] - reference.joints[end - 1]).max(axis=1)
-            assert gap[0] > 0.01 and (np.diff(gap) <= 1e-9).all()
+            # the operator carries on into the next sub-task as the demonstration does (its frames, its label)
+            # rather than holding the lift's last pose, which would teach the fold's start to stand still
+            assert left < n and labels[left] == "fold one side over"
+            assert np.abs(np.diff(ep["observation.state"][left - 1:, :22], axis=0)).max() > 1e-3
     bad = tmp_path / "bad"
     with pytest.raises(ValueError, match="offsets have 3 joints; x2w has 22"):
         write_robot_demos(bad, RobotDemoConfig(episodes=0, seconds=6.0, resolution=32, codec="h264",

@@ -164,17 +164,21 @@ def correction(n: int, cuts: list[EpisodeCut], joints_in_arms: np.ndarray, rng: 
     return offset, human
 
 
-def takeover_correction(joints: np.ndarray, cut: EpisodeCut, frame: int, offsets: np.ndarray,
+def takeover_correction(joints: np.ndarray, cut: EpisodeCut, frame: int, offsets: np.ndarray, until: int,
                         rng: np.random.Generator, config: RobotDemoConfig) -> tuple[np.ndarray, np.ndarray]:
     """The operator's correction from a takeover `frame` frames into a sub-task's stretch `cut`, where
     the policy had left the joints off the demonstration by `offsets`: the demonstration's frames from
-    there to the stretch's end, then its last frame held (the scene as the sub-task leaves it) for as
-    long as the operator still needs, since bringing the joints back takes a human segment's length
-    however little of the stretch is left (a policy lagging a quick lift strays on its last frames).
-    (rollout frames shown, (F, J) joints per frame)."""
+    there to the stretch's end or, while the operator still needs to bring the joints back (a human
+    segment's length however little of the stretch is left: a policy lagging a quick lift strays on
+    its last frames), on into what follows, up to frame `until` (the item's end), whose last frame is
+    held only where the item ends first. An operator carries on with the task as they recover; a
+    sub-task's last pose held instead would label the next sub-task's start "stand still", which is
+    what post-training on such corrections taught lift and fold. (rollout frames shown, (F, J) joints
+    per frame)."""
     start = cut.start + frame
     back = _recovery_frames(rng, config)
-    frames = np.concatenate([np.arange(start, cut.end), np.full(max(0, back - (cut.end - start)), cut.end - 1)])
+    stop = min(until, start + max(back, cut.end - start))
+    frames = np.concatenate([np.arange(start, stop), np.full(max(0, back - (stop - start)), stop - 1)])
     offset = np.zeros((len(frames), joints.shape[1]))
     offset[:back] = np.asarray(offsets, float) * _fade(back)[:, None]
     return frames, joints[frames] + offset
@@ -251,7 +255,9 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
                 for cut in _first_stretch(cuts, labels, subtask):
                     if cut.start + takeover[2] >= cut.end - 1:
                         continue
-                    k, moved = takeover_correction(joints, cut, takeover[2], np.array(takeover[3]), drift_rng, config)
+                    item_end = next((c.end for c in cuts if c.start <= cut.start < c.end), len(joints))
+                    k, moved = takeover_correction(joints, cut, takeover[2], np.array(takeover[3]), item_end, drift_rng,
+                                                   config)
                     moved = np.clip(moved, lower, upper)
                     ep = build_episode(retargeter.robot, moved, result.T_world_base[k], 1 / FPS)
                     pieces.append((cut.task, k, moved, ep.state, ep.action, np.ones(len(k), bool)))
