@@ -23,6 +23,26 @@ def hold(observation, prefix):
     return np.tile(np.concatenate([observation["state"][:22], np.zeros(3)]), (K, 1))
 
 
+class LateDrift:
+    """The demonstration's actions with the left arm drifting off 0.5 mrad a joint a frame from the
+    sub-task's start: under the 5 cm patience in a short sub-task, and furthest off on its last frame."""
+
+    def __init__(self, refs):
+        from umi2robot.closed_loop import ReplayPolicy
+        from umi2robot.embodiment import load_embodiment
+
+        emb = load_embodiment("x2w")
+        self.replay, self.refs = ReplayPolicy(refs), refs
+        self.arm = [emb.joints.index(j) for j in emb.spec.groups["left_arm"]]
+
+    def __call__(self, observation, prefix):
+        chunk = self.replay(observation, prefix).copy()
+        n = observation["step"]
+        start = next(a for a, b, _ in self.refs[observation["episode"]].subtasks if a <= n < b)
+        chunk[:, self.arm] += 5e-4 * (n - start + 1 + np.arange(len(chunk)))[:, None]
+        return chunk
+
+
 def test_takeover_where_the_policy_strays(demonstration, tmp_path):
     from umi2robot.closed_loop import ReplayPolicy
     from umi2robot.dataset import LeRobotV3
@@ -35,6 +55,12 @@ def test_takeover_where_the_policy_strays(demonstration, tmp_path):
     for t in replayed:  # the demonstration itself never strays: taken over where it is furthest, within the
         # judge's tolerance (the runtime's first chunks are timed on a delay estimate still settling)
         assert not t.strayed and t.stray_mm < 30 and np.abs(t.offsets).max() < 0.05
+    # a policy that never strays but is furthest off on the last frame is taken over on the one before,
+    # leaving a frame of the sub-task to correct (synth-robot drops a takeover on the last)
+    late = collect_takeovers(LateDrift(refs), config, {"grasp": 2}, refs=refs)
+    for t, reference in zip(late, refs):
+        start, end, _ = next(s for s in reference.subtasks if s[2] == "grasp")
+        assert not t.strayed and 5 < t.stray_mm < 50 and t.frame == end - start - 2
 
     with pytest.raises(ValueError, match="need 3 demonstrations"):
         collect_takeovers(hold, config, {"lift": 3}, refs=refs)

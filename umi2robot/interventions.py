@@ -47,9 +47,11 @@ class Takeover:
 def find_takeover(policy, robot, reference: Reference, segment: tuple[int, int, str], cameras,
                   stray_tol: float = STRAY_TOL, runtime: RuntimeConfig | None = None, index: int = 0) -> Takeover:
     """Roll the policy out on one sub-task of `reference` until it strays `stray_tol` (or the sub-task
-    ends). `index`: the reference's place in its list (observations' "episode", as in closed_loop)."""
+    ends). The takeover is never on the sub-task's last frame: no frame of it would be left to correct,
+    and `synth-robot` would drop it, so a split's budget would come out short where a policy never
+    strays (a grasp). `index`: the reference's place in its list (observations' "episode", as in closed_loop)."""
     start, end, label = segment
-    if end - start < 2:
+    if end - start < 3:
         raise ValueError(f"sub-task {label!r} of seed {reference.seed} is {end - start} frame(s) long: nothing to take over")
     sim = KinematicX2W(robot, reference, start, cameras)
     demo_tcp = [tcp_world(robot, reference.joints[k], reference.T_world_base[k]) for k in range(start, end)]
@@ -64,7 +66,7 @@ def find_takeover(policy, robot, reference: Reference, segment: tuple[int, int, 
         frame = n + 1  # the frame the joints have now reached
         tcp = sim.tcp_world()
         stray = max(float(np.linalg.norm(tcp[s][:3, 3] - demo_tcp[frame][s][:3, 3])) for s in SIDES)
-        if stray > worst["stray"]:
+        if frame < end - start - 1 and stray > worst["stray"]:
             worst.update(frame=frame, stray=stray, joints=sim.joints[-1].copy(), base=sim.bases[-1].copy())
         return stray <= stray_tol
 
