@@ -64,7 +64,7 @@ from retarget.placement import PlacementConfig
 from umi2robot.closed_loop import ClosedLoopConfig, evaluate_closed_loop, references
 from umi2robot.convert.batch import convert_batch
 from umi2robot.embodiment import load_embodiment
-from umi2robot.interventions import Takeover
+from umi2robot.interventions import REASONS, Takeover
 from umi2robot.pipeline import PipelineConfig, VideoSettings
 from umi2robot.synth.generate import SynthConfig, synthesize
 from umi2robot.synth.motion import SUBTASKS
@@ -510,12 +510,14 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
         collected = collect_round({key: current[key] for key in keys}, keys, number, common, args)
         out.setdefault("takeovers", []).append({f"{rule}, seed {seed}": t for (rule, seed), t in collected.items()})
         print(f"\nround {number}: takeovers collected in {time.perf_counter() - t0:.0f} s; per sub-task, over the policies, the "
-              "share where the policy strayed 5 cm (else: taken over where it strayed furthest), the median frame and distance")
+              "shares where the policy strayed 5 cm off the demonstration's path / stalled short of its end / did it (taken over "
+              "where furthest off), the median frame reached and distance off the path")
         everything = [t for seed_takeovers in collected.values() for t in seed_takeovers]
         for s in SUBTASKS:
             mine = [t for t in everything if t["subtask"] == s]
             if mine:
-                print(f"  {s}: strayed {np.mean([t['strayed'] for t in mine]):.2f}, frame {np.median([t['frame'] for t in mine]):.0f}, "
+                shares = " / ".join(f"{np.mean([t['reason'] == r for t in mine]):.2f}" for r in REASONS)
+                print(f"  {s}: {shares}, frame {np.median([t['frame'] for t in mine]):.0f}, "
                       f"{np.median([t['stray_mm'] for t in mine]):.0f} mm, base moved {max(t['base_stray_mm'] for t in mine):.0f} mm at most")
         demo_sets, folders = [], {}
         for rule in splits:

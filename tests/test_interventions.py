@@ -23,62 +23,78 @@ def hold(observation, prefix):
     return np.tile(np.concatenate([observation["state"][:22], np.zeros(3)]), (K, 1))
 
 
-class LateDrift:
-    """The demonstration's actions with the left arm drifting off 0.5 mrad a joint a frame from the
-    sub-task's start: under the 5 cm patience in a short sub-task, and furthest off on its last frame."""
+class Drift:
+    """The demonstration's actions with the left arm drifting off `rate` rad a joint a frame from the
+    sub-task's start."""
 
-    def __init__(self, refs):
+    def __init__(self, refs, rate: float):
         from umi2robot.closed_loop import ReplayPolicy
         from umi2robot.embodiment import load_embodiment
 
         emb = load_embodiment("x2w")
-        self.replay, self.refs = ReplayPolicy(refs), refs
+        self.replay, self.refs, self.rate = ReplayPolicy(refs), refs, rate
         self.arm = [emb.joints.index(j) for j in emb.spec.groups["left_arm"]]
 
     def __call__(self, observation, prefix):
         chunk = self.replay(observation, prefix).copy()
         n = observation["step"]
         start = next(a for a, b, _ in self.refs[observation["episode"]].subtasks if a <= n < b)
-        chunk[:, self.arm] += 5e-4 * (n - start + 1 + np.arange(len(chunk)))[:, None]
+        chunk[:, self.arm] += self.rate * (n - start + 1 + np.arange(len(chunk)))[:, None]
         return chunk
 
 
 def test_takeover_where_the_policy_strays(demonstration, tmp_path):
-    from umi2robot.closed_loop import ReplayPolicy
+    from retarget.pipeline import Retargeter
+    from umi2robot.closed_loop import ReplayPolicy, tcp_world
     from umi2robot.dataset import LeRobotV3
+    from umi2robot.embodiment import load_embodiment
     from umi2robot.interventions import collect_takeovers
     from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
+    from umi2robot.trajectory import SIDES
 
     config, refs = demonstration
+
+    def segment(t):
+        return next(s for s in refs[[r.seed for r in refs].index(t.seed)].subtasks if s[2] == t.subtask)
+
     replayed = collect_takeovers(ReplayPolicy(refs), config, {"lift": 2}, refs=refs)
     assert [t.seed for t in replayed] == [99000, 99001]
-    for t in replayed:  # the demonstration itself never strays: taken over where it is furthest, within the
-        # judge's tolerance (the runtime's first chunks are timed on a delay estimate still settling)
-        assert not t.strayed and t.stray_mm < 30 and np.abs(t.offsets).max() < 0.05
-    # a policy that never strays but is furthest off on the last frame is taken over on the one before,
-    # leaving a frame of the sub-task to correct (synth-robot drops a takeover on the last)
-    late = collect_takeovers(LateDrift(refs), config, {"grasp": 2}, refs=refs)
-    for t, reference in zip(late, refs):
-        start, end, _ = next(s for s in reference.subtasks if s[2] == "grasp")
-        assert not t.strayed and 5 < t.stray_mm < 50 and t.frame == end - start - 2
+    for t in replayed:  # the demonstration itself does the sub-task: taken over where it is furthest off, within
+        # the judge's tolerance (the runtime's first chunks are timed on a delay estimate still settling)
+        assert t.reason == "furthest" and t.stray_mm < 30 and np.abs(t.offsets).max() < 0.05
+    # a slow drift under the 5 cm patience still does a short grasp: never taken over on its last frame
+    for t in collect_takeovers(Drift(refs, 5e-4), config, {"grasp": 2}, refs=refs):
+        start, end, _ = segment(t)
+        assert t.reason == "furthest" and 1 < t.stray_mm < 30 and 0 < t.frame < end - start - 1
 
     with pytest.raises(ValueError, match="need 3 demonstrations"):
         collect_takeovers(hold, config, {"lift": 3}, refs=refs)
-    still = collect_takeovers(hold, config, {"reach": 1, "lift": 1}, refs=refs)
-    reference = refs[0]
-    for t in still:
-        start, end, _ = next(s for s in reference.subtasks if s[2] == t.subtask)
-        assert t.strayed and 50 < t.stray_mm < 80 and 0 < t.frame < end - start - 1
-        # the held joints are the sub-task's first; the offsets are those minus the demonstration's at the takeover
-        np.testing.assert_allclose(t.offsets, reference.joints[start] - reference.joints[start + t.frame], atol=1e-9)
+    # a policy that never moves is on the demonstration's path, at its first frame, when its time runs out:
+    # the operator takes over from there, not from where the recording's clock had got to
+    for t in collect_takeovers(hold, config, {"reach": 1, "lift": 1}, refs=refs):
+        assert t.reason == "stalled" and t.frame == 0 and t.stray_mm < 1 and np.abs(t.offsets).max() < 1e-9
+    # a policy that wanders off is taken over where it leaves the path: far into the sub-task, its joints
+    # there relative to the demonstration frame its hands are nearest
+    wander = collect_takeovers(Drift(refs, 4e-3), config, {"reach": 1, "lift": 1}, refs=refs)
+    reference, robot = refs[0], Retargeter(load_embodiment("x2w")).robot
+    for t in wander:
+        start, end, _ = segment(t)
+        assert t.reason == "strayed" and 50 < t.stray_mm < 80 and 5 < t.frame < end - start - 1
+        # the demonstration's joints at `frame` plus the offsets are the policy's where it strayed: its hands
+        # that far off the demonstration's path, the drifting left one the worse
+        k = start + t.frame
+        hands = tcp_world(robot, reference.joints[k] + t.offsets, reference.T_world_base[k])
+        path = [tcp_world(robot, reference.joints[j], reference.T_world_base[j]) for j in range(start, end)]
+        off = {s: min(np.linalg.norm(hands[s][:3, 3] - p[s][:3, 3]) for p in path) for s in SIDES}
+        assert abs(max(off.values()) * 1000 - t.stray_mm) < 0.5 and off["left"] > off["right"]
         assert t.base_stray_mm < 1e-6
 
     out = tmp_path / "corrections"
     write_robot_demos(out, RobotDemoConfig(episodes=0, seconds=6.0, resolution=32, codec="h264",
-                                           takeovers=tuple(t.as_tuple() for t in still)))
+                                           takeovers=tuple(t.as_tuple() for t in wander)))
     data = LeRobotV3(out)
     assert len(data.episodes) == 2
-    for i, t in enumerate(still):
+    for i, t in enumerate(wander):
         ep = data.episode(i)
         start, end, _ = next(s for s in reference.subtasks if s[2] == t.subtask)
         left = end - start - t.frame  # the demonstration's frames from the takeover to the sub-task's end
@@ -89,11 +105,11 @@ def test_takeover_where_the_policy_strays(demonstration, tmp_path):
         # operator's offset fading to nothing: it ends on the demonstration
         shown = start + t.frame + np.arange(n)
         gap = np.abs(ep["observation.state"][:, :22] - reference.joints[shown]).max(axis=1)
-        np.testing.assert_allclose(ep["observation.state"][0, :22], reference.joints[start], atol=1e-5)
+        np.testing.assert_allclose(ep["observation.state"][0, :22], reference.joints[start + t.frame] + t.offsets, atol=1e-5)
         assert gap[-1] < 1e-5 and (np.diff(gap) <= 1e-5).all()
         labels = [next(label for a, b, label in reference.subtasks if a <= k < b) for k in shown]
         assert list(ep["annotation.step"]) == labels and labels[:left] == [t.subtask] * left
-        if t.subtask == "lift":  # a quick sub-task: a hold-still policy strays with fewer frames left than that
+        if t.subtask == "lift":  # a quick sub-task: it strays with fewer frames left than that
             # the operator carries on into the next sub-task as the demonstration does (its frames, its label)
             # rather than holding the lift's last pose, which would teach the fold's start to stand still
             assert left < n and labels[left] == "fold one side over"

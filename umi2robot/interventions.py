@@ -5,12 +5,19 @@
 
 XR-2's corrections are human interventions during on-policy rollouts, so they start from states the
 policy itself visits. Here the policy runs one sub-task of a demonstration in the kinematic X2W,
-from the demonstration's state at its start, as `closed_loop` judges it; the operator takes over at
-the first frame where either TCP is more than `stray_tol` from where the demonstration's is at the
-same moment or, when that never happens before the sub-task's end, where it strayed furthest.
-What `synth-robot` gets: that frame and the policy's joints there relative to the demonstration's,
-from which it writes the operator bringing them back. The base is the demonstration's in the
-correction; how far the policy had moved it is recorded beside (`base_stray_mm`).
+from the demonstration's state at its start and for as long as `closed_loop` gives it, and the
+operator watches where the hands go, not the clock: they take over at the first frame where the
+hands are more than `stray_tol` from anywhere on the demonstration's path for that sub-task
+(`strayed`), or, where the policy stays on the path but the time runs out short of the sub-task's
+end, there (`stalled`), or, where it finishes without straying, where it was furthest off
+(`furthest`, so a budget is spent whatever the policy does). A policy that lags the recording is
+not failing; one that wanders off or stops short is, and those are the states a correction must
+start from (a reach's robot-only policies lag from its first half second and wander off in its
+second half). What `synth-robot` gets: how far along the demonstration the policy had got there
+(the demonstration frame its hands and grippers were nearest) and its joints relative to that
+frame's, from which it writes the operator bringing them back and carrying on. The base is the
+demonstration's in the correction; how far the policy had moved it is recorded beside
+(`base_stray_mm`).
 """
 
 from __future__ import annotations
@@ -22,21 +29,22 @@ import numpy as np
 from cotrain.runtime import RuntimeConfig, simulate_latency
 from retarget.pipeline import RetargetConfig, Retargeter
 from retarget.placement import PlacementConfig
-from umi2robot.closed_loop import ClosedLoopConfig, KinematicX2W, Reference, references, runtime_for, tcp_world
+from umi2robot.closed_loop import FPS, ClosedLoopConfig, KinematicX2W, Reference, apertures, references, runtime_for, tcp_world
 from umi2robot.embodiment import load_embodiment
 from umi2robot.trajectory import SIDES
 
-STRAY_TOL = 0.05  # m: the operator's patience, a TCP this far from the demonstration's
+STRAY_TOL = 0.05  # m: the operator's patience, a TCP this far from anywhere on the demonstration's path
+REASONS = ("strayed", "stalled", "furthest")
 
 
 @dataclass(frozen=True)
 class Takeover:
     seed: int  # the demonstration (synth-robot rollout seed)
     subtask: str
-    frame: int  # into the sub-task, where the operator took over
-    offsets: tuple[float, ...]  # rad per joint: the policy's joints minus the demonstration's there
-    stray_mm: float  # the worse TCP's distance from the demonstration's there
-    strayed: bool  # False: it never strayed stray_tol; taken over where it strayed furthest
+    frame: int  # into the sub-task: the demonstration frame the policy had got to where the operator took over
+    offsets: tuple[float, ...]  # rad per joint: the policy's joints minus the demonstration's at `frame`
+    stray_mm: float  # the worse TCP's distance from the demonstration's path there
+    reason: str  # one of REASONS
     base_stray_mm: float
 
     def as_tuple(self) -> tuple:
@@ -45,17 +53,22 @@ class Takeover:
 
 
 def find_takeover(policy, robot, reference: Reference, segment: tuple[int, int, str], cameras,
-                  stray_tol: float = STRAY_TOL, runtime: RuntimeConfig | None = None, index: int = 0) -> Takeover:
-    """Roll the policy out on one sub-task of `reference` until it strays `stray_tol` (or the sub-task
-    ends). The takeover is never on the sub-task's last frame: no frame of it would be left to correct,
-    and `synth-robot` would drop it, so a split's budget would come out short where a policy never
-    strays (a grasp). `index`: the reference's place in its list (observations' "episode", as in closed_loop)."""
+                  stray_tol: float = STRAY_TOL, runtime: RuntimeConfig | None = None, index: int = 0,
+                  judge: ClosedLoopConfig = ClosedLoopConfig()) -> Takeover:
+    """Roll the policy out on one sub-task of `reference` for the time `judge` gives it, until its hands
+    stray `stray_tol` off the demonstration's path or it does the sub-task (`judge`'s tolerances). How far
+    along it has got is the demonstration frame nearest its hands and grippers (each measured against
+    the judge's tolerance for it), never the sub-task's last frame: nothing of the sub-task would be
+    left to correct, and `synth-robot` would drop it, so a split's budget would come out short.
+    `index`: the reference's place in its list (observations' "episode", as in closed_loop)."""
     start, end, label = segment
     if end - start < 3:
         raise ValueError(f"sub-task {label!r} of seed {reference.seed} is {end - start} frame(s) long: nothing to take over")
     sim = KinematicX2W(robot, reference, start, cameras)
-    demo_tcp = [tcp_world(robot, reference.joints[k], reference.T_world_base[k]) for k in range(start, end)]
-    worst = {"frame": 0, "stray": -1.0}
+    path = np.array([[tcp_world(robot, reference.joints[k], reference.T_world_base[k])[s][:3, 3] for s in SIDES]
+                     for k in range(start, end)])  # (frames, hands, 3)
+    grips = np.array([[apertures(robot, reference.joints[k])[s] for s in SIDES] for k in range(start, end)])
+    seen = {"worst": None, "now": None, "done": False}
     instruction = f"{reference.task}: {label}"
 
     def observe(n: int) -> dict:
@@ -63,20 +76,25 @@ def find_takeover(policy, robot, reference: Reference, segment: tuple[int, int, 
 
     def act(n: int, action: np.ndarray) -> bool:
         sim.step(action)
-        frame = n + 1  # the frame the joints have now reached
-        tcp = sim.tcp_world()
-        stray = max(float(np.linalg.norm(tcp[s][:3, 3] - demo_tcp[frame][s][:3, 3])) for s in SIDES)
-        if frame < end - start - 1 and stray > worst["stray"]:
-            worst.update(frame=frame, stray=stray, joints=sim.joints[-1].copy(), base=sim.bases[-1].copy())
-        return stray <= stray_tol
+        tcp, grip = sim.tcp_world(), sim.apertures()
+        hands = np.linalg.norm(path - np.array([tcp[s][:3, 3] for s in SIDES])[None], axis=2).max(axis=1)
+        fingers = np.abs(grips - np.array([grip[s] for s in SIDES])[None]).max(axis=1)
+        along = int(np.argmin(np.maximum(hands / judge.position_tol, fingers / judge.aperture_tol)))
+        seen["now"] = {"frame": min(along, end - start - 2), "stray": float(hands.min()),
+                       "joints": sim.joints[-1].copy(), "base": sim.bases[-1].copy()}
+        if seen["worst"] is None or seen["now"]["stray"] > seen["worst"]["stray"]:
+            seen["worst"] = seen["now"]
+        seen["done"] = bool(hands[-1] < judge.position_tol and fingers[-1] < judge.aperture_tol)
+        return seen["now"]["stray"] <= stray_tol and not seen["done"]
 
-    simulate_latency(policy, observe, act, sim.hold_action(), end - start - 1, runtime or runtime_for(policy),
-                     lambda _: 0.0)
-    k = start + worst["frame"]
-    return Takeover(reference.seed, label, int(worst["frame"]),
-                    tuple(float(x) for x in worst["joints"] - reference.joints[k]), worst["stray"] * 1000,
-                    worst["stray"] > stray_tol,
-                    float(np.linalg.norm(worst["base"][:3, 3] - reference.T_world_base[k][:3, 3]) * 1000))
+    simulate_latency(policy, observe, act, sim.hold_action(), end - start + int(judge.slack_s * FPS),
+                     runtime or runtime_for(policy), lambda _: 0.0)
+    reason = ("strayed" if seen["now"]["stray"] > stray_tol else "furthest" if seen["done"] else "stalled")
+    at = seen["worst"] if reason == "furthest" else seen["now"]
+    k = start + at["frame"]
+    return Takeover(reference.seed, label, int(at["frame"]),
+                    tuple(float(x) for x in at["joints"] - reference.joints[k]), at["stray"] * 1000, reason,
+                    float(np.linalg.norm(at["base"][:3, 3] - reference.T_world_base[k][:3, 3]) * 1000))
 
 
 def collect_takeovers(policy, config: ClosedLoopConfig, counts: dict[str, int], stray_tol: float = STRAY_TOL,
@@ -97,7 +115,8 @@ def collect_takeovers(policy, config: ClosedLoopConfig, counts: dict[str, int], 
             if segment is None:
                 raise ValueError(f"demonstration {reference.seed} has no sub-task {label!r}")
             cameras = RobotCameras(reference.seed, config.seconds, config.resolution, reference.garment_shift)
-            out.append(find_takeover(policy, retargeter.robot, reference, segment, cameras, stray_tol, index=index))
+            out.append(find_takeover(policy, retargeter.robot, reference, segment, cameras, stray_tol, index=index,
+                                     judge=config))
             if progress:
                 progress()
     return out
