@@ -203,8 +203,13 @@ def _first_stretch(cuts: list[EpisodeCut], labels: np.ndarray, subtask: str) -> 
     start = end = int(where[0])
     while end < len(labels) and labels[end] == subtask:
         end += 1
-    task = next((c.task for c in cuts if c.start <= start < c.end), "fold the garment")
-    return [EpisodeCut(start, end, task)]
+    item = _item_at(cuts, start)
+    return [EpisodeCut(start, end, item.task if item else "fold the garment")]
+
+
+def _item_at(cuts: list[EpisodeCut], frame: int) -> EpisodeCut | None:
+    """The item (task episode) that holds `frame`."""
+    return next((c for c in cuts if c.start <= frame < c.end), None)
 
 
 def _camera_frames(renderer, camera: str, frame: str, views: list[dict], apertures: dict[str, np.ndarray],
@@ -255,9 +260,9 @@ def write_robot_demos(out: str | Path, config: RobotDemoConfig = RobotDemoConfig
                 for cut in _first_stretch(cuts, labels, subtask):
                     if cut.start + takeover[2] >= cut.end - 1:
                         continue
-                    item_end = next((c.end for c in cuts if c.start <= cut.start < c.end), len(joints))
-                    k, moved = takeover_correction(joints, cut, takeover[2], np.array(takeover[3]), item_end, drift_rng,
-                                                   config)
+                    item = _item_at(cuts, cut.start)
+                    k, moved = takeover_correction(joints, cut, takeover[2], np.array(takeover[3]),
+                                                   item.end if item else len(joints), drift_rng, config)
                     moved = np.clip(moved, lower, upper)
                     ep = build_episode(retargeter.robot, moved, result.T_world_base[k], 1 / FPS)
                     pieces.append((cut.task, k, moved, ep.state, ep.action, np.ones(len(k), bool)))
