@@ -96,7 +96,7 @@ def test_takeover_where_the_policy_strays(demonstration, tmp_path):
     assert len(data.episodes) == 2
     for i, t in enumerate(wander):
         ep = data.episode(i)
-        start, end, _ = next(s for s in reference.subtasks if s[2] == t.subtask)
+        start, end, _ = segment(t)
         left = end - start - t.frame  # the demonstration's frames from the takeover to the sub-task's end
         n = len(ep["action"])
         # the operator's recovery takes a human segment (0.8 s at least) however little of the sub-task is left

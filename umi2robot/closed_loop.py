@@ -53,6 +53,15 @@ class ClosedLoopConfig:
     def shift_of(self, i: int) -> float:
         return float(self.garment_shifts[i]) if self.garment_shifts else 0.0
 
+    def steps_for(self, frames: int) -> int:
+        """How many steps an attempt at a sub-task of `frames` frames gets: its duration plus the slack."""
+        return frames + int(self.slack_s * FPS)
+
+    def succeeded(self, distance: float, aperture_error: float) -> bool:
+        """The judge's test: the worse hand within `position_tol` of the goal, the worse gripper within
+        `aperture_tol` of its aperture."""
+        return distance < self.position_tol and aperture_error < self.aperture_tol
+
 
 @dataclass
 class Reference:
@@ -197,12 +206,12 @@ def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), 
                 tcp, ap = sim.tcp_world(), sim.apertures()
                 distance = max(np.linalg.norm(tcp[s][:3, 3] - goal_tcp[s]) for s in SIDES)
                 closest[0] = min(closest[0], distance)
-                if distance < config.position_tol and all(abs(ap[s] - goal_aperture[s]) < config.aperture_tol for s in SIDES):
+                if config.succeeded(distance, max(abs(ap[s] - goal_aperture[s]) for s in SIDES)):
                     success.append(n + 1)
                     return False
                 return True
 
-            steps = end - start + int(config.slack_s * FPS)
+            steps = config.steps_for(end - start)
             log = simulate_latency(policy, observe, act, sim.hold_action(), steps, runtime, lambda _: latency_s)
             per_subtask.setdefault(label, []).append(bool(success))
             joints = sim.emb.action.unpack(log.commands)["joint_position"]

@@ -29,7 +29,7 @@ import numpy as np
 from cotrain.runtime import RuntimeConfig, simulate_latency
 from retarget.pipeline import RetargetConfig, Retargeter
 from retarget.placement import PlacementConfig
-from umi2robot.closed_loop import FPS, ClosedLoopConfig, KinematicX2W, Reference, apertures, references, runtime_for, tcp_world
+from umi2robot.closed_loop import ClosedLoopConfig, KinematicX2W, Reference, apertures, references, runtime_for, tcp_world
 from umi2robot.embodiment import load_embodiment
 from umi2robot.trajectory import SIDES
 
@@ -84,11 +84,11 @@ def find_takeover(policy, robot, reference: Reference, segment: tuple[int, int, 
                        "joints": sim.joints[-1].copy(), "base": sim.bases[-1].copy()}
         if seen["worst"] is None or seen["now"]["stray"] > seen["worst"]["stray"]:
             seen["worst"] = seen["now"]
-        seen["done"] = bool(hands[-1] < judge.position_tol and fingers[-1] < judge.aperture_tol)
+        seen["done"] = judge.succeeded(float(hands[-1]), float(fingers[-1]))
         return seen["now"]["stray"] <= stray_tol and not seen["done"]
 
-    simulate_latency(policy, observe, act, sim.hold_action(), end - start + int(judge.slack_s * FPS),
-                     runtime or runtime_for(policy), lambda _: 0.0)
+    simulate_latency(policy, observe, act, sim.hold_action(), judge.steps_for(end - start), runtime or runtime_for(policy),
+                     lambda _: 0.0)
     reason = ("strayed" if seen["now"]["stray"] > stray_tol else "furthest" if seen["done"] else "stalled")
     at = seen["worst"] if reason == "furthest" else seen["now"]
     k = start + at["frame"]
