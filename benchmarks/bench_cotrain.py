@@ -1,6 +1,6 @@
 """What UMI data is for: a co-training experiment about coverage (issue 23).
 
-    python benchmarks/bench_cotrain.py --keep /tmp/cotrain          # the whole experiment, ~35 min on 2 cores
+    python benchmarks/bench_cotrain.py --keep /tmp/cotrain          # the whole experiment, ~50 min on 2 cores
     python benchmarks/bench_cotrain.py --seeds 1 --steps 200 --shares 0 0.5 --dagger-budget 0   # a quick look
     python benchmarks/bench_cotrain.py --validation-only --steps 1500 --keep /tmp/cotrain-1500  # choosing a setting
     python benchmarks/bench_cotrain.py --shares 0 --dagger-rounds 3 --keep /tmp/cotrain-dagger  # DAgger as XR-2 ran it
