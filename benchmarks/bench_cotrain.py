@@ -122,18 +122,30 @@ def closed_loop_config(name: str, size: int, episodes: int | None = None, seed: 
                             stance=STANCE)
 
 
-def _write_demos(job: tuple[Path, RobotDemoConfig]) -> None:
+def _start_worker(threads: int | None) -> None:
+    """A pool worker: gone with its parent, and on `threads` torch threads where given. A worker that
+    only evaluates or collects takeovers trains nothing that would set them, and two such workers on
+    torch's default (every core each) ran several times slower than one thread each."""
     from umi2robot.processes import exit_with_parent
 
     exit_with_parent()
-    write_robot_demos(*job)
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
+
+
+def worker_pool(workers: int, threads: int | None = None) -> ProcessPoolExecutor:
+    """`workers` spawned processes (fork would inherit the parent's busy thread pools) for the runs."""
+    return ProcessPoolExecutor(max(1, workers), mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_start_worker, initargs=(threads,))
 
 
 def write_demo_sets(jobs: list[tuple[Path, RobotDemoConfig]], workers: int) -> None:
     """The robot datasets not written yet, `workers` at a time."""
     todo = [job for job in jobs if not (job[0] / "meta" / "info.json").exists()]
-    with ProcessPoolExecutor(max(1, min(workers, len(todo))), mp_context=multiprocessing.get_context("spawn")) as pool:
-        list(pool.map(_write_demos, todo))
+    with worker_pool(min(workers, len(todo))) as pool:
+        list(pool.map(write_robot_demos, [out for out, _ in todo], [config for _, config in todo]))
 
 
 def make_data(root: Path, args) -> None:
@@ -208,9 +220,6 @@ def evaluate(checkpoint: Path, root: Path, refs: dict, loops: dict, names: tuple
 
 def run_job(job: dict) -> dict:
     """One run in a worker process: train (or take the job's finished checkpoint), then evaluate on the named sets."""
-    from umi2robot.processes import exit_with_parent
-
-    exit_with_parent()
     t0 = time.perf_counter()
     checkpoint = job.get("checkpoint") or train_run(job["root"], job["name"], job["datasets"], job["mixture"], job["seed"],
                                                     job["args"], job.get("post"))
@@ -218,10 +227,10 @@ def run_job(job: dict) -> dict:
     return {**result, "checkpoint": str(checkpoint), "seconds": time.perf_counter() - t0}
 
 
-def run_all(jobs: list[dict], workers: int, describe) -> list[dict]:
-    """The runs, `workers` at a time (each trains on one thread when several run), in job order."""
+def run_all(jobs: list[dict], args, describe) -> list[dict]:
+    """The runs, `args.workers` at a time (each on `args.threads` threads), in job order."""
     results: list[dict | None] = [None] * len(jobs)
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with worker_pool(args.workers, args.threads) as pool:
         futures = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
         for future in as_completed(futures):
             i = futures[future]
@@ -352,7 +361,7 @@ def main() -> None:
         validation_runs([{**job, "sets": ("validation", "validation-outside")} for job in jobs], root, args)
         print(f"total {time.perf_counter() - start:.0f} s")
         return
-    done = run_all(jobs, args.workers, lambda j, r: f"UMI share {j['share']:g}, seed {j['seed']}: outside "
+    done = run_all(jobs, args, lambda j, r: f"UMI share {j['share']:g}, seed {j['seed']}: outside "
                                                     f"{r['outside']['success']:.2f} (12 more items {r['outside-more']['success']:.2f}), "
                                                     f"inside {r['inside']['success']:.2f} ({r['inside-more']['success']:.2f})")
     results: dict = {"shares": {}, "settings": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}}
@@ -419,7 +428,7 @@ def check_kept(root: Path, args) -> None:
 
 def validation_runs(jobs: list[dict], root: Path, args) -> None:
     """The share runs judged on the validation sets alone: success inside and outside, per sub-task."""
-    done = run_all(jobs, args.workers, lambda j, r: f"UMI share {j['share']:g}, seed {j['seed']}: validation inside "
+    done = run_all(jobs, args, lambda j, r: f"UMI share {j['share']:g}, seed {j['seed']}: validation inside "
                                                     f"{r['validation']['success']:.2f}, outside {r['validation-outside']['success']:.2f}")
     shares: dict = {}
     for job, result in zip(jobs, done):
@@ -439,9 +448,7 @@ def validation_runs(jobs: list[dict], root: Path, args) -> None:
 def _collect(job: dict) -> list[dict]:
     """One robot-only policy's takeovers on the collection demonstrations (in a worker process)."""
     from umi2robot.interventions import collect_takeovers
-    from umi2robot.processes import exit_with_parent
 
-    exit_with_parent()
     policy = Policy.load(job["checkpoint"])
     return [dataclasses.asdict(t) for t in collect_takeovers(policy, job["loop"], job["counts"], refs=job["refs"])]
 
@@ -462,7 +469,7 @@ def collect_round(policies: dict, counts: dict, number: int, common: dict, args)
                               seed=SETS["collection"][0] + 100 * (number - 1))
     collection = (common["refs"]["collection"] if number == 1 and need <= SETS["collection"][1]
                   else references(loop, station_retargeter()))
-    with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with worker_pool(args.workers, args.threads) as pool:
         collected = dict(zip(union, pool.map(_collect, [{"checkpoint": c, "loop": loop, "refs": collection, "counts": u}
                                                         for c, u in union.items()])))
     return {key: collected[checkpoint] for key, checkpoint in policies.items()}
@@ -494,7 +501,7 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
     seeds = range(len(robot_only))
     # the robot-only policies themselves on the extra items: every rule's round 0
     done = run_all([{**common, "rule": "robot only", "seed": seed, "checkpoint": run["checkpoint"], "sets": ("weakest",)}
-                    for seed, run in enumerate(robot_only)], args.workers,
+                    for seed, run in enumerate(robot_only)], args,
                    lambda j, r: f"robot only, seed {j['seed']}: {weakest} on the {len(refs['weakest'])} more items "
                                 f"{r['weakest']['success']:.2f}")
     out["robot only"] = {"counts": [0] * len(SUBTASKS), "runs": [{**run, "weakest": r["weakest"]}
@@ -541,7 +548,7 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
         jobs += [{**common, "rule": "demos only", "seed": seed, "name": f"post-demos-only-r{number}-seed{seed}", "mixture": {},
                   "datasets": [robot], "sets": ("inside", "weakest"), "post": {**post, "init_from": current["demos only", seed]}}
                  for seed in seeds]
-        done = run_all(jobs, args.workers, lambda j, r: f"round {number}, {j['rule']}, seed {j['seed']}: {weakest} on the "
+        done = run_all(jobs, args, lambda j, r: f"round {number}, {j['rule']}, seed {j['seed']}: {weakest} on the "
                                                         f"{len(refs['weakest'])} more items {r['weakest']['success']:.2f}, "
                                                         f"inside {r['inside']['success']:.2f}")
         for job, result in zip(jobs, done):
