@@ -1,6 +1,6 @@
 """What UMI data is for: a co-training experiment about coverage (issue 23).
 
-    python benchmarks/bench_cotrain.py --keep /tmp/cotrain          # the whole experiment, ~50 min on 2 cores
+    python benchmarks/bench_cotrain.py --keep /tmp/cotrain          # the whole experiment, ~42 min on 2 cores
     python benchmarks/bench_cotrain.py --seeds 1 --steps 200 --shares 0 0.5 --dagger-budget 0   # a quick look
     python benchmarks/bench_cotrain.py --validation-only --steps 1500 --keep /tmp/cotrain-1500  # choosing a setting
     python benchmarks/bench_cotrain.py --shares 0 --dagger-rounds 3 --keep /tmp/cotrain-dagger  # DAgger as XR-2 ran it
@@ -362,8 +362,8 @@ def main() -> None:
         print(f"total {time.perf_counter() - start:.0f} s")
         return
     done = run_all(jobs, args, lambda j, r: f"UMI share {j['share']:g}, seed {j['seed']}: outside "
-                                                    f"{r['outside']['success']:.2f} (12 more items {r['outside-more']['success']:.2f}), "
-                                                    f"inside {r['inside']['success']:.2f} ({r['inside-more']['success']:.2f})")
+                                            f"{r['outside']['success']:.2f} (12 more items {r['outside-more']['success']:.2f}), "
+                                            f"inside {r['inside']['success']:.2f} ({r['inside-more']['success']:.2f})")
     results: dict = {"shares": {}, "settings": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}}
     for job, result in zip(jobs, done):
         results["shares"].setdefault(f"{job['share']:g}", []).append(result)
@@ -429,7 +429,7 @@ def check_kept(root: Path, args) -> None:
 def validation_runs(jobs: list[dict], root: Path, args) -> None:
     """The share runs judged on the validation sets alone: success inside and outside, per sub-task."""
     done = run_all(jobs, args, lambda j, r: f"UMI share {j['share']:g}, seed {j['seed']}: validation inside "
-                                                    f"{r['validation']['success']:.2f}, outside {r['validation-outside']['success']:.2f}")
+                                            f"{r['validation']['success']:.2f}, outside {r['validation-outside']['success']:.2f}")
     shares: dict = {}
     for job, result in zip(jobs, done):
         shares.setdefault(f"{job['share']:g}", []).append(result)
@@ -549,8 +549,8 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
                   "datasets": [robot], "sets": ("inside", "weakest"), "post": {**post, "init_from": current["demos only", seed]}}
                  for seed in seeds]
         done = run_all(jobs, args, lambda j, r: f"round {number}, {j['rule']}, seed {j['seed']}: {weakest} on the "
-                                                        f"{len(refs['weakest'])} more items {r['weakest']['success']:.2f}, "
-                                                        f"inside {r['inside']['success']:.2f}")
+                                                f"{len(refs['weakest'])} more items {r['weakest']['success']:.2f}, "
+                                                f"inside {r['inside']['success']:.2f}")
         for job, result in zip(jobs, done):
             current[job["rule"], job["seed"]] = result["checkpoint"]
             rounds = out.setdefault(job["rule"], {"rounds": []})["rounds"]
