@@ -320,7 +320,7 @@ def main() -> None:
                              "per source, UMI its own (default: pooled)")
     parser.add_argument("--state-blocks", nargs="+", default=list(SEEN_STATE),
                         help=f"the state blocks the policies see, or 'all' (default: {' '.join(SEEN_STATE)})")
-    parser.add_argument("--device", default="cpu", help="cpu, cuda, or auto (default: cpu)")
+    parser.add_argument("--device", choices=("cpu", "cuda", "auto"), default="cpu", help="cpu, cuda, or auto (default: cpu)")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads per run (default: the cores / workers)")
     parser.add_argument("--workers", type=int, default=2, help="runs at a time, each in its own process (default: 2)")
     parser.add_argument("--keep", type=Path, help="keep data, checkpoints and results here (reused when already there; "
@@ -331,6 +331,11 @@ def main() -> None:
     args = parser.parse_args()
     if args.dagger_rounds < 1:
         parser.error(f"--dagger-rounds must be 1 or more (got {args.dagger_rounds}); --dagger-budget 0 skips DAgger")
+    if args.device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():  # say so now, not after the data is made
+            parser.error("--device cuda, but torch sees no GPU (torch.cuda.is_available() is False)")
     header("co-training for coverage: robot demos in a narrow slice, UMI sessions across the task family")
     start = time.perf_counter()
     tmp = tempfile.TemporaryDirectory()

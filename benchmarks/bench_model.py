@@ -64,8 +64,10 @@ def main() -> None:
     parser.add_argument("--full", action="store_true", help="also the whole paper model (Qwen3-VL-4B, random weights)")
     parser.add_argument("--context-tokens", type=int, default=3 * 256 + 24, help="3 cameras x 256 image tokens + text")
     args = parser.parse_args()
-    header("XR-2 chunk latency")
     device = torch.device(args.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        parser.error(f"--device {args.device}, but torch sees no GPU (torch.cuda.is_available() is False)")
+    header("XR-2 chunk latency")
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     dtype = torch.bfloat16 if device.type == "cuda" else torch.float32
     print(f"device: {device} ({torch.cuda.get_device_name() if device.type == 'cuda' else f'{torch.get_num_threads()} threads'}), dtype {dtype}")
