@@ -331,10 +331,12 @@ def main() -> None:
     args = parser.parse_args()
     if args.dagger_rounds < 1:
         parser.error(f"--dagger-rounds must be 1 or more (got {args.dagger_rounds}); --dagger-budget 0 skips DAgger")
-    if args.device == "cuda":
+    if args.device != "cpu":  # resolved now: the CPU thread split below needs it, and a missing GPU is said at once
         import torch
 
-        if not torch.cuda.is_available():  # say so now, not after the data is made
+        if args.device == "auto":
+            args.device = "cuda" if torch.cuda.is_available() else "cpu"
+        elif not torch.cuda.is_available():
             parser.error("--device cuda, but torch sees no GPU (torch.cuda.is_available() is False)")
     header("co-training for coverage: robot demos in a narrow slice, UMI sessions across the task family")
     start = time.perf_counter()
