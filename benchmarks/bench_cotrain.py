@@ -57,7 +57,7 @@ from common import header
 from cotrain.data import load_episodes
 from cotrain.mixture import allocate_trajectories, dagger_allocation
 from cotrain.policy import Policy
-from cotrain.train import train
+from cotrain.train import resolved_device, train
 from cotrain.train_config import DatasetEntry, load_train_config
 from retarget.pipeline import RetargetConfig, Retargeter
 from retarget.placement import PlacementConfig
@@ -331,13 +331,10 @@ def main() -> None:
     args = parser.parse_args()
     if args.dagger_rounds < 1:
         parser.error(f"--dagger-rounds must be 1 or more (got {args.dagger_rounds}); --dagger-budget 0 skips DAgger")
-    if args.device != "cpu":  # resolved now: the CPU thread split below needs it, and a missing GPU is said at once
-        import torch
-
-        if args.device == "auto":
-            args.device = "cuda" if torch.cuda.is_available() else "cpu"
-        elif not torch.cuda.is_available():
-            parser.error("--device cuda, but torch sees no GPU (torch.cuda.is_available() is False)")
+    try:  # resolved now: the CPU thread split below needs it, and a missing GPU is said before any data is made
+        args.device = resolved_device(args.device)
+    except ValueError as e:
+        parser.error(str(e))
     header("co-training for coverage: robot demos in a narrow slice, UMI sessions across the task family")
     start = time.perf_counter()
     tmp = tempfile.TemporaryDirectory()

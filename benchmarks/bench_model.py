@@ -20,6 +20,7 @@ from common import header
 
 from cotrain.config import PRESETS, BackboneConfig, ModelConfig
 from cotrain.model import XR2, Observation
+from cotrain.train import resolved_device
 
 
 def _timed(fn, repeats: int, sync) -> float:
@@ -64,9 +65,10 @@ def main() -> None:
     parser.add_argument("--full", action="store_true", help="also the whole paper model (Qwen3-VL-4B, random weights)")
     parser.add_argument("--context-tokens", type=int, default=3 * 256 + 24, help="3 cameras x 256 image tokens + text")
     args = parser.parse_args()
-    device = torch.device(args.device)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        parser.error(f"--device {args.device}, but torch sees no GPU (torch.cuda.is_available() is False)")
+    try:
+        device = torch.device(resolved_device(args.device))
+    except ValueError as e:
+        parser.error(str(e))
     header("XR-2 chunk latency")
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     dtype = torch.bfloat16 if device.type == "cuda" else torch.float32

@@ -48,15 +48,19 @@ def _distributed() -> tuple[int, int]:
     return (torch.distributed.get_rank() if world > 1 else 0), world
 
 
+def resolved_device(want: str) -> str:
+    """auto → cuda when torch sees a GPU, else cpu; a cuda device without a GPU is a ValueError."""
+    if want == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if torch.device(want).type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device: {want}, but torch sees no GPU (torch.cuda.is_available() is False)")
+    return want
+
+
 def training_device(config: TrainConfig) -> torch.device:
     """The run's device: config.device, auto → CUDA when available; under torchrun, the rank's own GPU."""
-    want = config.device
-    if want == "auto":
-        want = "cuda" if torch.cuda.is_available() else "cpu"
-    if want == "cpu":
+    if resolved_device(config.device) == "cpu":
         return torch.device("cpu")
-    if not torch.cuda.is_available():
-        raise ValueError("device: cuda, but torch sees no GPU (torch.cuda.is_available() is False)")
     device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
     torch.cuda.set_device(device)
     return device
