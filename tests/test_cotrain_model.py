@@ -236,6 +236,16 @@ def test_paper_configuration_is_about_five_billion_parameters():
     assert json.loads(done.stdout)["total"] == counts["total"]
 
 
+def test_model_info_prints_the_cpu_presets_in_millions():
+    # in billions with three decimals the CPU presets read 0.000 B or 0.003 B: no count at all
+    total = parameter_counts(PRESETS["mini"])["total"]
+    done = subprocess.run([sys.executable, "-m", "umi2robot.cli", "model-info", "--preset", "mini"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[-1] == f"total: {total / 1e6:.2f} M parameters"
+    assert 2e6 < total < 3e6
+
+
 TINY_QWEN = {
     "text_config": {"hidden_size": 64, "intermediate_size": 128, "num_hidden_layers": 4, "num_attention_heads": 4,
                     "num_key_value_heads": 2, "head_dim": 16, "vocab_size": 1000,

@@ -730,7 +730,7 @@ def evaluate(
 
 @app.command("model-info")
 def model_info(
-    preset: str = typer.Option("paper", help="Model preset: paper (Qwen3-VL-4B + 18 x 1024 expert), small, tiny."),
+    preset: str = typer.Option("paper", help="Model preset: paper (Qwen3-VL-4B + 18 x 1024 expert), small, mini, tiny."),
     config: Optional[Path] = typer.Option(None, "--config", help="YAML with backbone/expert/flow keys overriding the preset."),
     json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
 ) -> None:
@@ -753,10 +753,15 @@ def model_info(
         return
     e = model_config.expert
     typer.echo(f"backbone ({model_config.backbone.kind}, {model_config.backbone.exposed_layers} exposed layers): "
-               f"{counts['backbone'] / 1e9:.3f} B")
+               f"{_parameters(counts['backbone'])}")
     typer.echo(f"action expert ({e.blocks} blocks x {e.width}, {e.heads} heads / {e.kv_heads} KV heads): "
-               f"{counts['expert'] / 1e9:.3f} B")
-    typer.echo(f"total: {counts['total'] / 1e9:.3f} B parameters")
+               f"{_parameters(counts['expert'])}")
+    typer.echo(f"total: {_parameters(counts['total'])} parameters")
+
+
+def _parameters(n: int) -> str:
+    """A parameter count at the scale that shows it: the paper's in B, the CPU presets' in M."""
+    return f"{n / 1e9:.3f} B" if n >= 1e8 else f"{n / 1e6:.2f} M"
 
 
 @app.command()
