@@ -80,7 +80,8 @@ PRESETS = {
     "paper": ModelConfig(BackboneConfig(kind="qwen3vl", exposed_layers=18, qwen3vl_config=QWEN3_VL_4B), ExpertConfig()),
     "small": ModelConfig(BackboneConfig(kind="small", width=256, layers=6, exposed_layers=6),
                          ExpertConfig(blocks=6, width=256, heads=8, kv_heads=4)),
-    # the CPU experiments' size (~2.6 M parameters, ~50 samples/s on 2 cores) with the paper's chunk and delay
+    # the CPU experiments' size (2.6 M parameters; ~90 samples/s training on 2 cores at its 64 px, chunk 50, batch 32)
+    # with the paper's chunk and delay
     "mini": ModelConfig(BackboneConfig(kind="small", width=128, layers=4, exposed_layers=4),
                         ExpertConfig(blocks=4, width=128, heads=4, kv_heads=2)),
     "tiny": ModelConfig(BackboneConfig(kind="small", width=64, layers=2, heads=4, exposed_layers=2, image_size=32),
