@@ -54,6 +54,7 @@ from pathlib import Path
 import numpy as np
 from common import header
 
+from cotrain.config import PRESETS
 from cotrain.data import load_episodes
 from cotrain.mixture import allocate_trajectories, dagger_allocation
 from cotrain.policy import Policy
@@ -298,22 +299,22 @@ def plot(results: dict, path: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=3, help="training seeds per run (default: 3)")
-    parser.add_argument("--shares", type=float, nargs="+", default=[0.0, 0.25, 0.5, 0.75], help="UMI shares swept")
+    parser.add_argument("--shares", type=float, nargs="+", default=[0.0, 0.25, 0.5, 0.75], help="UMI shares swept (default: 0 0.25 0.5 0.75)")
     parser.add_argument("--dagger-budget", type=int, default=24, help="DAgger corrections per policy (0: no DAgger runs)")
     parser.add_argument("--dagger-rounds", type=int, default=1,
                         help="DAgger rounds, each collecting the budget anew and post-training on every correction so far "
                              "(default: 1)")
     parser.add_argument("--post-steps", type=int, default=500, help="DAgger post-training steps a round (default: 500)")
     parser.add_argument("--post-lr", type=float, default=1e-3, help="DAgger post-training learning rate (default: 1e-3)")
-    parser.add_argument("--robot-rollouts", type=int, default=8)
+    parser.add_argument("--robot-rollouts", type=int, default=8, help="robot demonstrations in the cell's slice (default: 8)")
     parser.add_argument("--umi-sessions", type=int, default=16,
                         help="UMI sessions across the family (default: 16, twice the robot rollouts, as XR-2 has about "
                              "twice the hours; chosen on validation over 8)")
     parser.add_argument("--steps", type=int, default=3000, help="training steps per run (default: 3000, chosen on validation)")
-    parser.add_argument("--batch", type=int, default=32)
-    parser.add_argument("--lr", type=float, default=3e-3)
-    parser.add_argument("--preset", default="tiny")
-    parser.add_argument("--image-size", type=int, default=32)
+    parser.add_argument("--batch", type=int, default=32, help="samples per step (default: 32)")
+    parser.add_argument("--lr", type=float, default=3e-3, help="peak learning rate, cosine (default: 3e-3)")
+    parser.add_argument("--preset", choices=tuple(PRESETS), default="tiny", help="model preset (default: tiny)")
+    parser.add_argument("--image-size", type=int, default=32, help="camera images, pixels a side (default: 32)")
     parser.add_argument("--chunk", type=int, default=16, help="actions per chunk (default: 16)")
     parser.add_argument("--normalisation", choices=("per-source", "pooled"), default="pooled",
                         help="statistics pooled over robot and UMI (chosen on validation: docs/cotrain_experiment.md), or "
