@@ -60,10 +60,11 @@ def expert_only(model: XR2, hidden, mask, reuse: bool, steps: int = 5):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--device", choices=("cpu", "cuda", "auto"), default="cpu", help="cpu, cuda (bf16) or auto (default: cpu)")
+    parser.add_argument("--repeats", type=int, default=5, help="timed chunks per figure, the median printed (default: 5)")
     parser.add_argument("--full", action="store_true", help="also the whole paper model (Qwen3-VL-4B, random weights)")
-    parser.add_argument("--context-tokens", type=int, default=3 * 256 + 24, help="3 cameras x 256 image tokens + text")
+    parser.add_argument("--context-tokens", type=int, default=3 * 256 + 24,
+                        help="backbone tokens the expert attends to (default: 3 cameras x 256 image tokens + 24 text)")
     args = parser.parse_args()
     try:
         device = torch.device(resolved_device(args.device))
@@ -94,7 +95,8 @@ def main() -> None:
         ours = _timed(lambda: expert_only(model, hidden, ctx_mask, True), args.repeats, sync)
         naive = _timed(lambda: expert_only(model, hidden, ctx_mask, False), args.repeats, sync)
         print(f"paper-size expert (18 x 1024, GQA 8/4) on {args.context_tokens} context tokens: {ours * 1000:.0f} ms "
-              f"per chunk vs {naive * 1000:.0f} ms recomputing K/V every step -> {naive / ours:.2f}x")
+              f"per chunk vs {naive * 1000:.0f} ms recomputing K/V every step -> {naive / ours:.2f}x "
+              f"(target: under 50 ms for the 5 steps on an H100, bf16)")
         if args.full:
             full = XR2(paper).to(device, dtype).eval()
             obs = _observation(paper, device, dtype, 256)
