@@ -7,6 +7,8 @@ from typing import Optional
 
 import typer
 
+from cotrain.config import PRESETS  # dataclasses only: the presets the help names
+
 app = typer.Typer(
     help="Turn UMI handheld-gripper sessions into robot training data and co-train XR-2 policies.",
     no_args_is_help=True,
@@ -730,7 +732,7 @@ def evaluate(
 
 @app.command("model-info")
 def model_info(
-    preset: str = typer.Option("paper", help="Model preset: paper (Qwen3-VL-4B + 18 x 1024 expert), small, mini, tiny."),
+    preset: str = typer.Option("paper", help=f"Model preset: {', '.join(PRESETS)} (paper: Qwen3-VL-4B + 18 x 1024 expert)."),
     config: Optional[Path] = typer.Option(None, "--config", help="YAML with backbone/expert/flow keys overriding the preset."),
     json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
 ) -> None:
