@@ -34,7 +34,8 @@ uniformly, or not at all (demos only). With `--dagger-rounds R` (XR-2 ran 3) thi
 round on fresh collection demonstrations, from the last round's policy, on every correction so far,
 the rule reading its own last policies' validation success.
 Judged each round inside the slice and, on the weakest sub-task alone, on 12 more held-out items.
-Printed: tables (mean and min–max over seeds), the machine and the command; written:
+Printed: tables (mean and min–max over seeds), the machine and the command, and each of the issue's
+targets met or not (`cotrain_targets.py`, which also judges a kept results.json again); written:
 results.json and cotrain_experiment.png in the output folder.
 """
 
@@ -53,6 +54,7 @@ from pathlib import Path
 
 import numpy as np
 from common import header
+from cotrain_targets import pooled, print_verdicts
 
 from cotrain.config import PRESETS
 from cotrain.data import load_episodes
@@ -240,11 +242,6 @@ def run_all(jobs: list[dict], args, describe) -> list[dict]:
     return results
 
 
-def pooled(run: dict, names: tuple[str, ...]) -> float:
-    """A run's success over several sets' attempts together."""
-    return sum(run[n]["success"] * run[n]["attempts"] for n in names) / sum(run[n]["attempts"] for n in names)
-
-
 def spread(values: list[float], digits: int = 2) -> str:
     return f"{np.mean(values):.{digits}f} ({min(values):.{digits}f}–{max(values):.{digits}f})"
 
@@ -341,6 +338,7 @@ def main() -> None:
     tmp = tempfile.TemporaryDirectory()
     root = args.keep or Path(tmp.name)
     root.mkdir(parents=True, exist_ok=True)
+    from_nothing = not (root / "bench_cotrain_settings.json").exists()  # else data or runs may be reused: no figure for the hour
     check_kept(root, args)
     make_data(root, args)
     retargeter = station_retargeter()
@@ -403,9 +401,11 @@ def main() -> None:
         print(f"| {share} | {' | '.join(cells)} |")
     if args.dagger_budget and "0" in results["shares"]:
         results["dagger"] = dagger_runs(robot, results["shares"]["0"], common, args)
+    results["seconds"], results["from_nothing"] = time.perf_counter() - start, from_nothing
     (root / "results.json").write_text(json.dumps(results, indent=1))
     plot(results, root / "cotrain_experiment.png")
-    print(f"\nwritten: {root / 'results.json'}, {root / 'cotrain_experiment.png'}; total {time.perf_counter() - start:.0f} s")
+    print_verdicts(results)
+    print(f"\nwritten: {root / 'results.json'}, {root / 'cotrain_experiment.png'}; total {results['seconds']:.0f} s")
     tmp.cleanup()
 
 
