@@ -61,7 +61,7 @@ from cotrain.data import load_episodes
 from cotrain.mixture import allocate_trajectories, dagger_allocation
 from cotrain.policy import Policy
 from cotrain.train import resolved_device, train
-from cotrain.train_config import DatasetEntry, load_train_config
+from cotrain.train_config import DEVICES, DatasetEntry, load_train_config
 from retarget.pipeline import RetargetConfig, Retargeter
 from retarget.placement import PlacementConfig
 from umi2robot.closed_loop import ClosedLoopConfig, evaluate_closed_loop, references
@@ -318,7 +318,7 @@ def main() -> None:
                              "per source, UMI its own (default: pooled)")
     parser.add_argument("--state-blocks", nargs="+", default=list(SEEN_STATE),
                         help=f"the state blocks the policies see, or 'all' (default: {' '.join(SEEN_STATE)})")
-    parser.add_argument("--device", choices=("cpu", "cuda", "auto"), default="cpu", help="cpu, cuda, or auto (default: cpu)")
+    parser.add_argument("--device", choices=DEVICES, default="cpu", help="cpu, cuda, or auto (default: cpu)")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads per run (default: the cores / workers)")
     parser.add_argument("--workers", type=int, default=2, help="runs at a time, each in its own process (default: 2)")
     parser.add_argument("--keep", type=Path, help="keep data, checkpoints and results here (reused when already there; "

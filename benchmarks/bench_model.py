@@ -21,6 +21,7 @@ from common import header
 from cotrain.config import PRESETS, BackboneConfig, ModelConfig
 from cotrain.model import XR2, Observation
 from cotrain.train import resolved_device
+from cotrain.train_config import DEVICES
 
 
 def _timed(fn, repeats: int, sync) -> float:
@@ -60,7 +61,7 @@ def expert_only(model: XR2, hidden, mask, reuse: bool, steps: int = 5):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--device", choices=("cpu", "cuda", "auto"), default="cpu", help="cpu, cuda (bf16) or auto (default: cpu)")
+    parser.add_argument("--device", choices=DEVICES, default="cpu", help="cpu, cuda (bf16) or auto (default: cpu)")
     parser.add_argument("--repeats", type=int, default=5, help="timed chunks per figure, the median printed (default: 5)")
     parser.add_argument("--full", action="store_true", help="also the whole paper model (Qwen3-VL-4B, random weights)")
     parser.add_argument("--context-tokens", type=int, default=3 * 256 + 24,

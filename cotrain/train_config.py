@@ -8,13 +8,17 @@ assumes the key names of our own writer.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Literal, Optional, get_args
 
 from pydantic import Field
 
 from umi2robot.config_files import ConfigError, StrictModel, load_config
 
-__all__ = ["ConfigError", "TrainConfig", "load_train_config"]
+__all__ = ["DEVICES", "ConfigError", "Device", "TrainConfig", "load_train_config"]
+
+# where a run trains; the benchmarks' --device choices come from here too
+Device = Literal["auto", "cpu", "cuda"]
+DEVICES = get_args(Device)
 
 
 class KeyMap(StrictModel):
@@ -97,7 +101,7 @@ class TrainConfig(StrictModel):
     steps: int = Field(100, ge=1)
     fps: int = Field(30, ge=1, description="the control rate of the model's action chunks; datasets recorded at "
                                            "another rate are resampled onto it when loaded")
-    device: Literal["auto", "cpu", "cuda"] = Field("auto", description="where the model trains; auto: a GPU when "
+    device: Device = Field("auto", description="where the model trains; auto: a GPU when "
                                                    "torch sees one (under torchrun, each rank its LOCAL_RANK's)")
     precision: Literal["fp32", "bf16"] = "fp32"  # bf16: autocast on GPU; CPU runs stay fp32
     ema: Optional[float] = Field(0.99, gt=0, lt=1)
