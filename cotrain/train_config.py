@@ -101,8 +101,8 @@ class TrainConfig(StrictModel):
     steps: int = Field(100, ge=1)
     fps: int = Field(30, ge=1, description="the control rate of the model's action chunks; datasets recorded at "
                                            "another rate are resampled onto it when loaded")
-    device: Device = Field("auto", description="where the model trains; auto: a GPU when "
-                                                   "torch sees one (under torchrun, each rank its LOCAL_RANK's)")
+    device: Device = Field("auto", description="where the model trains; auto: a GPU when torch sees one (under "
+                                               "torchrun, each rank its LOCAL_RANK's)")
     precision: Literal["fp32", "bf16"] = "fp32"  # bf16: autocast on GPU; CPU runs stay fp32
     ema: Optional[float] = Field(0.99, gt=0, lt=1)
     seed: int = 0
