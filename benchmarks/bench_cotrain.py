@@ -114,15 +114,16 @@ def station_retargeter() -> Retargeter:
     return Retargeter(load_embodiment("x2w"), RetargetConfig(placement=PlacementConfig(stance=STANCE)))
 
 
-def closed_loop_config(name: str, size: int, episodes: int | None = None, seed: int | None = None) -> ClosedLoopConfig:
-    """A set's demonstrations as a closed-loop config (`episodes`: that many instead of the set's own;
-    `seed`: another set of demonstrations like it)."""
+def closed_loop_config(name: str, size: int, latency_s: float, episodes: int | None = None,
+                       seed: int | None = None) -> ClosedLoopConfig:
+    """A set's demonstrations as a closed-loop config, each inference taking `latency_s` (`episodes`:
+    that many instead of the set's own; `seed`: another set of demonstrations like it)."""
     own, count, shifts = SETS[name]
     seed, episodes = own if seed is None else seed, episodes or count
     demos = demo_config(seed, episodes, shifts, size)
     seeds = tuple(seed * 1000 + i for i in range(episodes))  # the rollout seeds write_robot_demos uses
     return ClosedLoopConfig(seeds=seeds, seconds=SECONDS, resolution=size, garment_shifts=tuple(demos.shift_for(s) for s in seeds),
-                            stance=STANCE)
+                            stance=STANCE, latency_s=latency_s)
 
 
 def _start_worker(threads: int | None) -> None:
@@ -318,6 +319,10 @@ def main() -> None:
                              "per source, UMI its own (default: pooled)")
     parser.add_argument("--state-blocks", nargs="+", default=list(SEEN_STATE),
                         help=f"the state blocks the policies see, or 'all' (default: {' '.join(SEEN_STATE)})")
+    parser.add_argument("--latency-ms", type=float, default=100.0,
+                        help="each inference's simulated time in the closed loop and the operator's rollouts: the runtime "
+                             "commits the actions it spans as the chunk's prefix (default: 100, a 10 Hz round; chosen "
+                             "on validation over 0)")
     parser.add_argument("--device", choices=DEVICES, default="cpu", help="cpu, cuda, or auto (default: cpu)")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads per run (default: the cores / workers)")
     parser.add_argument("--workers", type=int, default=2, help="runs at a time, each in its own process (default: 2)")
@@ -327,6 +332,8 @@ def main() -> None:
                         help="train the share runs and judge them on the validation sets alone (how settings are chosen: "
                              "no test set is touched, no DAgger)")
     args = parser.parse_args()
+    if args.latency_ms < 0:
+        parser.error(f"--latency-ms must be 0 or more (got {args.latency_ms:g})")
     if args.dagger_rounds < 1:
         parser.error(f"--dagger-rounds must be 1 or more (got {args.dagger_rounds}); --dagger-budget 0 skips DAgger")
     try:  # resolved now: the CPU thread split below needs it, and a missing GPU is said before any data is made
@@ -342,7 +349,7 @@ def main() -> None:
     check_kept(root, args)
     make_data(root, args)
     retargeter = station_retargeter()
-    loops = {name: closed_loop_config(name, args.image_size) for name in SETS}
+    loops = {name: closed_loop_config(name, args.image_size, args.latency_ms / 1000) for name in SETS}
     refs = {name: references(loop, retargeter) for name, loop in loops.items()}
     print(f"data ready in {time.perf_counter() - start:.0f} s; {args.preset} preset at {args.image_size} px, chunk "
           f"{args.chunk}, {args.steps} steps x {args.batch}, lr {args.lr}, delta actions, state {' '.join(args.state_blocks)}, "
@@ -410,8 +417,9 @@ def main() -> None:
 
 
 # what a run's training depends on besides its share and seed: a kept folder's runs are reused by name
+# latency_ms too: the operator's takeovers, so the DAgger runs' corrections, depend on it
 TRAINING_SETTINGS = ("steps", "batch", "lr", "preset", "image_size", "chunk", "normalisation", "state_blocks",
-                     "robot_rollouts", "umi_sessions", "post_steps", "post_lr", "device")
+                     "robot_rollouts", "umi_sessions", "post_steps", "post_lr", "device", "latency_ms")
 
 
 def check_kept(root: Path, args) -> None:
@@ -470,7 +478,7 @@ def collect_round(policies: dict, counts: dict, number: int, common: dict, args)
     union = {c: {s: n for s, n in u.items() if n} for c, u in union.items()}
     need = max(max(u.values(), default=0) for u in union.values())
     # fresh collection demonstrations each round (a deployment meets new scenes), the first round's the collection set
-    loop = closed_loop_config("collection", args.image_size, max(need, SETS["collection"][1]),
+    loop = closed_loop_config("collection", args.image_size, args.latency_ms / 1000, max(need, SETS["collection"][1]),
                               seed=SETS["collection"][0] + 100 * (number - 1))
     collection = (common["refs"]["collection"] if number == 1 and need <= SETS["collection"][1]
                   else references(loop, station_retargeter()))

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import tempfile
 import time
@@ -115,8 +116,8 @@ def main() -> None:
 
         refs = references(config, Retargeter(load_embodiment("x2w")))
         for latency in args.latencies_ms:
-            results = [evaluate_closed_loop(policy, config, latency / 1000, RuntimeConfig(max_delay=policy.spec.max_delay,
-                                                                                          prefix=p), refs=refs)
+            at = dataclasses.replace(config, latency_s=latency / 1000)
+            results = [evaluate_closed_loop(policy, at, RuntimeConfig(max_delay=policy.spec.max_delay, prefix=p), refs=refs)
                        for p in (True, False)]
             per = ", ".join(f"{k} {results[0]['per_subtask'][k]:.2f}/{results[1]['per_subtask'][k]:.2f}"
                             for k in results[0]["per_subtask"])

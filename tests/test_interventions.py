@@ -121,3 +121,24 @@ def test_takeover_where_the_policy_strays(demonstration, tmp_path):
     assert not bad.exists() and not bad.with_name("bad.work").exists()  # refused before anything is written
     with pytest.raises(ValueError, match="unknown sub-tasks"):
         RobotDemoConfig(takeovers=((1, "juggle", 3, (0.0,) * 22),))
+
+
+def test_the_operator_rolls_the_policy_out_under_the_judges_latency(demonstration):
+    """The takeovers come from the same asynchronous execution the judge scores: with an inference of
+    0.1 s the runtime commits the 3 actions it spans (the tiny preset's d_max) and hands them over."""
+    import dataclasses
+
+    from umi2robot.interventions import collect_takeovers
+
+    config, refs = demonstration
+    for latency, committed in ((0.0, {0}), (0.1, {3})):
+        prefixes = []
+
+        def recording(observation, prefix):
+            prefixes.append(len(prefix))
+            return hold(observation, prefix)
+
+        recording.spec = type("Spec", (), {"max_delay": 3})()
+        collect_takeovers(recording, dataclasses.replace(config, latency_s=latency), {"lift": 1}, refs=refs)
+        # the first round runs on the runtime's initial estimate (0.1 s) before any inference was timed
+        assert set(prefixes[2:]) == committed, prefixes

@@ -3,6 +3,7 @@ inferences, the wall-clock runner; closed-loop evaluation against the demonstrat
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -128,7 +129,7 @@ def test_closed_loop_replay_succeeds_and_holding_still_fails():
     config = ClosedLoopConfig(seeds=(99000,), seconds=6.0, resolution=32)
     refs = references(config, Retargeter(load_embodiment("x2w")))
     assert [s[2] for s in refs[0].subtasks] == ["reach", "grasp", "lift", "fold one side over", "release", "retreat"]
-    replay = evaluate_closed_loop(ReplayPolicy(refs), config, latency_s=0.2, refs=refs)
+    replay = evaluate_closed_loop(ReplayPolicy(refs), dataclasses.replace(config, latency_s=0.2), refs=refs)
     assert replay["overall"] == 1.0 and replay["prefix"] is True
 
     def hold(observation, prefix):

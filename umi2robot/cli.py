@@ -706,7 +706,7 @@ def evaluate(
 
     if latency_ms < 0:
         _fail(f"--latency-ms {latency_ms:g}: a latency cannot be negative")
-    config = ClosedLoopConfig(seeds=tuple(seeds), resolution=resolution)
+    config = ClosedLoopConfig(seeds=tuple(seeds), resolution=resolution, latency_s=latency_ms / 1000)
     try:  # a checkpoint of several robots is evaluated on the one the simulation drives
         policy = Policy.load(checkpoint, embodiment=config.robot)
     except CheckpointError as e:
@@ -715,7 +715,7 @@ def evaluate(
     from tqdm import tqdm
 
     with tqdm(desc="sub-task attempts", unit="attempt", disable=json_out) as bar:
-        result = evaluate_closed_loop(policy, config, latency_s=latency_ms / 1000, runtime=runtime, progress=bar.update)
+        result = evaluate_closed_loop(policy, config, runtime=runtime, progress=bar.update)
     if success_out is not None:
         success_out.write_text(json.dumps(result["per_subtask"], indent=1))
     if json_out:

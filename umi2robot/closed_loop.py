@@ -1,6 +1,6 @@
 """Closed-loop evaluation on the synthetic task family: a kinematic X2W and the synthetic renderer.
 
-    result = evaluate_closed_loop(policy, ClosedLoopConfig(seeds=(99000, 99001)), latency_s=0.2)
+    result = evaluate_closed_loop(policy, ClosedLoopConfig(seeds=(99000, 99001), latency_s=0.2))
     result["per_subtask"]        # {"reach": 1.0, "grasp": 0.5, ...}: what `dagger-alloc --file` reads
 
 An evaluation episode is one folded item of a held-out demonstration (`synth-robot`'s generator
@@ -45,10 +45,15 @@ class ClosedLoopConfig:
     robot: str = "x2w"
     garment_shifts: tuple[float, ...] = ()  # m, per seed (synth.motion.garments); empty: 0 for every seed
     stance: tuple[float, float, float] | None = None  # the base's given pose (PlacementConfig.stance); None: searched
+    # how long each inference takes, simulated: the runtime commits the actions it spans and hands them to
+    # the policy as its chunk's prefix (XR-2's asynchronous execution); 0: every chunk from the observation alone
+    latency_s: float = 0.0
 
     def __post_init__(self):
         if self.garment_shifts and len(self.garment_shifts) != len(self.seeds):
             raise ValueError(f"{len(self.garment_shifts)} garment shifts for {len(self.seeds)} seeds: give one per seed")
+        if self.latency_s < 0:
+            raise ValueError(f"latency {self.latency_s} s: an inference cannot take negative time")
 
     def shift_of(self, i: int) -> float:
         return float(self.garment_shifts[i]) if self.garment_shifts else 0.0
@@ -178,9 +183,9 @@ def runtime_for(policy) -> RuntimeConfig:
     return RuntimeConfig(max_delay=getattr(getattr(policy, "spec", None), "max_delay", 10))
 
 
-def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), latency_s: float = 0.0,
-                         runtime: RuntimeConfig | None = None, progress=None, refs: list[Reference] | None = None) -> dict:
-    """Success per sub-task over the held-out items, with `latency_s` injected into every inference."""
+def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), runtime: RuntimeConfig | None = None,
+                         progress=None, refs: list[Reference] | None = None) -> dict:
+    """Success per sub-task over the held-out items, `config.latency_s` injected into every inference."""
     from umi2robot.synth.robot_demos import RobotCameras
 
     retargeter = Retargeter(load_embodiment(config.robot), RetargetConfig(placement=PlacementConfig(stance=config.stance)))
@@ -212,7 +217,7 @@ def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), 
                 return True
 
             steps = config.steps_for(end - start)
-            log = simulate_latency(policy, observe, act, sim.hold_action(), steps, runtime, lambda _: latency_s)
+            log = simulate_latency(policy, observe, act, sim.hold_action(), steps, runtime, lambda _: config.latency_s)
             per_subtask.setdefault(label, []).append(bool(success))
             joints = sim.emb.action.unpack(log.commands)["joint_position"]
             attempts.append({"seed": reference.seed, "task": reference.task, "subtask": label, "success": bool(success),
@@ -228,7 +233,7 @@ def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), 
             # over attempts), and the largest joint-command step between two 30 Hz commands
             "closest_mm": float(np.median([a["closest_mm"] for a in attempts])) if attempts else float("nan"),
             "max_command_step_rad": max((a["max_command_step_rad"] for a in attempts), default=0.0),
-            "attempts": attempts, "latency_s": latency_s, "prefix": runtime.prefix,
+            "attempts": attempts, "latency_s": config.latency_s, "prefix": runtime.prefix,
             "delay_error_steps": float(np.mean([abs(a - b) for a, b in delays])) if delays else 0.0}
 
 

@@ -56,7 +56,8 @@ def find_takeover(policy, robot, reference: Reference, segment: tuple[int, int, 
                   stray_tol: float = STRAY_TOL, runtime: RuntimeConfig | None = None, index: int = 0,
                   judge: ClosedLoopConfig = ClosedLoopConfig()) -> Takeover:
     """Roll the policy out on one sub-task of `reference` for the time `judge` gives it, until its hands
-    stray `stray_tol` off the demonstration's path or it does the sub-task (`judge`'s tolerances). How far
+    stray `stray_tol` off the demonstration's path or it does the sub-task (`judge`'s tolerances and
+    inference latency). How far
     along it has got is the demonstration frame nearest its hands and grippers (each measured against
     the judge's tolerance for it), never the sub-task's last frame: nothing of the sub-task would be
     left to correct, and `synth-robot` would drop it, so a split's budget would come out short.
@@ -88,7 +89,7 @@ def find_takeover(policy, robot, reference: Reference, segment: tuple[int, int, 
         return seen["now"]["stray"] <= stray_tol and not seen["done"]
 
     simulate_latency(policy, observe, act, sim.hold_action(), judge.steps_for(end - start), runtime or runtime_for(policy),
-                     lambda _: 0.0)
+                     lambda _: judge.latency_s)
     reason = ("strayed" if seen["now"]["stray"] > stray_tol else "furthest" if seen["done"] else "stalled")
     at = seen["worst"] if reason == "furthest" else seen["now"]
     k = start + at["frame"]
