@@ -17,7 +17,8 @@ Every episode, robot or UMI, is retargeted onto X2W standing at one station at t
   fingers): 16 sessions, s spread evenly over the whole family;
 - held-out evaluation (seeds never trained on): 3 demonstrations inside the slice (the control),
   3 outside it (s 0.06–0.15); closed loop in the kinematic X2W (`umi2robot.closed_loop`), each
-  sub-task from the demonstration's state, plus the offline action error on the same episodes;
+  sub-task from the demonstration's state, each inference taking a 10 Hz round (`--latency-ms`, the
+  actions sent meanwhile its chunk's prefix), plus the offline action error on the same episodes;
   and, for power, 12 more demonstrations inside and 12 outside (added after the second run from
   nothing, no policy or setting changed for them);
 - validation sets (8 demonstrations inside the slice, 8 outside), never a test set: what the
