@@ -58,8 +58,9 @@ def find_takeover(policy, robot, reference: Reference, segment: tuple[int, int, 
     """Roll the policy out on one sub-task of `reference` for the time `judge` gives it, until its hands
     stray `stray_tol` off the demonstration's path or it does the sub-task (`judge`'s tolerances and
     inference latency). How far along it has got is the demonstration frame nearest its hands and
-    grippers (each measured against the judge's tolerance for it), never the sub-task's last frame: nothing of the sub-task would be
-    left to correct, and `synth-robot` would drop it, so a split's budget would come out short.
+    grippers (each measured against the judge's tolerance for it), never the sub-task's last frame:
+    nothing of the sub-task would be left to correct, and `synth-robot` would drop it, so a split's
+    budget would come out short.
     `index`: the reference's place in its list (observations' "episode", as in closed_loop)."""
     start, end, label = segment
     if end - start < 3:
