@@ -196,7 +196,7 @@ def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: 
     """A run from scratch, or (`post`: init_from, steps, lr) post-training from a checkpoint."""
     post = post or {"init_from": None, "steps": args.steps, "lr": args.lr}
     config = load_train_config(None, data={
-        "datasets": datasets, "mixture": mixture, "actions": "delta", "seed": seed, "init_from": post["init_from"],
+        "datasets": datasets, "mixture": mixture, "actions": args.actions, "seed": seed, "init_from": post["init_from"],
         "model": {"preset": args.preset, "backbone": {"image_size": args.image_size}, "expert": {"chunk": args.chunk}},
         "batch_size": args.batch, "steps": post["steps"], "checkpoint_dir": str(root / "runs" / name), "log_every": 10**9,
         "optimiser": {"lr": post["lr"], "warmup_steps": 50 if post["init_from"] is None else 20},
@@ -318,6 +318,9 @@ def main() -> None:
     parser.add_argument("--normalisation", choices=("per-source", "pooled"), default="pooled",
                         help="statistics pooled over robot and UMI (chosen on validation: docs/cotrain_experiment.md), or "
                              "per source, UMI its own (default: pooled)")
+    parser.add_argument("--actions", choices=("absolute", "delta"), default="absolute",
+                        help="joint targets absolute (chosen on validation: docs/cotrain_experiment.md), or delta: "
+                             "relative to the state's joint positions, grippers absolute (default: absolute)")
     parser.add_argument("--state-blocks", nargs="+", default=list(SEEN_STATE),
                         help=f"the state blocks the policies see, or 'all' (default: {' '.join(SEEN_STATE)})")
     parser.add_argument("--latency-ms", type=float, default=100.0,
@@ -353,7 +356,7 @@ def main() -> None:
     loops = {name: closed_loop_config(name, args.image_size, args.latency_ms / 1000) for name in SETS}
     refs = {name: references(loop, retargeter) for name, loop in loops.items()}
     print(f"data ready in {time.perf_counter() - start:.0f} s; {args.preset} preset at {args.image_size} px, chunk "
-          f"{args.chunk}, {args.steps} steps x {args.batch}, lr {args.lr}, delta actions, state {' '.join(args.state_blocks)}, "
+          f"{args.chunk}, {args.steps} steps x {args.batch}, lr {args.lr}, {args.actions} actions, state {' '.join(args.state_blocks)}, "
           f"normalisation {args.normalisation}, "
           f"device {args.device}", flush=True)
     if args.threads is None and args.workers > 1 and args.device == "cpu":
@@ -419,8 +422,10 @@ def main() -> None:
 
 # what a run's training depends on besides its share and seed: a kept folder's runs are reused by name
 # latency_ms too: the operator's takeovers, so the DAgger runs' corrections, depend on it
-TRAINING_SETTINGS = ("steps", "batch", "lr", "preset", "image_size", "chunk", "normalisation", "state_blocks",
+TRAINING_SETTINGS = ("actions", "steps", "batch", "lr", "preset", "image_size", "chunk", "normalisation", "state_blocks",
                      "robot_rollouts", "umi_sessions", "post_steps", "post_lr", "device", "latency_ms")
+# what a folder kept before a setting existed was run with
+UNRECORDED = {"latency_ms": 0.0, "actions": "delta"}
 
 
 def check_kept(root: Path, args) -> None:
@@ -428,7 +433,7 @@ def check_kept(root: Path, args) -> None:
     path = root / "bench_cotrain_settings.json"
     mine = json.loads(json.dumps({k: getattr(args, k) for k in TRAINING_SETTINGS}))
     if path.exists():
-        theirs = json.loads(path.read_text())
+        theirs = {**UNRECORDED, **json.loads(path.read_text())}
         other = [f"{k} {theirs.get(k)} (now {v})" for k, v in mine.items() if theirs.get(k) != v]
         if other:
             raise SystemExit(f"{root} holds runs trained with other settings: {', '.join(other)}; give another --keep folder")
