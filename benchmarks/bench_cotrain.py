@@ -63,6 +63,7 @@ from cotrain.mixture import allocate_trajectories, dagger_allocation
 from cotrain.policy import Policy
 from cotrain.train import resolved_device, train
 from cotrain.train_config import DEVICES, DatasetEntry, load_train_config
+from cotrain.transforms import KINDS as ACTION_KINDS
 from retarget.pipeline import RetargetConfig, Retargeter
 from retarget.placement import PlacementConfig
 from umi2robot.closed_loop import ClosedLoopConfig, evaluate_closed_loop, references
@@ -318,7 +319,7 @@ def main() -> None:
     parser.add_argument("--normalisation", choices=("per-source", "pooled"), default="pooled",
                         help="statistics pooled over robot and UMI (chosen on validation: docs/cotrain_experiment.md), or "
                              "per source, UMI its own (default: pooled)")
-    parser.add_argument("--actions", choices=("absolute", "delta"), default="absolute",
+    parser.add_argument("--actions", choices=ACTION_KINDS, default="absolute",
                         help="joint targets absolute (chosen on validation: docs/cotrain_experiment.md), or delta: "
                              "relative to the state's joint positions, grippers absolute (default: absolute)")
     parser.add_argument("--state-blocks", nargs="+", default=list(SEEN_STATE),
