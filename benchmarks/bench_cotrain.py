@@ -58,7 +58,7 @@ from common import header
 from cotrain_targets import pooled, print_verdicts
 
 from cotrain.config import PRESETS
-from cotrain.data import load_episodes
+from cotrain.data import SOURCES, load_episodes
 from cotrain.mixture import allocate_trajectories, dagger_allocation
 from cotrain.policy import Policy
 from cotrain.train import resolved_device, train
@@ -83,6 +83,7 @@ OUTSIDE = (0.06, 0.15)
 # what the policies see of the 89-D state: no joint velocities or efforts (with them a policy crawls in
 # closed loop, continuing the motion it sees; validation success inside 0.25 with them, 0.33-0.58 without)
 SEEN_STATE = ("joint_position", "left_ee_pose", "right_ee_pose", "wheel_position")
+SOURCE_ROWS = len(set(SOURCES.values()))  # --source-token: robot (and its DAgger corrections), UMI
 SETS = {  # name: (RobotDemoConfig seed, episodes, garment shift range)
     "inside": (97, 3, ROBOT_SLICE),
     "outside": (99, 3, OUTSIDE),
@@ -198,7 +199,7 @@ def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: 
     post = post or {"init_from": None, "steps": args.steps, "lr": args.lr}
     config = load_train_config(None, data={
         "datasets": datasets, "mixture": mixture, "actions": args.actions, "seed": seed, "init_from": post["init_from"],
-        "model": {"preset": args.preset, "backbone": {"image_size": args.image_size}, "expert": {"chunk": args.chunk}},
+        "model": {"preset": args.preset, "backbone": {"image_size": args.image_size}, "expert": {"chunk": args.chunk, "sources": SOURCE_ROWS if args.source_token else 0}},
         "batch_size": args.batch, "steps": post["steps"], "checkpoint_dir": str(root / "runs" / name), "log_every": 10**9,
         "optimiser": {"lr": post["lr"], "warmup_steps": 50 if post["init_from"] is None else 20},
         "eval": {"held_out_episodes": 0}, "device": args.device,
@@ -322,6 +323,9 @@ def main() -> None:
     parser.add_argument("--actions", choices=ACTION_KINDS, default="absolute",
                         help="joint targets absolute (chosen on validation: docs/cotrain_experiment.md), or delta: "
                              "relative to the state's joint positions, grippers absolute (default: absolute)")
+    parser.add_argument("--source-token", action="store_true",
+                        help="give the model which source a sample comes from, robot or UMI, beside the embodiment "
+                             "token; the policies are served as the robot")
     parser.add_argument("--state-blocks", nargs="+", default=list(SEEN_STATE),
                         help=f"the state blocks the policies see, or 'all' (default: {' '.join(SEEN_STATE)})")
     parser.add_argument("--latency-ms", type=float, default=100.0,
@@ -358,7 +362,7 @@ def main() -> None:
     refs = {name: references(loop, retargeter) for name, loop in loops.items()}
     print(f"data ready in {time.perf_counter() - start:.0f} s; {args.preset} preset at {args.image_size} px, chunk "
           f"{args.chunk}, {args.steps} steps x {args.batch}, lr {args.lr}, {args.actions} actions, state {' '.join(args.state_blocks)}, "
-          f"normalisation {args.normalisation}, "
+          f"normalisation {args.normalisation}{', source token' if args.source_token else ''}, "
           f"device {args.device}", flush=True)
     if args.threads is None and args.workers > 1 and args.device == "cpu":
         args.threads = max(1, (os.cpu_count() or 1) // args.workers)
@@ -424,9 +428,9 @@ def main() -> None:
 # what a run's training depends on besides its share and seed: a kept folder's runs are reused by name
 # latency_ms too: the operator's takeovers, so the DAgger runs' corrections, depend on it
 TRAINING_SETTINGS = ("actions", "steps", "batch", "lr", "preset", "image_size", "chunk", "normalisation", "state_blocks",
-                     "robot_rollouts", "umi_sessions", "post_steps", "post_lr", "device", "latency_ms")
+                     "robot_rollouts", "umi_sessions", "post_steps", "post_lr", "device", "latency_ms", "source_token")
 # what a folder kept before a setting existed was run with
-UNRECORDED = {"latency_ms": 0.0, "actions": "delta"}
+UNRECORDED = {"latency_ms": 0.0, "actions": "delta", "source_token": False}
 
 
 def check_kept(root: Path, args) -> None:

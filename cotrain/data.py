@@ -19,6 +19,8 @@ from umi2robot.dataset.reader import LeRobotV3
 
 CAMERA_SLOTS = ("head", "left_wrist", "right_wrist")
 TOKENS = 32  # instruction length (byte-level tokens)
+# the data-source token's index (ExpertConfig.sources): DAgger corrections are their robot's own teleoperation
+SOURCES = {"robot": 0, "dagger": 0, "umi": 1}
 
 
 @dataclass
@@ -253,6 +255,7 @@ def make_batch(samples: list[tuple[EpisodeData, int]], norm: Normaliser, chunk: 
         frame_mask[i, :end - k] = True
         state_mask[i], action_mask[i] = ep.state_mask[k], ep.action_mask[k]
     robots = torch.tensor([(embodiment_index or {}).get(ep.embodiment, 0) for ep, _ in samples], dtype=torch.long)
+    sources = torch.tensor([SOURCES[ep.source] for ep, _ in samples], dtype=torch.long)
     obs = Observation(torch.from_numpy(images), torch.from_numpy(camera_mask), torch.from_numpy(tokens),
-                      torch.from_numpy(token_mask), torch.from_numpy(state), torch.from_numpy(state_mask), robots)
+                      torch.from_numpy(token_mask), torch.from_numpy(state), torch.from_numpy(state_mask), robots, sources)
     return obs, torch.from_numpy(actions), torch.from_numpy(action_mask), torch.from_numpy(frame_mask)

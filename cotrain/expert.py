@@ -108,6 +108,10 @@ class ActionExpert(nn.Module):
         # Which robot, as its own token (GR00T and openpi condition on the embodiment too): padded
         # dims mean nothing by themselves, the token says whose layout the vectors are in.
         self.embodiment_in = nn.Embedding(cfg.embodiments, w)
+        # Optionally which data source too (robot teleoperation or UMI retargeted onto that robot), added
+        # to the same token: UMI frames lack the head camera and show another gripper, and a policy
+        # served as the robot can keep what is the robot's own apart from what it learnt from UMI.
+        self.source_in = nn.Embedding(cfg.sources, w) if cfg.sources else None
         self.position = nn.Parameter(torch.zeros(cfg.chunk + 2, w))
         nn.init.normal_(self.position, std=0.02)
         self.time_mlp = nn.Sequential(nn.Linear(w, w), nn.SiLU(), nn.Linear(w, w))
@@ -127,9 +131,10 @@ class ActionExpert(nn.Module):
 
     def forward(self, noisy_actions: torch.Tensor, t: torch.Tensor, state: torch.Tensor, state_mask: torch.Tensor,
                 action_mask: torch.Tensor, kv: list[tuple[torch.Tensor, torch.Tensor]],
-                context_mask: torch.Tensor | None, embodiment: torch.Tensor | None = None) -> torch.Tensor:
+                context_mask: torch.Tensor | None, embodiment: torch.Tensor | None = None,
+                source: torch.Tensor | None = None) -> torch.Tensor:
         """noisy_actions (B, K, A), t (B, K) per token, state (B, S), masks (B, S) / (B, A), embodiment
-        (B,) indices (None: 0) → flow (B, K, A)."""
+        and source (B,) indices (None: 0; source read only with a source table) → flow (B, K, A)."""
         b, k, _ = noisy_actions.shape
         am = action_mask[:, None, :].expand(b, k, -1).to(noisy_actions.dtype)
         tokens = self.action_in(torch.cat([noisy_actions * am, am], dim=-1))
@@ -137,7 +142,11 @@ class ActionExpert(nn.Module):
         state_token = self.state_in(torch.cat([state * sm, sm], dim=-1))[:, None]
         if embodiment is None:
             embodiment = torch.zeros(b, dtype=torch.long, device=noisy_actions.device)
-        robot_token = self.embodiment_in(embodiment)[:, None].to(tokens.dtype)
+        robot_token = self.embodiment_in(embodiment)[:, None]
+        if self.source_in is not None:
+            source = torch.zeros_like(embodiment) if source is None else source
+            robot_token = robot_token + self.source_in(source)[:, None]
+        robot_token = robot_token.to(tokens.dtype)
         x = torch.cat([robot_token, state_token, tokens], dim=1) + self.position[: k + 2]
         t_tokens = torch.cat([torch.ones_like(t[:, :2]), t], dim=1)  # robot and state tokens are always "clean"
         cond = self.time_mlp(timestep_embedding(t_tokens, x.shape[-1]).to(x.dtype))

@@ -30,6 +30,7 @@ class Observation:
     state: torch.Tensor  # (B, S)
     state_mask: torch.Tensor  # (B, S) bool: dims the source supplies
     embodiment: torch.Tensor | None = None  # (B,) long: which robot (the run's sorted embodiment names); None: 0
+    source: torch.Tensor | None = None  # (B,) long: which data source (cotrain.data.SOURCES); None: 0 (robot)
 
     def to(self, device) -> "Observation":
         values = (getattr(self, f.name) for f in fields(self))
@@ -74,7 +75,7 @@ class XR2(nn.Module):
         t_tokens = torch.where(committed, torch.ones(b, k, device=device), t[:, None].expand(b, k)).to(actions.dtype)
         noisy = (1 - t_tokens[..., None]) * noise + t_tokens[..., None] * actions
         kv, context_mask = self.context(obs)
-        flow = self.expert(noisy, t_tokens, obs.state, obs.state_mask, action_mask, kv, context_mask, obs.embodiment)
+        flow = self.expert(noisy, t_tokens, obs.state, obs.state_mask, action_mask, kv, context_mask, obs.embodiment, obs.source)
         weight = (frame_mask.bool() & ~committed)[..., None] & action_mask.bool()[:, None, :]
         error = (flow - (actions - noise)) ** 2
         return (error * weight).sum() / weight.sum().clamp(min=1)
@@ -110,7 +111,7 @@ class XR2(nn.Module):
             t_tokens = torch.where(committed, torch.ones(b, e.chunk, device=device), torch.full((b, e.chunk), t, device=device))
             if not reuse_context:
                 kv = self.expert.context_kv(out.hidden_states)
-            x = x + self.expert(x, t_tokens, obs.state, obs.state_mask, action_mask, kv, out.mask, obs.embodiment) / steps
+            x = x + self.expert(x, t_tokens, obs.state, obs.state_mask, action_mask, kv, out.mask, obs.embodiment, obs.source) / steps
         if d:
             x[:, :d] = prefix
         return x

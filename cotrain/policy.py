@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cotrain.data import CAMERA_SLOTS, Normaliser, encode_observation
+from cotrain.data import CAMERA_SLOTS, SOURCES, Normaliser, encode_observation
 from cotrain.embodiments import DataEmbodiment
 from cotrain.transforms import action_transform
 
@@ -94,7 +94,8 @@ def checkpoint_folder(path: str | Path) -> Path:
 
 class Policy:
     """Serves one embodiment of a checkpoint: its own action/state sizes (the model's padded ones
-    stay inside), its normaliser group `<embodiment>/<source>` and its embodiment token."""
+    stay inside), its normaliser group `<embodiment>/<source>`, its embodiment token and, where the
+    model has one, that source's token."""
 
     def __init__(self, model, normaliser, embodiment: DataEmbodiment, index: int = 0, source: str = "robot",
                  actions: str = "absolute", state_inputs: list[int] | None = None):
@@ -104,6 +105,7 @@ class Policy:
         self.group = f"{embodiment.name}/{source}"
         if self.group not in normaliser.centre:
             raise CheckpointError(f"the checkpoint has no statistics for {self.group}; it has {sorted(normaliser.centre)}")
+        self.source = SOURCES[source]
         c = model.config
         self.spec = PolicySpec(embodiment.name, embodiment.action_dim, embodiment.state_dim, c.expert.chunk,
                                c.expert.max_delay, CAMERA_SLOTS, c.backbone.image_size)
@@ -173,7 +175,7 @@ class Policy:
                                     self.model.config.backbone.vocab_size, s.image_size)
         pixels, camera_mask, tokens, token_mask, normed = (torch.from_numpy(a[None]) for a in arrays)
         obs = Observation(pixels, camera_mask, tokens, token_mask, normed, torch.from_numpy(state_mask[None]),
-                          torch.tensor([self.index]))
+                          torch.tensor([self.index]), torch.tensor([self.source]))
         action_mask = torch.zeros(1, e.action_dim, dtype=torch.bool)
         action_mask[:, :s.action_dim] = True
         prefix_t = None

@@ -16,6 +16,7 @@ init_from: null           # post-training (DAgger): a checkpoint to start from, 
 model:
   preset: tiny            # tiny / mini / small on CPU; paper = Qwen3-VL-4B + 18 x 1024 expert (GPU)
   backbone: {image_size: 32}
+  expert: {sources: 0}    # 2: a token for the sample's source (robot or UMI) beside the robot's; served as the robot
 optimiser: {lr: 3.0e-4, warmup_steps: 20, schedule: cosine, grad_clip: 1.0}
 batch_size: 8
 grad_accumulation: 1

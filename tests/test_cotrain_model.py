@@ -168,9 +168,9 @@ def test_grouped_query_attention_matches_the_naive_reference():
     torch.testing.assert_close(grouped_attention(q, k, v, mask), _naive_attention(q, k, v, mask))
 
 
-def _naive_expert(expert, noisy, t, state, state_mask, action_mask, hidden, context_mask, embodiment):
-    """The expert written out from its weights: [robot token, state token, action tokens]; block i
-    cross-attends to hidden[i]."""
+def _naive_expert(expert, noisy, t, state, state_mask, action_mask, hidden, context_mask, embodiment, source=None):
+    """The expert written out from its weights: [robot token (+ its source's), state token, action
+    tokens]; block i cross-attends to hidden[i]."""
     def ln(x, eps=1e-6):
         return F.layer_norm(x, x.shape[-1:], eps=eps)
 
@@ -178,6 +178,8 @@ def _naive_expert(expert, noisy, t, state, state_mask, action_mask, hidden, cont
     x = expert.action_in(torch.cat([noisy * am, am], -1))
     sm = state_mask.float()
     robot = expert.embodiment_in.weight[embodiment][:, None]
+    if source is not None:
+        robot = robot + expert.source_in.weight[source][:, None]
     x = torch.cat([robot, expert.state_in(torch.cat([state * sm, sm], -1))[:, None], x], 1) + expert.position[: noisy.shape[1] + 2]
     cond = expert.time_mlp(timestep_embedding(torch.cat([torch.ones_like(t[:, :2]), t], 1), x.shape[-1]))
     for block, context in zip(expert.blocks, hidden):
@@ -224,6 +226,27 @@ def test_depth_aligned_expert_matches_the_naive_reference():
     assert not torch.allclose(ours, expert(*args, expert.context_kv(swapped), context_mask, robots))
     # and the robot token is read: another embodiment, another flow
     assert not torch.allclose(ours[1], expert(*args, expert.context_kv(hidden), context_mask, torch.tensor([0, 1]))[1])
+    assert not any("source" in name for name in expert.state_dict())  # no source table: checkpoints as before
+
+
+def test_the_source_token_is_added_to_the_robot_token():
+    torch.manual_seed(1)
+    cfg = ExpertConfig(blocks=2, width=32, heads=4, kv_heads=2, chunk=4, action_dim=3, state_dim=5, max_delay=1, sources=2)
+    from cotrain.expert import ActionExpert
+
+    expert = ActionExpert(cfg, context_width=16)
+    for p in expert.parameters():
+        torch.nn.init.normal_(p, std=0.2)
+    b = 2
+    hidden = [torch.randn(b, 6, 16) for _ in range(2)]
+    args = (torch.randn(b, 4, 3), torch.rand(b, 4), torch.randn(b, 5), torch.ones(b, 5, dtype=torch.bool),
+            torch.ones(b, 3, dtype=torch.bool), expert.context_kv(hidden), None)
+    robots, sources = torch.tensor([0, 0]), torch.tensor([0, 1])
+    ours = expert(*args, robots, sources)
+    torch.testing.assert_close(ours, _naive_expert(expert, *args[:5], hidden, None, robots, sources), atol=1e-4, rtol=1e-4)
+    # the same observation from the other source, another flow; no source given reads as the robot's
+    assert not torch.allclose(ours[0], ours[1])
+    torch.testing.assert_close(expert(*args, robots), expert(*args, robots, torch.tensor([0, 0])))
 
 
 def test_paper_configuration_is_about_five_billion_parameters():

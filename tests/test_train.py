@@ -62,6 +62,7 @@ def test_batches_mask_what_a_source_lacks(datasets):
     umi, _ = load_episodes(DatasetEntry(path=str(datasets / "umi"), source="umi"), 32)
     norm = Normaliser.fit(robot + umi, NormalisationConfig())
     obs, actions, action_mask, frame_mask = make_batch([(umi[0], 0), (robot[0], len(robot[0]) - 2)], norm, 8, 512)
+    assert obs.source.tolist() == [1, 0]  # the source token's index: UMI 1, robot 0
     head = CAMERA_SLOTS.index("head")
     assert not obs.camera_mask[0, head] and obs.camera_mask[1, head]  # UMI has no head camera
     assert float(obs.images[0, head].abs().sum()) == 0.0
@@ -88,6 +89,29 @@ def test_batches_mask_what_a_source_lacks(datasets):
     assert set(served.centre) == {"x2w/robot"}
     obs, actions, _, _ = make_batch([(dagger[0], 3), (robot[0], 3)], served, 8, 512)
     np.testing.assert_array_equal(actions[0].numpy(), actions[1].numpy())  # the same frame, the same numbers
+    assert obs.source.tolist() == [0, 0]  # and the robot's source token
+
+
+def test_a_policy_serves_its_source_token(datasets, tmp_path):
+    """With a source table the policy served as UMI answers otherwise than served as the robot, the
+    statistics being pooled, so the token is the only difference; without one the two are the same."""
+    from cotrain.policy import Policy
+    from cotrain.train import train
+
+    def chunks(folder, **model):
+        config = _config(datasets, tmp_path / folder, steps=40, ema=None, normalisation={"per_source": False},
+                         optimiser={"warmup_steps": 2, "lr": 3e-3},
+                         model={"preset": "tiny", "backbone": {"image_size": 32}, "expert": model})
+        checkpoint = train(config, log=lambda *a: None).checkpoint
+        observation = {"images": {"head": np.full((32, 32, 3), 90, np.uint8)}, "state": np.zeros(89), "task": "fold"}
+        served = {source: Policy.load(checkpoint, source=source) for source in ("robot", "umi")}
+        assert [p.source for p in served.values()] == [0, 1]
+        return {source: policy(observation) for source, policy in served.items()}
+
+    with_token = chunks("token", sources=2)
+    assert np.abs(with_token["robot"] - with_token["umi"]).max() > 1e-3
+    without = chunks("none")
+    np.testing.assert_allclose(without["robot"], without["umi"], atol=1e-6)
 
 
 @pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="checks the message a machine without a GPU gives")
