@@ -83,7 +83,6 @@ OUTSIDE = (0.06, 0.15)
 # what the policies see of the 89-D state: no joint velocities or efforts (with them a policy crawls in
 # closed loop, continuing the motion it sees; validation success inside 0.25 with them, 0.33-0.58 without)
 SEEN_STATE = ("joint_position", "left_ee_pose", "right_ee_pose", "wheel_position")
-SOURCE_ROWS = len(set(SOURCES.values()))  # --source-token: robot (and its DAgger corrections), UMI
 SETS = {  # name: (RobotDemoConfig seed, episodes, garment shift range)
     "inside": (97, 3, ROBOT_SLICE),
     "outside": (99, 3, OUTSIDE),
@@ -199,7 +198,8 @@ def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: 
     post = post or {"init_from": None, "steps": args.steps, "lr": args.lr}
     config = load_train_config(None, data={
         "datasets": datasets, "mixture": mixture, "actions": args.actions, "seed": seed, "init_from": post["init_from"],
-        "model": {"preset": args.preset, "backbone": {"image_size": args.image_size}, "expert": {"chunk": args.chunk, "sources": SOURCE_ROWS if args.source_token else 0}},
+        "model": {"preset": args.preset, "backbone": {"image_size": args.image_size},
+                  "expert": {"chunk": args.chunk, "sources": len(SOURCES) if args.source_token else 0}},
         "batch_size": args.batch, "steps": post["steps"], "checkpoint_dir": str(root / "runs" / name), "log_every": 10**9,
         "optimiser": {"lr": post["lr"], "warmup_steps": 50 if post["init_from"] is None else 20},
         "eval": {"held_out_episodes": 0}, "device": args.device,

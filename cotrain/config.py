@@ -35,7 +35,7 @@ class ExpertConfig:
     state_dim: int = 89
     max_delay: int = 10  # d_max: longest committed prefix seen in training
     embodiments: int = 8  # rows of the embodiment-token table (robots one checkpoint can serve)
-    sources: int = 0  # rows of the data-source table added to that token (robot, UMI: cotrain.data.SOURCES); 0: none
+    sources: int = 0  # rows of the data-source table added to that token (cotrain.data.SOURCES: robot, UMI); 0: none
 
 
 @dataclass(frozen=True)

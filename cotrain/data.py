@@ -19,8 +19,14 @@ from umi2robot.dataset.reader import LeRobotV3
 
 CAMERA_SLOTS = ("head", "left_wrist", "right_wrist")
 TOKENS = 32  # instruction length (byte-level tokens)
-# the data-source token's index (ExpertConfig.sources): DAgger corrections are their robot's own teleoperation
-SOURCES = {"robot": 0, "dagger": 0, "umi": 1}
+SOURCES = ("robot", "umi")  # the data-source token's rows (ExpertConfig.sources), by served_source
+
+
+def served_source(source: str) -> str:
+    """The source a sample is normalised and tokenised as: DAgger corrections are their robot's own
+    teleoperation (apart, a correction's state and action would mean something else to the model
+    than the same state and action served)."""
+    return "robot" if source == "dagger" else source
 
 
 @dataclass
@@ -190,10 +196,8 @@ def _chunk_samples(episodes: list[EpisodeData], actions: str, chunk: int, stride
 
 
 def _group(e: EpisodeData) -> str:
-    """The normalisation group: DAgger corrections are their robot's own teleoperation, normalised with
-    its statistics (the policy is served with them; apart, a correction's state and action would mean
-    something else to the model than the same state and action served)."""
-    return f"{e.embodiment}/{'robot' if e.source == 'dagger' else e.source}"
+    """The normalisation group, `<embodiment>/<served source>`: DAgger corrections with their robot's statistics."""
+    return f"{e.embodiment}/{served_source(e.source)}"
 
 
 def tokenize(text: str, vocab: int, length: int = TOKENS) -> tuple[np.ndarray, np.ndarray]:
@@ -255,7 +259,7 @@ def make_batch(samples: list[tuple[EpisodeData, int]], norm: Normaliser, chunk: 
         frame_mask[i, :end - k] = True
         state_mask[i], action_mask[i] = ep.state_mask[k], ep.action_mask[k]
     robots = torch.tensor([(embodiment_index or {}).get(ep.embodiment, 0) for ep, _ in samples], dtype=torch.long)
-    sources = torch.tensor([SOURCES[ep.source] for ep, _ in samples], dtype=torch.long)
+    sources = torch.tensor([SOURCES.index(served_source(ep.source)) for ep, _ in samples], dtype=torch.long)
     obs = Observation(torch.from_numpy(images), torch.from_numpy(camera_mask), torch.from_numpy(tokens),
                       torch.from_numpy(token_mask), torch.from_numpy(state), torch.from_numpy(state_mask), robots, sources)
     return obs, torch.from_numpy(actions), torch.from_numpy(action_mask), torch.from_numpy(frame_mask)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cotrain.data import CAMERA_SLOTS, SOURCES, Normaliser, encode_observation
+from cotrain.data import CAMERA_SLOTS, SOURCES, Normaliser, encode_observation, served_source
 from cotrain.embodiments import DataEmbodiment
 from cotrain.transforms import action_transform
 
@@ -105,7 +105,7 @@ class Policy:
         self.group = f"{embodiment.name}/{source}"
         if self.group not in normaliser.centre:
             raise CheckpointError(f"the checkpoint has no statistics for {self.group}; it has {sorted(normaliser.centre)}")
-        self.source = SOURCES[source]
+        self.source = SOURCES.index(served_source(source))
         c = model.config
         self.spec = PolicySpec(embodiment.name, embodiment.action_dim, embodiment.state_dim, c.expert.chunk,
                                c.expert.max_delay, CAMERA_SLOTS, c.backbone.image_size)
