@@ -326,6 +326,9 @@ def main() -> None:
     parser.add_argument("--source-token", action="store_true",
                         help="give the model which source a sample comes from, robot or UMI, beside the embodiment "
                              "token; the policies are served as the robot")
+    parser.add_argument("--umi-share-decay", type=float, default=0.0,
+                        help="over this last fraction of the steps the UMI share falls linearly to 0: co-train, then end "
+                             "on the robot's own data at the same compute (default: 0, a constant share)")
     parser.add_argument("--state-blocks", nargs="+", default=list(SEEN_STATE),
                         help=f"the state blocks the policies see, or 'all' (default: {' '.join(SEEN_STATE)})")
     parser.add_argument("--latency-ms", type=float, default=100.0,
@@ -343,6 +346,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.latency_ms < 0:
         parser.error(f"--latency-ms must be 0 or more (got {args.latency_ms:g})")
+    if not 0 <= args.umi_share_decay <= 1:
+        parser.error(f"--umi-share-decay must lie in [0, 1] (got {args.umi_share_decay:g})")
     if args.dagger_rounds < 1:
         parser.error(f"--dagger-rounds must be 1 or more (got {args.dagger_rounds}); --dagger-budget 0 skips DAgger")
     try:  # resolved now: the CPU thread split below needs it, and a missing GPU is said before any data is made
@@ -362,7 +367,8 @@ def main() -> None:
     refs = {name: references(loop, retargeter) for name, loop in loops.items()}
     print(f"data ready in {time.perf_counter() - start:.0f} s; {args.preset} preset at {args.image_size} px, chunk "
           f"{args.chunk}, {args.steps} steps x {args.batch}, lr {args.lr}, {args.actions} actions, state {' '.join(args.state_blocks)}, "
-          f"normalisation {args.normalisation}{', source token' if args.source_token else ''}, "
+          f"normalisation {args.normalisation}{', source token' if args.source_token else ''}"
+          f"{f', UMI share falling to 0 over the last {args.umi_share_decay:g}' if args.umi_share_decay else ''}, "
           f"device {args.device}", flush=True)
     if args.threads is None and args.workers > 1 and args.device == "cpu":
         args.threads = max(1, (os.cpu_count() or 1) // args.workers)
@@ -371,7 +377,7 @@ def main() -> None:
     common = {"root": root, "args": args, "refs": refs, "loops": loops}
     pooled_name = "-pooled" if args.normalisation == "pooled" else ""
     jobs = [{**common, "share": share, "seed": seed, "name": f"umi{share:g}{pooled_name if share else ''}-seed{seed}",
-             "mixture": {"umi_share": share},
+             "mixture": {"umi_share": share, "umi_share_decay": args.umi_share_decay},
              "datasets": [robot, umi] if share > 0 else [robot],
              # validation: what DAgger's budget rule reads (robot only)
              "sets": ("inside", "outside", "outside-more", "inside-more") + (("validation",) if share == 0 else ())}
@@ -428,9 +434,10 @@ def main() -> None:
 # what a run's training depends on besides its share and seed: a kept folder's runs are reused by name
 # latency_ms too: the operator's takeovers, so the DAgger runs' corrections, depend on it
 TRAINING_SETTINGS = ("actions", "steps", "batch", "lr", "preset", "image_size", "chunk", "normalisation", "state_blocks",
-                     "robot_rollouts", "umi_sessions", "post_steps", "post_lr", "device", "latency_ms", "source_token")
+                     "robot_rollouts", "umi_sessions", "post_steps", "post_lr", "device", "latency_ms", "source_token",
+                     "umi_share_decay")
 # what a folder kept before a setting existed was run with
-UNRECORDED = {"latency_ms": 0.0, "actions": "delta", "source_token": False}
+UNRECORDED = {"latency_ms": 0.0, "actions": "delta", "source_token": False, "umi_share_decay": 0.0}
 
 
 def check_kept(root: Path, args) -> None:

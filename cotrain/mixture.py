@@ -53,37 +53,59 @@ class Trajectory:
 
 class MixtureSampler:
     """Draw (source, trajectory, frame): sources by share, trajectories uniformly within a source
-    (DAgger: weighted by sub-task), frames uniformly within the trajectory."""
+    (DAgger: weighted by sub-task), frames uniformly within the trajectory.
+
+    umi_share_decay: over that last fraction of training the UMI share falls linearly to 0, so a
+    run co-trains and then ends on the robot's own data at the same compute (0: the share is constant)."""
 
     def __init__(self, trajectories: list[Trajectory], umi_share: float = 0.0, dagger_to_expert: float = 1.0,
-                 subtask_weights: dict[str, float] | None = None):
+                 subtask_weights: dict[str, float] | None = None, umi_share_decay: float = 0.0):
         self.by_source = {s: [t for t in trajectories if t.source == s] for s in ("robot", "dagger", "umi")}
         if not 0 <= umi_share < 1:
             raise ValueError("umi_share must lie in [0, 1)")
-        present = {s for s, ts in self.by_source.items() if ts}
-        if not present:
+        if not 0 <= umi_share_decay <= 1:
+            raise ValueError("umi_share_decay must lie in [0, 1]")
+        self.present = {s for s, ts in self.by_source.items() if ts}
+        if not self.present:
             raise ValueError("no trajectories to sample from")
-        shares = {"umi": umi_share if "umi" in present else 0.0}
-        rest = 1 - shares["umi"]
-        if {"robot", "dagger"} <= present:  # 1:1 by trajectory count (dagger_to_expert = 1)
-            shares["dagger"] = rest * dagger_to_expert / (1 + dagger_to_expert)
-            shares["robot"] = rest - shares["dagger"]
-        else:
-            for s in ("robot", "dagger"):
-                shares[s] = rest if s in present else 0.0
-        if "umi" in present and not ({"robot", "dagger"} & present):
-            shares["umi"] = 1.0
-        total = sum(shares.values())
-        self.sources = [s for s in ("robot", "dagger", "umi") if shares[s] > 0]
-        self.source_p = np.array([shares[s] / total for s in self.sources])
+        self.umi_share, self.dagger_to_expert, self.umi_share_decay = umi_share, dagger_to_expert, umi_share_decay
+        self.sources = [s for s in ("robot", "dagger", "umi") if self._shares(umi_share)[s] > 0]
+        self.source_p = self.source_probabilities(0.0)
         weights = subtask_weights or {}
         self.trajectory_p = {}
         for s in self.sources:
             w = np.array([weights.get(t.subtask, 1.0) if s == "dagger" else 1.0 for t in self.by_source[s]], float)
             self.trajectory_p[s] = w / w.sum()
 
-    def draw(self, rng: np.random.Generator) -> tuple[str, Trajectory, int]:
-        source = self.sources[rng.choice(len(self.sources), p=self.source_p)]
+    def _shares(self, umi_share: float) -> dict[str, float]:
+        present = self.present
+        shares = {"umi": umi_share if "umi" in present else 0.0}
+        rest = 1 - shares["umi"]
+        if {"robot", "dagger"} <= present:  # 1:1 by trajectory count (dagger_to_expert = 1)
+            shares["dagger"] = rest * self.dagger_to_expert / (1 + self.dagger_to_expert)
+            shares["robot"] = rest - shares["dagger"]
+        else:
+            for s in ("robot", "dagger"):
+                shares[s] = rest if s in present else 0.0
+        if "umi" in present and not ({"robot", "dagger"} & present):
+            shares["umi"] = 1.0
+        return shares
+
+    def umi_share_at(self, progress: float) -> float:
+        """The UMI share at this fraction of training (0 at the start, 1 at the end)."""
+        if self.umi_share_decay == 0 or not ({"robot", "dagger"} & self.present):
+            return self.umi_share
+        return self.umi_share * float(np.clip((1 - progress) / self.umi_share_decay, 0, 1))
+
+    def source_probabilities(self, progress: float) -> np.ndarray:
+        """P(source) for `self.sources` at this fraction of training."""
+        shares = self._shares(self.umi_share_at(progress))
+        p = np.array([shares[s] for s in self.sources])
+        return p / p.sum()
+
+    def draw(self, rng: np.random.Generator, progress: float = 0.0) -> tuple[str, Trajectory, int]:
+        p = self.source_p if self.umi_share_decay == 0 else self.source_probabilities(progress)
+        source = self.sources[rng.choice(len(self.sources), p=p)]
         pool = self.by_source[source]
         trajectory = pool[rng.choice(len(pool), p=self.trajectory_p[source])]
         return source, trajectory, int(rng.integers(trajectory.length))

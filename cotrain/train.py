@@ -132,7 +132,7 @@ def load_data(config: TrainConfig, image_size: int, progress=None) -> RunData:
 def _sampler(config: TrainConfig, episodes: list[EpisodeData]) -> MixtureSampler:
     trajectories = [Trajectory(e.source, len(e), e.subtasks[0] or e.task, key=i) for i, e in enumerate(episodes)]
     m = config.mixture
-    return MixtureSampler(trajectories, m.umi_share, m.dagger_to_expert, m.subtask_weights)
+    return MixtureSampler(trajectories, m.umi_share, m.dagger_to_expert, m.subtask_weights, m.umi_share_decay)
 
 
 def model_config_for(config: TrainConfig, embodiments: dict[str, DataEmbodiment]):
@@ -293,7 +293,7 @@ def _step(run: _Run, lr: float) -> float:
     for micro in range(config.grad_accumulation):
         rng = np.random.default_rng([config.seed, run.rank, run.step, micro])
         generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
-        draws = [run.sampler.draw(rng) for _ in range(config.batch_size)]
+        draws = [run.sampler.draw(rng, run.step / config.steps) for _ in range(config.batch_size)]
         obs, actions, action_mask, frame_mask = make_batch([(run.data.episodes[t.key], k) for _, t, k in draws],
                                                            run.normaliser, expert.chunk, model.config.backbone.vocab_size,
                                                            config.actions, run.data.index)

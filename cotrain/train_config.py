@@ -48,6 +48,8 @@ class MixtureConfig(StrictModel):
     umi_share: float = Field(0.0, ge=0.0, lt=1.0, description="share of samples drawn from UMI trajectories")
     dagger_to_expert: float = Field(1.0, gt=0.0, description="DAgger : expert ratio by trajectory count")
     subtask_weights: dict[str, float] = Field(default_factory=dict, description="DAgger per-sub-task weights")
+    umi_share_decay: float = Field(0.0, ge=0.0, le=1.0, description="the last fraction of the steps over which the UMI "
+                                   "share falls linearly to 0 (0: constant)")
 
 
 class NormalisationConfig(StrictModel):

@@ -10,6 +10,7 @@ datasets:
 mixture:
   umi_share: 0.5          # half the samples from UMI trajectories; robot vs DAgger 1:1 by trajectory count
   dagger_to_expert: 1.0
+  umi_share_decay: 0.0     # e.g. 0.5: over the last half of the steps the UMI share falls linearly to 0
 normalisation: {low: q01, high: q99, min_range: 0.001, per_source: true}   # false: pooled per embodiment
 state_blocks: null        # all; e.g. [joint_position, left_ee_pose, right_ee_pose, wheel_position] hides velocities and efforts
 init_from: null           # post-training (DAgger): a checkpoint to start from, e.g. runs/cotrain

@@ -54,6 +54,25 @@ def test_dagger_and_expert_mix_one_to_one_by_trajectories():
     assert all(0 <= frame < t.length for _, t, frame in draws)
 
 
+def test_the_umi_share_falls_to_zero_over_the_decay():
+    trajectories = ([Trajectory("robot", 100) for _ in range(5)] + [Trajectory("dagger", 20) for _ in range(5)]
+                    + [Trajectory("umi", 100) for _ in range(5)])
+    sampler = MixtureSampler(trajectories, umi_share=0.4, umi_share_decay=0.5)
+    # constant for the first half, then linear to 0 at the end
+    assert [sampler.umi_share_at(p) for p in (0.0, 0.5, 0.75, 1.0)] == pytest.approx([0.4, 0.4, 0.2, 0.0])
+    rng = np.random.default_rng(2)
+    late = np.array([sampler.draw(rng, 0.75)[0] for _ in range(20000)])
+    assert (late == "umi").mean() == pytest.approx(0.2, abs=0.015)
+    assert (late == "dagger").sum() / (late == "robot").sum() == pytest.approx(1.0, abs=0.05)  # still 1:1
+    assert not any(sampler.draw(rng, 0.9999)[0] == "umi" for _ in range(2000))
+    # no decay: the share whatever the progress; UMI alone: nothing to hand its share to
+    assert MixtureSampler(trajectories, umi_share=0.4).umi_share_at(1.0) == 0.4
+    only_umi = MixtureSampler([Trajectory("umi", 100)], umi_share_decay=1.0)
+    assert all(only_umi.draw(rng, 0.99)[0] == "umi" for _ in range(100))
+    with pytest.raises(ValueError, match="umi_share_decay"):
+        MixtureSampler(trajectories, umi_share=0.4, umi_share_decay=1.5)
+
+
 def test_dagger_alloc_command():
     out = subprocess.run([sys.executable, "-m", "umi2robot.cli", "dagger-alloc", "--success", "fold=0.9",
                           "--success", "flatten=0.4", "--budget", "50", "--json"], capture_output=True, text=True)

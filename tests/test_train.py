@@ -267,6 +267,22 @@ def test_resume_reproduces_the_next_losses(datasets, tmp_path):
     np.testing.assert_allclose(resumed.losses, straight[3:], rtol=1e-5)
 
 
+def test_training_tells_the_sampler_how_far_it_is(datasets, tmp_path, monkeypatch):
+    from cotrain.mixture import MixtureSampler
+    from cotrain.train import train
+
+    seen = []
+    draw = MixtureSampler.draw
+    monkeypatch.setattr(MixtureSampler, "draw", lambda self, rng, progress=0.0: seen.append(progress) or
+                        draw(self, rng, progress))
+    config = _config(datasets, tmp_path, mixture={"umi_share": 0.4, "umi_share_decay": 0.5})
+    assert config.mixture.umi_share_decay == 0.5
+    train(config, log=lambda *a: None)
+    assert sorted(set(seen)) == pytest.approx([k / 6 for k in range(6)])  # a step's draws at its step / steps
+    with pytest.raises(ConfigError, match="umi_share_decay"):
+        _config(datasets, tmp_path, mixture={"umi_share": 0.4, "umi_share_decay": 2})
+
+
 def test_two_process_ddp_on_gloo(datasets, tmp_path):
     import yaml
 
