@@ -70,7 +70,6 @@ class MixtureSampler:
             raise ValueError("no trajectories to sample from")
         self.umi_share, self.dagger_to_expert, self.umi_share_decay = umi_share, dagger_to_expert, umi_share_decay
         self.sources = [s for s in ("robot", "dagger", "umi") if self._shares(umi_share)[s] > 0]
-        self.source_p = self.source_probabilities(0.0)
         weights = subtask_weights or {}
         self.trajectory_p = {}
         for s in self.sources:
@@ -100,12 +99,11 @@ class MixtureSampler:
     def source_probabilities(self, progress: float) -> np.ndarray:
         """P(source) for `self.sources` at this fraction of training."""
         shares = self._shares(self.umi_share_at(progress))
-        p = np.array([shares[s] for s in self.sources])
-        return p / p.sum()
+        total = sum(shares.values())
+        return np.array([shares[s] / total for s in self.sources])
 
     def draw(self, rng: np.random.Generator, progress: float = 0.0) -> tuple[str, Trajectory, int]:
-        p = self.source_p if self.umi_share_decay == 0 else self.source_probabilities(progress)
-        source = self.sources[rng.choice(len(self.sources), p=p)]
+        source = self.sources[rng.choice(len(self.sources), p=self.source_probabilities(progress))]
         pool = self.by_source[source]
         trajectory = pool[rng.choice(len(pool), p=self.trajectory_p[source])]
         return source, trajectory, int(rng.integers(trajectory.length))
