@@ -92,7 +92,7 @@ class MixtureSampler:
 
     def umi_share_at(self, progress: float) -> float:
         """The UMI share at this fraction of training (0 at the start, 1 at the end)."""
-        if self.umi_share_decay == 0 or not ({"robot", "dagger"} & self.present):
+        if self.umi_share_decay == 0:
             return self.umi_share
         return self.umi_share * float(np.clip((1 - progress) / self.umi_share_decay, 0, 1))
 
