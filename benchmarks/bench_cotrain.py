@@ -198,7 +198,7 @@ def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: 
     post = post or {"init_from": None, "steps": args.steps, "lr": args.lr}
     config = load_train_config(None, data={
         "datasets": datasets, "mixture": mixture, "actions": args.actions, "seed": seed, "init_from": post["init_from"],
-        "model": {"preset": args.preset, "backbone": {"image_size": args.image_size},
+        "model": {"preset": args.preset, "backbone": {"image_size": args.image_size, "keypoints": args.keypoints},
                   "expert": {"chunk": args.chunk, "sources": len(SOURCES) if args.source_token else 0}},
         "batch_size": args.batch, "steps": post["steps"], "checkpoint_dir": str(root / "runs" / name), "log_every": 10**9,
         "optimiser": {"lr": post["lr"], "warmup_steps": 50 if post["init_from"] is None else 20},
@@ -316,6 +316,8 @@ def main() -> None:
     parser.add_argument("--lr", type=float, default=3e-3, help="peak learning rate, cosine (default: 3e-3)")
     parser.add_argument("--preset", choices=tuple(PRESETS), default="tiny", help="model preset (default: tiny)")
     parser.add_argument("--image-size", type=int, default=32, help="camera images, pixels a side (default: 32)")
+    parser.add_argument("--keypoints", type=int, default=0,
+                        help="spatial-softmax keypoints a camera, as tokens beside the patches (default: 0, none)")
     parser.add_argument("--chunk", type=int, default=16, help="actions per chunk (default: 16)")
     parser.add_argument("--normalisation", choices=("per-source", "pooled"), default="pooled",
                         help="statistics pooled over robot and UMI (chosen on validation: docs/cotrain_experiment.md), or "
@@ -348,6 +350,8 @@ def main() -> None:
         parser.error(f"--latency-ms must be 0 or more (got {args.latency_ms:g})")
     if not 0 <= args.umi_share_decay <= 1:
         parser.error(f"--umi-share-decay must lie in [0, 1] (got {args.umi_share_decay:g})")
+    if args.keypoints < 0:
+        parser.error(f"--keypoints must be 0 or more (got {args.keypoints})")
     if args.dagger_rounds < 1:
         parser.error(f"--dagger-rounds must be 1 or more (got {args.dagger_rounds}); --dagger-budget 0 skips DAgger")
     try:  # resolved now: the CPU thread split below needs it, and a missing GPU is said before any data is made
@@ -368,6 +372,7 @@ def main() -> None:
     print(f"data ready in {time.perf_counter() - start:.0f} s; {args.preset} preset at {args.image_size} px, chunk "
           f"{args.chunk}, {args.steps} steps x {args.batch}, lr {args.lr}, {args.actions} actions, state {' '.join(args.state_blocks)}, "
           f"normalisation {args.normalisation}{', source token' if args.source_token else ''}"
+          f"{f', {args.keypoints} keypoints a camera' if args.keypoints else ''}"
           f"{f', UMI share falling to 0 over the last {args.umi_share_decay:g}' if args.umi_share_decay else ''}, "
           f"device {args.device}", flush=True)
     if args.threads is None and args.workers > 1 and args.device == "cpu":
@@ -435,9 +440,9 @@ def main() -> None:
 # latency_ms too: the operator's takeovers, so the DAgger runs' corrections, depend on it
 TRAINING_SETTINGS = ("actions", "steps", "batch", "lr", "preset", "image_size", "chunk", "normalisation", "state_blocks",
                      "robot_rollouts", "umi_sessions", "post_steps", "post_lr", "device", "latency_ms", "source_token",
-                     "umi_share_decay")
+                     "umi_share_decay", "keypoints")
 # what a folder kept before a setting existed was run with
-UNRECORDED = {"latency_ms": 0.0, "actions": "delta", "source_token": False, "umi_share_decay": 0.0}
+UNRECORDED = {"latency_ms": 0.0, "actions": "delta", "source_token": False, "umi_share_decay": 0.0, "keypoints": 0}
 
 
 def check_kept(root: Path, args) -> None:

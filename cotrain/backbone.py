@@ -33,6 +33,34 @@ def exposed_indices(total_layers: int, exposed: int) -> list[int]:
     return [round((i + 1) * total_layers / exposed) for i in range(exposed)]
 
 
+def spatial_softmax(features: torch.Tensor, temperature: torch.Tensor) -> torch.Tensor:
+    """(N, K, H, W) feature maps → (N, K, 2) expected (x, y) of each map's softmax, in [-1, 1] over pixel centres."""
+    n, k, h, w = features.shape
+    weights = torch.softmax(features.flatten(2) / temperature, dim=-1).view(n, k, h, w)
+    xs = torch.linspace(-1, 1, w, device=features.device, dtype=features.dtype)
+    ys = torch.linspace(-1, 1, h, device=features.device, dtype=features.dtype)
+    return torch.stack([(weights.sum(2) * xs).sum(-1), (weights.sum(3) * ys).sum(-1)], dim=-1)
+
+
+class SpatialKeypoints(nn.Module):
+    """A full-resolution conv net whose K maps each become one keypoint (spatial softmax, as in Levine et al.'s
+    visuomotor policies and robomimic): a token per keypoint, its embedding plus its (x, y) projected."""
+
+    def __init__(self, keypoints: int, width: int, channels: int = 16):
+        super().__init__()
+        self.net = nn.Sequential(nn.Conv2d(3, channels, 5, padding=2), nn.ReLU(),
+                                 nn.Conv2d(channels, channels, 3, padding=1), nn.ReLU(),
+                                 nn.Conv2d(channels, keypoints, 1))
+        self.log_temperature = nn.Parameter(torch.zeros(()))
+        self.position = nn.Linear(2, width)
+        self.embed = nn.Parameter(torch.randn(keypoints, width) * 0.02)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """(N, 3, H, W) in [-1, 1] → (N, K, width)."""
+        xy = spatial_softmax(self.net(images), self.log_temperature.exp())
+        return self.position(xy) + self.embed
+
+
 class SmallBackbone(nn.Module):
     """Patch encoder per camera (+ camera embedding) and a text embedding into one transformer."""
 
@@ -41,7 +69,9 @@ class SmallBackbone(nn.Module):
         self.cfg = cfg
         w = cfg.width
         self.patches_per_camera = (cfg.image_size // cfg.patch) ** 2
+        self.tokens_per_camera = self.patches_per_camera + cfg.keypoints
         self.patch_embed = nn.Conv2d(3, w, kernel_size=cfg.patch, stride=cfg.patch)
+        self.keypoints = SpatialKeypoints(cfg.keypoints, w) if cfg.keypoints else None
         self.camera_embed = nn.Parameter(torch.zeros(cfg.cameras, 1, w))
         self.patch_position = nn.Parameter(torch.zeros(1, self.patches_per_camera, w))
         self.text_embed = nn.Embedding(cfg.vocab_size, w)
@@ -62,9 +92,12 @@ class SmallBackbone(nn.Module):
                 token_mask: torch.Tensor) -> BackboneOutput:
         """images (B, C, 3, H, W) in [0, 1]; camera_mask (B, C); tokens, token_mask (B, L)."""
         b, c = images.shape[:2]
-        patches = self.patch_embed(images.flatten(0, 1) * 2 - 1).flatten(2).transpose(1, 2)  # (B*C, P, w)
-        patches = patches.view(b, c, -1, self.cfg.width) + self.patch_position[:, None] + self.camera_embed[:c]
-        patch_mask = camera_mask[:, :, None].expand(b, c, self.patches_per_camera).reshape(b, -1)
+        pixels = images.flatten(0, 1) * 2 - 1
+        patches = self.patch_embed(pixels).flatten(2).transpose(1, 2) + self.patch_position  # (B*C, P, w)
+        if self.keypoints is not None:
+            patches = torch.cat([patches, self.keypoints(pixels)], dim=1)  # (B*C, P + K, w)
+        patches = patches.view(b, c, -1, self.cfg.width) + self.camera_embed[:c]
+        patch_mask = camera_mask[:, :, None].expand(b, c, self.tokens_per_camera).reshape(b, -1)
         text = self.text_embed(tokens) + self.text_position[:, : tokens.shape[1]]
         x = torch.cat([patches.reshape(b, -1, self.cfg.width), text], dim=1)
         mask = torch.cat([patch_mask, token_mask.bool()], dim=1)

@@ -16,6 +16,9 @@ class BackboneConfig:
     heads: int = 4
     patch: int = 16
     image_size: int = 64
+    # spatial-softmax keypoints a camera, tokens beside its patches (0: none): where a feature is, finer
+    # than a patch (a 16 px patch of a 32 px image is a quarter of the view)
+    keypoints: int = 0
     vocab_size: int = 512
     cameras: int = 3  # camera slots (head, left wrist, right wrist); absent ones are masked
     # qwen3vl: a local checkpoint folder, or None to build `qwen3vl_config` with random weights

@@ -5,11 +5,13 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import replace
 
 import pytest
 import torch
 import torch.nn.functional as F
 
+from cotrain.backbone import SpatialKeypoints, spatial_softmax
 from cotrain.config import PRESETS, BackboneConfig, ExpertConfig, ModelConfig
 from cotrain.expert import grouped_attention, timestep_embedding
 from cotrain.model import XR2, Observation, parameter_counts
@@ -53,6 +55,52 @@ def test_shapes_and_missing_cameras_are_masked():
     chunk = model.sample(obs, action_mask)
     assert chunk.shape == (3, TINY.expert.chunk, TINY.expert.action_dim)
     assert torch.isfinite(chunk).all()
+
+
+def test_spatial_softmax_finds_a_blob_between_pixels():
+    grid = torch.arange(32.0)
+    x0, y0 = 11.3, 20.7  # pixels, off the pixel centres
+    blob = -((grid[None, :] - x0) ** 2 + (grid[:, None] - y0) ** 2) / 2
+    xy = spatial_softmax(blob[None, None], torch.tensor(1.0))[0, 0]
+    assert torch.allclose((xy + 1) / 2 * 31, torch.tensor([x0, y0]), atol=1e-3)
+
+
+def test_keypoints_are_tokens_of_their_camera_and_masked_with_it():
+    cfg = replace(TINY, backbone=replace(TINY.backbone, keypoints=5))
+    model = XR2(cfg)
+    obs = _observation(cfg)
+    out = model.backbone(obs.images, obs.camera_mask, obs.tokens, obs.token_mask)
+    per_camera = (cfg.backbone.image_size // cfg.backbone.patch) ** 2 + 5
+    assert out.hidden_states[0].shape[1] == 3 * per_camera + obs.tokens.shape[1]
+    assert not out.mask[0, :per_camera].any() and out.mask[0, per_camera:].all()  # sample 0 has no head camera
+    assert torch.isfinite(model.sample(obs, _targets(cfg)[1])).all()
+
+
+def test_a_keypoint_learns_where_a_dot_is_to_a_fraction_of_a_pixel():
+    """What the keypoints are for: a 32 px image's 16 px patch is a quarter of the view."""
+    torch.manual_seed(0)
+    grid = torch.arange(32.0)
+
+    def dots(n: int, g: torch.Generator):
+        xy = torch.rand(n, 2, generator=g) * 20 + 6
+        dot = torch.exp(-((grid - xy[:, :1, None]) ** 2 + (grid[:, None] - xy[:, 1:, None]) ** 2) / 2)
+        images = torch.rand(n, 3, 32, 32, generator=g) * 0.3  # clutter in every channel
+        images[:, 0] += dot  # the dot is red
+        return images.clamp(0, 1) * 2 - 1, xy / 31 * 2 - 1
+
+    keypoints, readout = SpatialKeypoints(1, 8), torch.nn.Linear(8, 2)
+    optimizer = torch.optim.Adam([*keypoints.parameters(), *readout.parameters()], lr=1e-2)
+    g = torch.Generator().manual_seed(1)
+    for _ in range(120):
+        images, xy = dots(16, g)
+        loss = ((readout(keypoints(images)[:, 0]) - xy) ** 2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    images, xy = dots(128, torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        error_px = ((readout(keypoints(images)[:, 0]) - xy) * 31 / 2).norm(dim=1)
+    assert error_px.mean() < 0.6, error_px.mean()
 
 
 def test_committed_prefix_comes_out_unchanged_and_too_long_a_prefix_is_refused():
