@@ -74,6 +74,8 @@ def test_keypoints_are_tokens_of_their_camera_and_masked_with_it():
     assert out.hidden_states[0].shape[1] == 3 * per_camera + obs.tokens.shape[1]
     assert not out.mask[0, :per_camera].any() and out.mask[0, per_camera:].all()  # sample 0 has no head camera
     assert torch.isfinite(model.sample(obs, _targets(cfg)[1])).all()
+    with pytest.raises(ValueError, match="small backbone"):
+        XR2(ModelConfig(BackboneConfig(kind="qwen3vl", keypoints=5), cfg.expert))
 
 
 def test_a_keypoint_learns_where_a_dot_is_to_a_fraction_of_a_pixel():
