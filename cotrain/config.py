@@ -25,6 +25,10 @@ class BackboneConfig:
     path: str | None = None
     qwen3vl_config: dict | None = None
 
+    def __post_init__(self):
+        if self.keypoints < 0:
+            raise ValueError(f"backbone.keypoints must be 0 or more (got {self.keypoints})")
+
 
 @dataclass(frozen=True)
 class ExpertConfig:

@@ -76,6 +76,8 @@ def test_keypoints_are_tokens_of_their_camera_and_masked_with_it():
     assert torch.isfinite(model.sample(obs, _targets(cfg)[1])).all()
     with pytest.raises(ValueError, match="small backbone"):
         XR2(ModelConfig(BackboneConfig(kind="qwen3vl", keypoints=5), cfg.expert))
+    with pytest.raises(ValueError, match="keypoints must be 0 or more"):
+        BackboneConfig(keypoints=-1)
 
 
 def test_a_keypoint_learns_where_a_dot_is_to_a_fraction_of_a_pixel():
