@@ -57,7 +57,7 @@ import numpy as np
 from common import header
 from cotrain_targets import pooled, print_verdicts
 
-from cotrain.config import PRESETS
+from cotrain.config import PRESETS, model_config_from
 from cotrain.data import SOURCES, load_episodes
 from cotrain.mixture import allocate_trajectories, dagger_allocation
 from cotrain.policy import Policy
@@ -350,8 +350,11 @@ def main() -> None:
         parser.error(f"--latency-ms must be 0 or more (got {args.latency_ms:g})")
     if not 0 <= args.umi_share_decay <= 1:
         parser.error(f"--umi-share-decay must lie in [0, 1] (got {args.umi_share_decay:g})")
-    if args.keypoints < 0:
-        parser.error(f"--keypoints must be 0 or more (got {args.keypoints})")
+    try:  # the model's sizes (--image-size, --keypoints, --chunk) checked before any data is made
+        model_config_from(args.preset, {"backbone": {"image_size": args.image_size, "keypoints": args.keypoints},
+                                        "expert": {"chunk": args.chunk}})
+    except ValueError as e:
+        parser.error(str(e))
     if args.dagger_rounds < 1:
         parser.error(f"--dagger-rounds must be 1 or more (got {args.dagger_rounds}); --dagger-budget 0 skips DAgger")
     try:  # resolved now: the CPU thread split below needs it, and a missing GPU is said before any data is made

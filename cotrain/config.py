@@ -26,6 +26,23 @@ class BackboneConfig:
     qwen3vl_config: dict | None = None
 
     def __post_init__(self):
+        # one sentence naming the key, where torch would fail deep in a layer (or, for a patch that
+        # does not divide the image, silently drop its right and bottom edges)
+        if self.image_size < 1:
+            raise ValueError(f"backbone.image_size must be 1 px or more (got {self.image_size})")
+        if self.kind == "small":
+            if self.patch < 1 or self.image_size % self.patch:
+                raise ValueError(f"backbone.patch must divide backbone.image_size into whole patches "
+                                 f"(got patch {self.patch}, image_size {self.image_size})")
+            if self.width < 1 or self.heads < 1 or self.width % self.heads:
+                raise ValueError(f"backbone.width must be a positive multiple of backbone.heads "
+                                 f"(got width {self.width}, heads {self.heads})")
+            if self.layers < 1:
+                raise ValueError(f"backbone.layers must be 1 or more (got {self.layers})")
+        if self.exposed_layers < 1:
+            raise ValueError(f"backbone.exposed_layers must be 1 or more (got {self.exposed_layers})")
+        if self.cameras < 1:
+            raise ValueError(f"backbone.cameras must be 1 or more (got {self.cameras})")
         if self.keypoints < 0:
             raise ValueError(f"backbone.keypoints must be 0 or more (got {self.keypoints})")
 
@@ -44,6 +61,20 @@ class ExpertConfig:
     embodiments: int = 8  # rows of the embodiment-token table (robots one checkpoint can serve)
     sources: int = 0  # rows of the data-source table added to that token (cotrain.data.SOURCES: robot, UMI); 0: none
 
+    def __post_init__(self):
+        if self.blocks < 1:
+            raise ValueError(f"expert.blocks must be 1 or more (got {self.blocks})")
+        if self.heads < 1 or self.width < 1 or self.width % self.heads:
+            raise ValueError(f"expert.width must be a positive multiple of expert.heads (got width {self.width}, heads {self.heads})")
+        if self.kv_heads < 1 or self.heads % self.kv_heads:
+            raise ValueError(f"expert.heads must be a multiple of expert.kv_heads, the grouped-query groups "
+                             f"(got heads {self.heads}, kv_heads {self.kv_heads})")
+        if self.chunk < 1:
+            raise ValueError(f"expert.chunk must be 1 action or more (got {self.chunk})")
+        # a committed prefix as long as the chunk leaves nothing to predict
+        if not 0 <= self.max_delay < self.chunk:
+            raise ValueError(f"expert.max_delay must lie in [0, chunk) (got max_delay {self.max_delay}, chunk {self.chunk})")
+
 
 @dataclass(frozen=True)
 class FlowConfig:
@@ -58,6 +89,12 @@ class ModelConfig:
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     expert: ExpertConfig = field(default_factory=ExpertConfig)
     flow: FlowConfig = field(default_factory=FlowConfig)
+
+    def __post_init__(self):
+        # depth-aligned cross-attention: expert block i reads exposed backbone layer i
+        if self.backbone.exposed_layers != self.expert.blocks:
+            raise ValueError(f"backbone.exposed_layers ({self.backbone.exposed_layers}) must equal expert.blocks "
+                             f"({self.expert.blocks}): each expert block reads one exposed backbone layer")
 
     def to_dict(self) -> dict:
         return asdict(self)

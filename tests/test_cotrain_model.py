@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 
 from cotrain.backbone import SpatialKeypoints, spatial_softmax
-from cotrain.config import PRESETS, BackboneConfig, ExpertConfig, ModelConfig
+from cotrain.config import PRESETS, BackboneConfig, ExpertConfig, ModelConfig, model_config_from
 from cotrain.expert import grouped_attention, timestep_embedding
 from cotrain.model import XR2, Observation, parameter_counts
 
@@ -75,9 +75,28 @@ def test_keypoints_are_tokens_of_their_camera_and_masked_with_it():
     assert not out.mask[0, :per_camera].any() and out.mask[0, per_camera:].all()  # sample 0 has no head camera
     assert torch.isfinite(model.sample(obs, _targets(cfg)[1])).all()
     with pytest.raises(ValueError, match="small backbone"):
-        XR2(ModelConfig(BackboneConfig(kind="qwen3vl", keypoints=5), cfg.expert))
+        XR2(ModelConfig(BackboneConfig(kind="qwen3vl", keypoints=5, exposed_layers=cfg.expert.blocks), cfg.expert))
     with pytest.raises(ValueError, match="keypoints must be 0 or more"):
         BackboneConfig(keypoints=-1)
+
+
+@pytest.mark.parametrize("section, sizes, says", [
+    ("backbone", {"image_size": -32}, "image_size must be 1 px or more"),
+    ("backbone", {"patch": 0}, "patch must divide"),
+    ("backbone", {"image_size": 40}, "patch must divide"),  # 40 px in 16 px patches would drop 8 px a side
+    ("backbone", {"heads": 3}, "multiple of backbone.heads"),
+    ("backbone", {"layers": 0}, "layers must be 1 or more"),
+    ("backbone", {"cameras": 0}, "cameras must be 1 or more"),
+    ("expert", {"heads": 5}, "multiple of expert.heads"),
+    ("expert", {"kv_heads": 3}, "multiple of expert.kv_heads"),
+    ("expert", {"chunk": 0}, "chunk must be 1 action or more"),
+    ("expert", {"max_delay": 8}, r"max_delay must lie in \[0, chunk\)"),
+    ("expert", {"blocks": 3}, "must equal expert.blocks"),
+])
+def test_model_sizes_that_cannot_build_are_refused_in_one_sentence(section, sizes, says):
+    """A YAML's model sizes are checked where the config is made, naming the key, not deep in torch."""
+    with pytest.raises(ValueError, match=says):
+        model_config_from("tiny", {section: sizes})
 
 
 def test_a_keypoint_learns_where_a_dot_is_to_a_fraction_of_a_pixel():
