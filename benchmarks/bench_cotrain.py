@@ -25,7 +25,7 @@ Every episode, robot or UMI, is retargeted onto X2W standing at one station at t
   settings were chosen on, and (inside) what the DAgger budget rule reads its success from.
 
 Runs (the same steps and batch each, i.e. the same compute; three training seeds each): UMI share
-0 (robot only), 0.1 (added on 2026-12-23, below the issue's sweep), 0.25, 0.5, 0.75. Then XR-2's
+0 (robot only), 0.25, 0.5, 0.75 (`--shares 0 0.1 0.25 0.5 0.75` adds a tenth). Then XR-2's
 DAgger stage on each robot-only policy: rolled out on 8 collection demonstrations inside the
 slice, an operator takes over each sub-task where the policy strays 5 cm from the demonstration
 (`umi2robot.interventions`; `synth-robot` writes the correction from the policy's joints there,
@@ -300,7 +300,7 @@ def plot(results: dict, path: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=3, help="training seeds per run (default: 3)")
-    parser.add_argument("--shares", type=float, nargs="+", default=[0.0, 0.1, 0.25, 0.5, 0.75], help="UMI shares swept (default: 0 0.1 0.25 0.5 0.75)")
+    parser.add_argument("--shares", type=float, nargs="+", default=[0.0, 0.25, 0.5, 0.75], help="UMI shares swept (default: 0 0.25 0.5 0.75)")
     parser.add_argument("--dagger-budget", type=int, default=24, help="DAgger corrections per policy (0: no DAgger runs)")
     parser.add_argument("--dagger-rounds", type=int, default=1,
                         help="DAgger rounds, each collecting the budget anew and post-training on every correction so far "
