@@ -29,11 +29,12 @@ Runs (the same steps and batch each, i.e. the same compute; three training seeds
 DAgger stage on each robot-only policy: rolled out on 8 collection demonstrations inside the
 slice, an operator takes over each sub-task where the policy strays 5 cm from the demonstration
 (`umi2robot.interventions`; `synth-robot` writes the correction from the policy's joints there,
-over a human's recovery time), and the policy is post-trained on its demos and B (24) of its corrections (1:1 by trajectory count) for the same
-steps whichever way B is split: by XR-2's rule from the robot-only policies' validation success,
-uniformly, or not at all (demos only). With `--dagger-rounds R` (XR-2 ran 3) this repeats: each
-round on fresh collection demonstrations, from the last round's policy, on every correction so far,
-the rule reading its own last policies' validation success.
+over a human's recovery time), and the policy is post-trained on its demos and B (24) of its
+corrections (1:1 by trajectory count) for the same steps whichever way B is split: by XR-2's rule
+from the robot-only policies' validation success, uniformly, or not at all (demos only). With
+`--dagger-rounds R` (XR-2 ran 3) this repeats: each round on fresh collection demonstrations, from
+the last round's policy, on every correction so far, the rule reading its own last policies'
+validation success.
 Judged each round inside the slice and, on the weakest sub-task alone, on 12 more held-out items.
 Printed: tables (mean and min–max over seeds), the machine and the command, and each of the issue's
 targets met or not (`cotrain_targets.py`, which also judges a kept results.json again); written:

@@ -83,7 +83,7 @@ def test_keypoints_are_tokens_of_their_camera_and_masked_with_it():
 @pytest.mark.parametrize("section, sizes, says", [
     ("backbone", {"image_size": -32}, "image_size must be 1 px or more"),
     ("backbone", {"patch": 0}, "patch must divide"),
-    ("backbone", {"image_size": 40}, "patch must divide"),  # 40 px in 16 px patches would drop 8 px a side
+    ("backbone", {"image_size": 40}, "patch must divide"),  # 16 px patches of 40 px would drop its last 8 rows and columns
     ("backbone", {"heads": 3}, "multiple of backbone.heads"),
     ("backbone", {"layers": 0}, "layers must be 1 or more"),
     ("backbone", {"cameras": 0}, "cameras must be 1 or more"),
