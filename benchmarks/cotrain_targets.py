@@ -4,7 +4,9 @@
 
 - coverage, at each UMI share: robot + UMI beats robot only outside the slice by more than the larger
   of the two seed ranges (success over every outside item a seed), and is no worse inside (its mean
-  not below robot only's);
+  not below robot only's); the inside attempts pooled over the seeds and Fisher's exact test on them
+  are printed beside it, not part of the test (two runs differing only in the arithmetic's last bits
+  moved robot only 5 attempts of 270 there);
 - DAgger, each round: the budget rule beats uniform on the weakest sub-task (the 12 more items a
   seed) by more than the larger of the two seed ranges; Fisher's exact test on the successes pooled
   over the seeds (two-sided) is printed beside it, not part of the test;
@@ -40,6 +42,19 @@ def beats(mine: list[float], theirs: list[float]) -> tuple[bool, float, float]:
     return margin > width, margin, width
 
 
+def successes(runs: list[dict], names: tuple[str, ...]) -> tuple[int, int]:
+    """Successes and attempts over several sets, pooled over the runs (seeds)."""
+    return (int(round(sum(r[n]["success"] * r[n]["attempts"] for r in runs for n in names))),
+            sum(r[n]["attempts"] for r in runs for n in names))
+
+
+def fisher_p(a: tuple[int, int], b: tuple[int, int]) -> float:
+    """Two-sided Fisher's exact test on two (successes, attempts) pairs."""
+    from scipy.stats import fisher_exact
+
+    return float(fisher_exact([[a[0], a[1] - a[0]], [b[0], b[1] - b[0]]])[1])
+
+
 def coverage_verdicts(shares: dict[str, list[dict]]) -> list[tuple[bool, str]]:
     """Each UMI share against robot only ("0"), outside and inside the slice, every item a seed."""
     robot = shares["0"]
@@ -50,29 +65,27 @@ def coverage_verdicts(shares: dict[str, list[dict]]) -> list[tuple[bool, str]]:
         side = {name: [[pooled(r, (name, f"{name}-more")) for r in rs] for rs in (runs, robot)] for name in ("outside", "inside")}
         ahead, margin, width = beats(*side["outside"])
         inside_mine, inside_robot = (float(np.mean(v)) for v in side["inside"])
+        counts = [successes(rs, ("inside", "inside-more")) for rs in (runs, robot)]
         met = ahead and inside_mine >= inside_robot
         out.append((met, f"coverage, UMI share {share}: outside {np.mean(side['outside'][0]):.2f} against robot only's "
                          f"{np.mean(side['outside'][1]):.2f}, margin {margin:+.2f} against a seed range of {width:.2f} "
-                         f"({'larger' if ahead else 'not larger'}); inside {inside_mine:.2f} against {inside_robot:.2f} "
-                         f"({'no worse' if inside_mine >= inside_robot else 'worse'}): {'met' if met else 'not met'}"))
+                         f"({'larger' if ahead else 'not larger'}); inside {inside_mine:.2f} against {inside_robot:.2f}, "
+                         f"{counts[0][0]} of {counts[0][1]} attempts against {counts[1][0]} of {counts[1][1]} (Fisher's exact p = "
+                         f"{fisher_p(*counts):.2f}) ({'no worse' if inside_mine >= inside_robot else 'worse'}): "
+                         f"{'met' if met else 'not met'}"))
     return out
 
 
 def dagger_verdicts(dagger: dict) -> list[tuple[bool, str]]:
     """The budget rule against uniform on the weakest sub-task, each round."""
-    from scipy.stats import fisher_exact
-
     weakest, out = dagger["weakest"], []
     for k, (rule, uniform) in enumerate(zip(dagger["budget rule"]["rounds"], dagger["uniform"]["rounds"])):
         values = [[r["weakest"]["success"] for r in entry["runs"]] for entry in (rule, uniform)]
-        attempts = [sum(r["weakest"]["attempts"] for r in entry["runs"]) for entry in (rule, uniform)]
-        wins = [int(round(sum(r["weakest"]["success"] * r["weakest"]["attempts"] for r in entry["runs"])))
-                for entry in (rule, uniform)]
+        (wins_rule, n_rule), (wins_uniform, n_uniform) = counts = [successes(e["runs"], ("weakest",)) for e in (rule, uniform)]
         ahead, margin, width = beats(*values)
-        p = fisher_exact([[wins[0], attempts[0] - wins[0]], [wins[1], attempts[1] - wins[1]]])[1]
-        out.append((ahead, f"DAgger round {k + 1}, {weakest} (the weakest): budget rule {wins[0]} of {attempts[0]} against "
-                           f"uniform's {wins[1]} of {attempts[1]}, margin {margin:+.2f} against a seed range of {width:.2f} "
-                           f"(Fisher's exact p = {p:.2f}): {'met' if ahead else 'not met'}"))
+        out.append((ahead, f"DAgger round {k + 1}, {weakest} (the weakest): budget rule {wins_rule} of {n_rule} against "
+                           f"uniform's {wins_uniform} of {n_uniform}, margin {margin:+.2f} against a seed range of {width:.2f} "
+                           f"(Fisher's exact p = {fisher_p(*counts):.2f}): {'met' if ahead else 'not met'}"))
     return out
 
 

@@ -33,9 +33,11 @@ def test_umi_ahead_by_more_than_the_seed_range_and_no_worse_inside_is_met():
 
 
 def test_umi_ahead_outside_but_worse_inside_is_not_met():
-    shares = {"0": [share_run(o, 0.60) for o in (0.20, 0.21, 0.22)], "0.5": [share_run(o, 0.55) for o in (0.60, 0.61, 0.62)]}
+    shares = {"0": [share_run(o, 0.60) for o in (0.20, 0.21, 0.22)], "0.5": [share_run(o, 0.50) for o in (0.60, 0.61, 0.62)]}
     [(met, line)] = verdicts({"shares": shares})
-    assert not met and "(larger)" in line and "inside 0.55 against 0.60 (worse)" in line
+    # the attempts pooled over the seeds, 0.5 and 0.6 of 3 x 90, and Fisher's test on them, beside the rule
+    assert not met and "(larger)" in line
+    assert "inside 0.50 against 0.60, 135 of 270 attempts against 162 of 270 (Fisher's exact p = 0.02) (worse)" in line
 
 
 def test_dagger_rule_must_beat_uniform_by_more_than_the_seed_range():
