@@ -83,6 +83,14 @@ class FlowConfig:
     t_max: float = 0.999  # sampled t stays below 1, which means only "committed prefix"
     steps: int = 5  # Euler steps at inference
 
+    def __post_init__(self):
+        if self.beta_a <= 0 or self.beta_b <= 0:
+            raise ValueError(f"flow.beta_a and flow.beta_b must be positive (got {self.beta_a}, {self.beta_b})")
+        if not 0 < self.t_max < 1:  # t = 1 is reserved for the committed prefix's tokens
+            raise ValueError(f"flow.t_max must lie in (0, 1) (got {self.t_max})")
+        if self.steps < 1:
+            raise ValueError(f"flow.steps must be 1 Euler step or more (got {self.steps})")
+
 
 @dataclass(frozen=True)
 class ModelConfig:

@@ -92,6 +92,9 @@ def test_keypoints_are_tokens_of_their_camera_and_masked_with_it():
     ("expert", {"chunk": 0}, "chunk must be 1 action or more"),
     ("expert", {"max_delay": 8}, r"max_delay must lie in \[0, chunk\)"),
     ("expert", {"blocks": 3}, "must equal expert.blocks"),
+    ("flow", {"beta_b": 0.0}, "must be positive"),
+    ("flow", {"t_max": 1.0}, r"t_max must lie in \(0, 1\)"),
+    ("flow", {"steps": 0}, "steps must be 1 Euler step or more"),
 ])
 def test_model_sizes_that_cannot_build_are_refused_in_one_sentence(section, sizes, says):
     """A YAML's model sizes are checked where the config is made, naming the key, not deep in torch."""
