@@ -194,13 +194,18 @@ def offline_error(policy: Policy, dataset: Path, frames_per_episode: int = 24) -
     return {"policy": float(np.mean(errors)), "hold_still": float(np.mean(still))}
 
 
+def model_overrides(args) -> dict:
+    """What the command line sets of the preset's model: checked before any data is made, then trained."""
+    return {"backbone": {"image_size": args.image_size, "keypoints": args.keypoints},
+            "expert": {"chunk": args.chunk, "sources": len(SOURCES) if args.source_token else 0}}
+
+
 def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: int, args, post: dict | None = None) -> Path:
     """A run from scratch, or (`post`: init_from, steps, lr) post-training from a checkpoint."""
     post = post or {"init_from": None, "steps": args.steps, "lr": args.lr}
     config = load_train_config(None, data={
         "datasets": datasets, "mixture": mixture, "actions": args.actions, "seed": seed, "init_from": post["init_from"],
-        "model": {"preset": args.preset, "backbone": {"image_size": args.image_size, "keypoints": args.keypoints},
-                  "expert": {"chunk": args.chunk, "sources": len(SOURCES) if args.source_token else 0}},
+        "model": {"preset": args.preset, **model_overrides(args)},
         "batch_size": args.batch, "steps": post["steps"], "checkpoint_dir": str(root / "runs" / name), "log_every": 10**9,
         "optimiser": {"lr": post["lr"], "warmup_steps": 50 if post["init_from"] is None else 20},
         "eval": {"held_out_episodes": 0}, "device": args.device,
@@ -352,8 +357,7 @@ def main() -> None:
     if not 0 <= args.umi_share_decay <= 1:
         parser.error(f"--umi-share-decay must lie in [0, 1] (got {args.umi_share_decay:g})")
     try:  # the model's sizes (--image-size, --keypoints, --chunk) checked before any data is made
-        model_config_from(args.preset, {"backbone": {"image_size": args.image_size, "keypoints": args.keypoints},
-                                        "expert": {"chunk": args.chunk}})
+        model_config_from(args.preset, model_overrides(args))
     except ValueError as e:
         parser.error(str(e))
     if args.dagger_rounds < 1:
