@@ -118,8 +118,6 @@ class Qwen3VLBackbone(nn.Module):
 
     def __init__(self, cfg: BackboneConfig):
         super().__init__()
-        if cfg.keypoints:
-            raise ValueError("keypoints are the small backbone's option; Qwen3-VL's vision tower sees every patch itself")
         from transformers import Qwen3VLConfig, Qwen3VLForConditionalGeneration
 
         self.cfg = cfg

@@ -45,6 +45,8 @@ class BackboneConfig:
             raise ValueError(f"backbone.cameras must be 1 or more (got {self.cameras})")
         if self.keypoints < 0:
             raise ValueError(f"backbone.keypoints must be 0 or more (got {self.keypoints})")
+        if self.keypoints and self.kind != "small":
+            raise ValueError("keypoints are the small backbone's option; Qwen3-VL's vision tower sees every patch itself")
 
 
 @dataclass(frozen=True)
