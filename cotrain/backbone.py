@@ -129,6 +129,10 @@ class Qwen3VLBackbone(nn.Module):
             self.model = Qwen3VLForConditionalGeneration(Qwen3VLConfig(**(cfg.qwen3vl_config or {})))
         config = self.model.config
         self.text_config, self.vision_config = config.text_config, config.vision_config
+        tile = self.vision_config.patch_size * self.vision_config.spatial_merge_size
+        if cfg.image_size % tile:  # the checkpoint decides the tile, so this cannot be checked in BackboneConfig
+            raise ValueError(f"backbone.image_size must be a multiple of this Qwen3-VL's patch x merge, {tile} px "
+                             f"(got {cfg.image_size})")
         self.image_token_id = config.image_token_id
         self.vision_start_id = getattr(config, "vision_start_token_id", None)
         self.expose = exposed_indices(self.text_config.num_hidden_layers, cfg.exposed_layers)

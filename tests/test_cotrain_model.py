@@ -377,6 +377,15 @@ def test_qwen3vl_backbone_from_a_local_folder(tmp_path):
     assert local.backbone.model.model.language_model.layers[0].self_attn.q_proj.weight.grad is not None
 
 
+@pytest.mark.parametrize("image_size", [40, 48])
+def test_a_qwen3vl_image_size_off_its_patch_grid_is_refused_in_one_sentence(image_size):
+    pytest.importorskip("transformers")
+    expert = ExpertConfig(blocks=2, width=64, heads=4, kv_heads=2, chunk=8, max_delay=3)
+    with pytest.raises(ValueError, match=f"multiple of this Qwen3-VL's patch x merge, 32 px \\(got {image_size}\\)"):
+        XR2(ModelConfig(BackboneConfig(kind="qwen3vl", exposed_layers=2, qwen3vl_config=TINY_QWEN,
+                                       image_size=image_size), expert))
+
+
 def test_a_qwen3vl_folder_with_pickled_weights_is_never_torch_loaded(tmp_path, monkeypatch):
     pytest.importorskip("transformers")
     expert = ExpertConfig(blocks=2, width=64, heads=4, kv_heads=2, chunk=8, max_delay=3)
