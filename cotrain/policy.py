@@ -98,7 +98,7 @@ class Policy:
     model has one, that source's token."""
 
     def __init__(self, model, normaliser, embodiment: DataEmbodiment, index: int = 0, source: str = "robot",
-                 actions: str = "absolute", state_inputs: list[int] | None = None):
+                 actions: str = "absolute", state_inputs: list[int] | None = None, cameras: list[str] | None = None):
         import torch
 
         self.model, self.normaliser, self.embodiment, self.index = model.eval(), normaliser, embodiment, index
@@ -107,8 +107,10 @@ class Policy:
             raise CheckpointError(f"the checkpoint has no statistics for {self.group}; it has {sorted(normaliser.centre)}")
         self.source = SOURCES.index(served_source(source))
         c = model.config
+        # the camera slots the model was trained on: an image in another slot is not read (its embedding never learned)
+        read = tuple(slot for slot in CAMERA_SLOTS if cameras is None or slot in cameras)
         self.spec = PolicySpec(embodiment.name, embodiment.action_dim, embodiment.state_dim, c.expert.chunk,
-                               c.expert.max_delay, CAMERA_SLOTS, c.backbone.image_size)
+                               c.expert.max_delay, read, c.backbone.image_size)
         self.transform = action_transform(actions, embodiment.layout)
         # the state dims the model was trained to see; the others are masked as they were in training
         self.state_seen = np.ones(model.config.expert.state_dim, bool)
@@ -155,7 +157,8 @@ class Policy:
             raise CheckpointError(f"{folder}: trained on delta actions of another convention (before the grippers "
                                   "stayed absolute); this version would decode its grippers wrongly: train it again")
         seen = saved.get("state_inputs", {}).get(embodiment)  # absent (older checkpoints): every dim was seen
-        return Policy(model, normaliser, emb, known.index(embodiment), source, actions, seen)
+        cameras = saved.get("cameras")  # absent (older checkpoints): every slot was read
+        return Policy(model, normaliser, emb, known.index(embodiment), source, actions, seen, cameras)
 
     def __call__(self, observation: dict, prefix: np.ndarray | None = None) -> np.ndarray:
         """observation: images {slot: (H, W, 3) uint8} (missing slots are masked), state (S,) with
@@ -168,7 +171,7 @@ class Policy:
         check_observation(observation, prefix, s)
         state = np.full(e.state_dim, np.nan, np.float32)  # the model's padded size: dims past this robot's are unknown
         state[:s.state_dim] = np.asarray(observation["state"], np.float32)
-        images = observation.get("images", {})
+        images = {slot: img for slot, img in observation.get("images", {}).items() if slot in s.cameras}
         state_mask = np.isfinite(state) & self.state_seen
         known = np.nan_to_num(state).astype(np.float64)
         arrays = encode_observation(images, known, state_mask, observation.get("task", ""), self.normaliser, self.group,

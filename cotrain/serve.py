@@ -29,6 +29,7 @@ from collections import defaultdict, deque
 import numpy as np
 
 from cotrain import wire
+from cotrain.data import CAMERA_SLOTS
 
 PRE_AUTH_MAX_BYTES = 64 * 2**10  # a hello is a few hundred bytes
 HELLO_TRIES_PER_CONNECTION = 3
@@ -171,15 +172,14 @@ class PolicyServer:
         return wire.encode("ready", spec=spec.to_dict())
 
     def infer(self, header: dict, arrays: dict[str, np.ndarray]) -> bytes:
-        spec = self.policy.spec
         if "state" not in arrays:
             raise wire.MessageError("infer needs a 'state' array")
         images = {}
         for name, value in arrays.items():
             if name.startswith("images."):
                 slot = name.split(".", 1)[1]
-                if slot not in spec.cameras:
-                    raise wire.MessageError(f"unknown camera {slot!r}; the policy has {list(spec.cameras)}")
+                if slot not in CAMERA_SLOTS:  # a known slot the policy was not trained on is sent and not read
+                    raise wire.MessageError(f"unknown camera {slot!r}; the slots are {list(CAMERA_SLOTS)}")
                 if max(value.shape, default=0) > 4096:  # the format itself is the policy's to check
                     raise wire.MessageError(f"camera {slot}: {value.shape} is larger than 4096 px")
                 images[slot] = value

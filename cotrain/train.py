@@ -24,7 +24,7 @@ import torch
 
 from cotrain.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from cotrain.config import model_config_from
-from cotrain.data import EpisodeData, Normaliser, load_episodes, make_batch, pad_episodes
+from cotrain.data import CAMERA_SLOTS, EpisodeData, Normaliser, load_episodes, make_batch, pad_episodes
 from cotrain.embodiments import DataEmbodiment, check_consistent, dataset_embodiment
 from cotrain.mixture import MixtureSampler, Trajectory
 from cotrain.model import XR2
@@ -196,7 +196,9 @@ def train(config: TrainConfig, resume: bool = True, progress: bool = False, log=
                                    for n, e in run.data.embodiments.items() if e.layout or config.actions == "absolute"},
              # the state dims the model saw (the rest masked), applied again when the policy serves
              "state_inputs": {n: np.flatnonzero(state_inputs(config.state_blocks, e.layout, e.state_dim)).tolist()
-                              for n, e in run.data.embodiments.items()}}
+                              for n, e in run.data.embodiments.items()},
+             # the camera slots some dataset fills: the policy reads only these when it serves
+             "cameras": [slot for slot in CAMERA_SLOTS if any(slot in e.images for e in run.data.episodes)]}
     held_out = run.data.held_out
     while run.step < config.steps:
         start = time.perf_counter()

@@ -215,6 +215,44 @@ def test_state_blocks_hide_velocities_in_training_and_serving(datasets, tmp_path
     assert given[0][1][velocity].all() and not np.allclose(given[0][0][velocity], given[1][0][velocity])  # by default it sees them
 
 
+def test_a_policy_reads_only_the_cameras_it_was_trained_on(datasets, tmp_path):
+    """Trained with the robot's head camera left out (as UMI has none), the policy says so in its spec and a
+    head image sent to it reaches the model masked and changes nothing; trained with it, the image is read."""
+    from cotrain.data import load_episodes
+    from cotrain.policy import Policy
+    from cotrain.train import train
+    from cotrain.train_config import DatasetEntry
+
+    wrists = {"left_wrist": "observation.images.left_wrist", "right_wrist": "observation.images.right_wrist"}
+    ep = load_episodes(DatasetEntry(path=str(datasets / "robot"), source="robot"), 32)[0][0]
+    observation = {"images": {s: ep.images[s][5] for s in ep.images}, "state": ep.states[5].astype(np.float64), "task": ep.task}
+    other_head = dict(observation, images={**observation["images"], "head": 255 - observation["images"]["head"]})
+
+    def chunks(policy):
+        out = []
+        for obs in (observation, other_head):
+            policy.generator.manual_seed(0)
+            out.append(policy(obs))
+        return out
+
+    robot = {"path": str(datasets / "robot"), "source": "robot"}
+    umi = {"path": str(datasets / "umi"), "source": "umi"}
+    wrist_only = Policy.load(train(_config(datasets, tmp_path / "wrists", datasets=[{**robot, "keys": {"cameras": wrists}}, umi], ema=None),
+                                   log=lambda *a: None).checkpoint)
+    assert wrist_only.spec.cameras == ("left_wrist", "right_wrist")
+    given, sample = [], wrist_only.model.sample
+    wrist_only.model.sample = lambda obs, *a, **k: given.append(obs.camera_mask[0].tolist()) or sample(obs, *a, **k)
+    same = chunks(wrist_only)
+    np.testing.assert_array_equal(same[0], same[1])
+    assert given == [[False, True, True]] * 2  # the head slot reaches the model masked, as a UMI frame's does
+    every = Policy.load(train(_config(datasets, tmp_path / "all", ema=None), log=lambda *a: None).checkpoint)
+    assert every.spec.cameras == ("head", "left_wrist", "right_wrist")
+    given, sample = [], every.model.sample
+    every.model.sample = lambda obs, *a, **k: given.append(obs.camera_mask[0].tolist()) or sample(obs, *a, **k)
+    differ = chunks(every)
+    assert given == [[True, True, True]] * 2 and not np.array_equal(differ[0], differ[1])
+
+
 def test_post_training_starts_from_the_checkpoint(datasets, tmp_path):
     from safetensors.torch import load_file
 
