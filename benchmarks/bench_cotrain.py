@@ -59,7 +59,7 @@ from common import header
 from cotrain_targets import pooled, print_verdicts
 
 from cotrain.config import PRESETS, model_config_from
-from cotrain.data import SOURCES, load_episodes
+from cotrain.data import CAMERA_SLOTS, SOURCES, load_episodes
 from cotrain.mixture import allocate_trajectories, dagger_allocation
 from cotrain.policy import Policy
 from cotrain.train import resolved_device, train
@@ -203,6 +203,8 @@ def model_overrides(args) -> dict:
 def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: int, args, post: dict | None = None) -> Path:
     """A run from scratch, or (`post`: init_from, steps, lr) post-training from a checkpoint."""
     post = post or {"init_from": None, "steps": args.steps, "lr": args.lr}
+    cameras = {slot: f"observation.images.{slot}" for slot in args.cameras}  # our writer's keys; a dataset's absent ones skipped
+    datasets = [{**entry, "keys": {"cameras": cameras}} for entry in datasets]
     config = load_train_config(None, data={
         "datasets": datasets, "mixture": mixture, "actions": args.actions, "seed": seed, "init_from": post["init_from"],
         "model": {"preset": args.preset, **model_overrides(args)},
@@ -324,6 +326,9 @@ def main() -> None:
     parser.add_argument("--image-size", type=int, default=32, help="camera images, pixels a side (default: 32)")
     parser.add_argument("--keypoints", type=int, default=0,
                         help="spatial-softmax keypoints a camera, as tokens beside the patches (default: 0, none)")
+    parser.add_argument("--cameras", nargs="+", choices=CAMERA_SLOTS, default=list(CAMERA_SLOTS),
+                        help="the camera slots the policies are trained on and read, of those a dataset has (UMI: the "
+                             f"wrists) (default: {' '.join(CAMERA_SLOTS)})")
     parser.add_argument("--chunk", type=int, default=16, help="actions per chunk (default: 16)")
     parser.add_argument("--normalisation", choices=("per-source", "pooled"), default="pooled",
                         help="statistics pooled over robot and UMI (chosen on validation: docs/cotrain_experiment.md), or "
@@ -352,6 +357,7 @@ def main() -> None:
                         help="train the share runs and judge them on the validation sets alone (how settings are chosen: "
                              "no test set is touched, no DAgger)")
     args = parser.parse_args()
+    args.cameras = [slot for slot in CAMERA_SLOTS if slot in args.cameras]  # one order: a kept folder's settings compare
     if args.latency_ms < 0:
         parser.error(f"--latency-ms must be 0 or more (got {args.latency_ms:g})")
     if not 0 <= args.umi_share_decay <= 1:
@@ -381,6 +387,7 @@ def main() -> None:
           f"{args.chunk}, {args.steps} steps x {args.batch}, lr {args.lr}, {args.actions} actions, state {' '.join(args.state_blocks)}, "
           f"normalisation {args.normalisation}{', source token' if args.source_token else ''}"
           f"{f', {args.keypoints} keypoints a camera' if args.keypoints else ''}"
+          f"{', cameras ' + ' '.join(args.cameras) if args.cameras != list(CAMERA_SLOTS) else ''}"
           f"{f', UMI share falling to 0 over the last {args.umi_share_decay:g}' if args.umi_share_decay else ''}, "
           f"device {args.device}", flush=True)
     if args.threads is None and args.workers > 1 and args.device == "cpu":
@@ -448,9 +455,10 @@ def main() -> None:
 # latency_ms too: the operator's takeovers, so the DAgger runs' corrections, depend on it
 TRAINING_SETTINGS = ("actions", "steps", "batch", "lr", "preset", "image_size", "chunk", "normalisation", "state_blocks",
                      "robot_rollouts", "umi_sessions", "post_steps", "post_lr", "device", "latency_ms", "source_token",
-                     "umi_share_decay", "keypoints")
+                     "umi_share_decay", "keypoints", "cameras")
 # what a folder kept before a setting existed was run with
-UNRECORDED = {"latency_ms": 0.0, "actions": "delta", "source_token": False, "umi_share_decay": 0.0, "keypoints": 0}
+UNRECORDED = {"latency_ms": 0.0, "actions": "delta", "source_token": False, "umi_share_decay": 0.0, "keypoints": 0,
+              "cameras": list(CAMERA_SLOTS)}
 
 
 def check_kept(root: Path, args) -> None:
