@@ -213,7 +213,7 @@ def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: 
         "eval": {"held_out_episodes": 0}, "device": args.device,
         "state_blocks": None if args.state_blocks == ["all"] else args.state_blocks,
         "normalisation": {"per_source": args.normalisation == "per-source"},
-        "threads": args.threads})
+        "threads": args.threads, "state_noise": args.state_noise if post["init_from"] is None else 0.0})
     return train(config, resume=True, log=lambda *a: None).checkpoint  # a kept, finished run is reused
 
 
@@ -342,6 +342,9 @@ def main() -> None:
     parser.add_argument("--umi-share-decay", type=float, default=0.0,
                         help="over this last fraction of the steps the UMI share falls linearly to 0: co-train, then end "
                              "on the robot's own data at the same compute (default: 0, a constant share)")
+    parser.add_argument("--state-noise", type=float, default=0.0,
+                        help="std of Gaussian noise on the training samples' normalised state, the base runs only "
+                             "(default: 0, none)")
     parser.add_argument("--state-blocks", nargs="+", default=list(SEEN_STATE),
                         help=f"the state blocks the policies see, or 'all' (default: {' '.join(SEEN_STATE)})")
     parser.add_argument("--latency-ms", type=float, default=100.0,
@@ -360,6 +363,8 @@ def main() -> None:
     args.cameras = [slot for slot in CAMERA_SLOTS if slot in args.cameras]  # one order: a kept folder's settings compare
     if args.latency_ms < 0:
         parser.error(f"--latency-ms must be 0 or more (got {args.latency_ms:g})")
+    if args.state_noise < 0:
+        parser.error(f"--state-noise must be 0 or more (got {args.state_noise:g})")
     if not 0 <= args.umi_share_decay <= 1:
         parser.error(f"--umi-share-decay must lie in [0, 1] (got {args.umi_share_decay:g})")
     try:  # the model's sizes (--image-size, --keypoints, --chunk) checked before any data is made
@@ -388,6 +393,7 @@ def main() -> None:
           f"normalisation {args.normalisation}{', source token' if args.source_token else ''}"
           f"{f', {args.keypoints} keypoints a camera' if args.keypoints else ''}"
           f"{', cameras ' + ' '.join(args.cameras) if args.cameras != list(CAMERA_SLOTS) else ''}"
+          f"{f', state noise {args.state_noise:g}' if args.state_noise else ''}"
           f"{f', UMI share falling to 0 over the last {args.umi_share_decay:g}' if args.umi_share_decay else ''}, "
           f"device {args.device}", flush=True)
     if args.threads is None and args.workers > 1 and args.device == "cpu":
@@ -455,10 +461,10 @@ def main() -> None:
 # latency_ms too: the operator's takeovers, so the DAgger runs' corrections, depend on it
 TRAINING_SETTINGS = ("actions", "steps", "batch", "lr", "preset", "image_size", "chunk", "normalisation", "state_blocks",
                      "robot_rollouts", "umi_sessions", "post_steps", "post_lr", "device", "latency_ms", "source_token",
-                     "umi_share_decay", "keypoints", "cameras")
+                     "umi_share_decay", "keypoints", "cameras", "state_noise")
 # what a folder kept before a setting existed was run with
 UNRECORDED = {"latency_ms": 0.0, "actions": "delta", "source_token": False, "umi_share_decay": 0.0, "keypoints": 0,
-              "cameras": list(CAMERA_SLOTS)}
+              "cameras": list(CAMERA_SLOTS), "state_noise": 0.0}
 
 
 def check_kept(root: Path, args) -> None:

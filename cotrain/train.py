@@ -299,6 +299,9 @@ def _step(run: _Run, lr: float) -> float:
         obs, actions, action_mask, frame_mask = make_batch([(run.data.episodes[t.key], k) for _, t, k in draws],
                                                            run.normaliser, expert.chunk, model.config.backbone.vocab_size,
                                                            config.actions, run.data.index)
+        if config.state_noise:  # drawn only when asked, so runs without it draw what they always did
+            noise = torch.from_numpy(rng.normal(0.0, config.state_noise, obs.state.shape).astype(np.float32))
+            obs.state = obs.state + noise * obs.state_mask
         obs = obs.to(run.device)
         actions, action_mask, frame_mask = actions.to(run.device), action_mask.to(run.device), frame_mask.to(run.device)
         last = micro == config.grad_accumulation - 1

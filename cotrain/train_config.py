@@ -94,6 +94,9 @@ class TrainConfig(StrictModel):
                                               "names, e.g. [joint_position, left_ee_pose, right_ee_pose, wheel_position]); "
                                               "the others are masked. Default: all. Velocities and efforts let a policy "
                                               "continue its own motion in closed loop (copycat)")
+    state_noise: float = Field(0.0, ge=0.0, description="std of Gaussian noise added to each training sample's "
+                               "normalised state (the seen dims; the targets unchanged), so a chunk leans less on "
+                               "where the state says the motion already is (0: none)")
     init_from: Optional[str] = Field(None, description="post-training (XR-2's DAgger stage): start from this "
                                      "checkpoint's served weights (its EMA) and its normalisation statistics for the "
                                      "groups it has, with a fresh optimiser and step count; the model settings must match")

@@ -253,6 +253,29 @@ def test_a_policy_reads_only_the_cameras_it_was_trained_on(datasets, tmp_path):
     assert given == [[True, True, True]] * 2 and not np.array_equal(differ[0], differ[1])
 
 
+def test_state_noise_perturbs_only_the_seen_state_of_training_samples(datasets, tmp_path, monkeypatch):
+    from cotrain.model import XR2
+    from cotrain.train import train
+
+    given = []
+    loss = XR2.loss
+    monkeypatch.setattr(XR2, "loss", lambda self, obs, actions, *a, **k: given.append(
+        (obs.state.clone(), obs.state_mask.clone(), actions.clone())) or loss(self, obs, actions, *a, **k))
+
+    def batches(folder, **noise):
+        given.clear()
+        train(_config(datasets, tmp_path / folder, steps=3, batch_size=16, **noise), log=lambda *a: None)
+        return list(given)
+
+    clean, noisy = batches("clean"), batches("noisy", state_noise=0.5)
+    for (c, m, ca), (n, nm, na) in zip(clean, noisy):
+        np.testing.assert_array_equal(ca.numpy(), na.numpy())  # the same samples, their targets unchanged
+        np.testing.assert_array_equal(m.numpy(), nm.numpy())
+        assert (n[~m] == 0).all()  # what a source lacks stays masked and zero
+    difference = np.concatenate([(n - c)[m].numpy() for (c, m, _), (n, _, _) in zip(clean, noisy)])
+    assert len(difference) > 3000 and 0.45 < difference.std() < 0.55 and abs(difference.mean()) < 0.05
+
+
 def test_post_training_starts_from_the_checkpoint(datasets, tmp_path):
     from safetensors.torch import load_file
 
