@@ -63,7 +63,7 @@ from cotrain.data import CAMERA_SLOTS, SOURCES, load_episodes
 from cotrain.mixture import allocate_trajectories, dagger_allocation
 from cotrain.policy import Policy
 from cotrain.train import resolved_device, train
-from cotrain.train_config import DEVICES, DatasetEntry, load_train_config
+from cotrain.train_config import DEVICES, DatasetEntry, KeyMap, load_train_config
 from cotrain.transforms import KINDS as ACTION_KINDS
 from retarget.pipeline import RetargetConfig, Retargeter
 from retarget.placement import PlacementConfig
@@ -203,7 +203,8 @@ def model_overrides(args) -> dict:
 def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: int, args, post: dict | None = None) -> Path:
     """A run from scratch, or (`post`: init_from, steps, lr) post-training from a checkpoint."""
     post = post or {"init_from": None, "steps": args.steps, "lr": args.lr}
-    cameras = {slot: f"observation.images.{slot}" for slot in args.cameras}  # our writer's keys; a dataset's absent ones skipped
+    # the default key map's cameras, those chosen; a dataset's absent ones are skipped when it loads
+    cameras = {slot: key for slot, key in KeyMap().cameras.items() if slot in args.cameras}
     datasets = [{**entry, "keys": {"cameras": cameras}} for entry in datasets]
     config = load_train_config(None, data={
         "datasets": datasets, "mixture": mixture, "actions": args.actions, "seed": seed, "init_from": post["init_from"],
