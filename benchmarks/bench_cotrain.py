@@ -74,7 +74,7 @@ from umi2robot.interventions import REASONS, Takeover
 from umi2robot.pipeline import PipelineConfig, VideoSettings
 from umi2robot.synth.generate import SynthConfig, synthesize
 from umi2robot.synth.motion import SUBTASKS
-from umi2robot.synth.robot_demos import RobotDemoConfig, write_robot_demos
+from umi2robot.synth.robot_demos import RobotCameras, RobotDemoConfig, write_robot_demos
 
 SECONDS = 12.0
 STANCE = (0.0, -0.65, float(np.pi / 2))  # X2W's station at the table: where the searched placement puts it at w = 1
@@ -218,13 +218,21 @@ def train_run(root: Path, name: str, datasets: list[dict], mixture: dict, seed: 
     return train(config, resume=True, log=lambda *a: None).checkpoint  # a kept, finished run is reused
 
 
+@functools.lru_cache(maxsize=None)
+def scene_cameras(seed: int, seconds: float, resolution: int, garment_shift: float) -> RobotCameras:
+    """A demonstration's cameras, built once a worker: every policy a worker judges meets the same
+    scenes, and building one's textures (0.8 s) was a fifth of judging it. About 30 MB each, and a
+    worker meets 40 at most (the share runs' sets)."""
+    return RobotCameras(seed, seconds, resolution, garment_shift)
+
+
 def evaluate(checkpoint: Path, root: Path, refs: dict, loops: dict, names: tuple[str, ...]) -> dict:
     policy = Policy.load(checkpoint)
     out = {}
     for name in names:
         # the flow's noise afresh per set: a set's figures must not depend on which sets ran before it
         policy.generator.manual_seed(0)
-        loop = evaluate_closed_loop(policy, loops[name], refs=refs[name])
+        loop = evaluate_closed_loop(policy, loops[name], refs=refs[name], cameras_for=scene_cameras)
         closest = {s: float(np.median([a["closest_mm"] for a in loop["attempts"] if a["subtask"] == s]))
                    for s in loop["per_subtask"]}  # the worse hand's closest approach to the sub-task's goal
         out[name] = {"success": loop["overall"], "per_subtask": loop["per_subtask"], "closest_mm": loop["closest_mm"],
@@ -509,7 +517,7 @@ def _collect(job: dict) -> list[dict]:
     from umi2robot.interventions import collect_takeovers
 
     policy = Policy.load(job["checkpoint"])
-    return [dataclasses.asdict(t) for t in collect_takeovers(policy, job["loop"], job["counts"], refs=job["refs"])]
+    return [dataclasses.asdict(t) for t in collect_takeovers(policy, job["loop"], job["counts"], refs=job["refs"], cameras_for=scene_cameras)]
 
 
 def collect_round(policies: dict, counts: dict, number: int, common: dict, args) -> dict:

@@ -141,6 +141,42 @@ def test_closed_loop_replay_succeeds_and_holding_still_fails():
     assert still["overall"] == 0.0 and set(still["per_subtask"]) == set(replay["per_subtask"])
 
 
+def test_a_closed_loop_on_shared_cameras_sees_what_it_sees_on_fresh_ones():
+    """The benchmark judges every policy of a worker on cameras built once (their textures are most of
+    a scene's cost): the frames a policy is shown must be the ones fresh cameras render."""
+    import functools
+
+    from retarget.pipeline import Retargeter
+    from umi2robot.closed_loop import ClosedLoopConfig, evaluate_closed_loop, references
+    from umi2robot.embodiment import load_embodiment
+    from umi2robot.synth.robot_demos import RobotCameras
+
+    config = ClosedLoopConfig(seeds=(99000,), seconds=6.0, resolution=32)
+    refs = references(config, Retargeter(load_embodiment("x2w")))
+    built = []
+
+    @functools.lru_cache(maxsize=None)
+    def shared(*scene):
+        built.append(scene)
+        return RobotCameras(*scene)
+
+    def frames_seen(cameras_for) -> list[np.ndarray]:
+        frames = []
+
+        def hold(observation, prefix):
+            frames.append(np.concatenate([observation["images"][slot].ravel() for slot in sorted(observation["images"])]))
+            return np.tile(np.concatenate([observation["state"][:22], np.zeros(3)]), (K, 1))
+
+        evaluate_closed_loop(hold, config, refs=refs, cameras_for=cameras_for)
+        return frames
+
+    fresh, first, again = frames_seen(None), frames_seen(shared), frames_seen(shared)
+    assert built == [(99000, 6.0, 32, refs[0].garment_shift)]  # one scene, built once for both evaluations
+    assert len(fresh) > 10 and len(first) == len(again) == len(fresh)
+    assert all(np.array_equal(a, b) and np.array_equal(a, c) for a, b, c in zip(fresh, first, again))
+    assert fresh[0].std() > 5  # the scene is in view, not blank frames
+
+
 def test_closed_loop_goals_follow_the_garments():
     """With the garments moved 12 cm across the table and the robot at its station, the held-out
     reach ends 12 cm further across, and the unmoved demonstration replayed there misses it by about

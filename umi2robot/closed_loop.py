@@ -184,9 +184,15 @@ def runtime_for(policy) -> RuntimeConfig:
 
 
 def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), runtime: RuntimeConfig | None = None,
-                         progress=None, refs: list[Reference] | None = None) -> dict:
-    """Success per sub-task over the held-out items, `config.latency_s` injected into every inference."""
+                         progress=None, refs: list[Reference] | None = None, cameras_for=None) -> dict:
+    """Success per sub-task over the held-out items, `config.latency_s` injected into every inference.
+
+    `cameras_for(seed, seconds, resolution, garment_shift)` builds a demonstration's cameras (default:
+    `RobotCameras`, afresh); a caller judging many policies on the same demonstrations may pass a
+    cached one, as a render depends only on its arguments."""
     from umi2robot.synth.robot_demos import RobotCameras
+
+    cameras_for = cameras_for or RobotCameras
 
     retargeter = Retargeter(load_embodiment(config.robot), RetargetConfig(placement=PlacementConfig(stance=config.stance)))
     robot = retargeter.robot
@@ -194,7 +200,7 @@ def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), 
     per_subtask: dict[str, list[bool]] = {}
     attempts, delays = [], []
     for index, reference in enumerate(refs if refs is not None else references(config, retargeter)):
-        cameras = RobotCameras(reference.seed, config.seconds, config.resolution, reference.garment_shift)
+        cameras = cameras_for(reference.seed, config.seconds, config.resolution, reference.garment_shift)
         for start, end, label in reference.subtasks:
             sim = KinematicX2W(robot, reference, start, cameras)
             goal_tcp = {s: T[:3, 3] for s, T in tcp_world(robot, reference.joints[end - 1], reference.T_world_base[end - 1]).items()}

@@ -22,6 +22,7 @@ demonstration's in the correction; how far the policy had moved it is recorded b
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,10 +100,14 @@ def find_takeover(policy, robot, reference: Reference, segment: tuple[int, int, 
 
 
 def collect_takeovers(policy, config: ClosedLoopConfig, counts: dict[str, int], stray_tol: float = STRAY_TOL,
-                      refs: list[Reference] | None = None, progress=None) -> list[Takeover]:
+                      refs: list[Reference] | None = None, progress=None, cameras_for=None) -> list[Takeover]:
     """`counts[sub-task]` takeovers of each sub-task, the k-th on the k-th demonstration of `config`
-    (so two budgets drawn from the same demonstrations share their first takeovers)."""
+    (so two budgets drawn from the same demonstrations share their first takeovers). `cameras_for`:
+    as `evaluate_closed_loop`'s; by default each demonstration's cameras are built once a call, as
+    every sub-task taken over there renders the same scene."""
     from umi2robot.synth.robot_demos import RobotCameras
+
+    cameras_for = cameras_for or functools.lru_cache(maxsize=None)(RobotCameras)
 
     retargeter = Retargeter(load_embodiment(config.robot), RetargetConfig(placement=PlacementConfig(stance=config.stance)))
     refs = refs if refs is not None else references(config, retargeter)
@@ -115,7 +120,7 @@ def collect_takeovers(policy, config: ClosedLoopConfig, counts: dict[str, int], 
             segment = next((s for s in reference.subtasks if s[2] == label), None)
             if segment is None:
                 raise ValueError(f"demonstration {reference.seed} has no sub-task {label!r}")
-            cameras = RobotCameras(reference.seed, config.seconds, config.resolution, reference.garment_shift)
+            cameras = cameras_for(reference.seed, config.seconds, config.resolution, reference.garment_shift)
             out.append(find_takeover(policy, retargeter.robot, reference, segment, cameras, stray_tol, index=index,
                                      judge=config))
             if progress:
