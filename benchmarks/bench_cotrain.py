@@ -117,6 +117,11 @@ def station_retargeter() -> Retargeter:
     return Retargeter(load_embodiment("x2w"), RetargetConfig(placement=PlacementConfig(stance=STANCE)))
 
 
+def station_references(loop: ClosedLoopConfig) -> list:
+    """A closed-loop config's demonstrations retargeted at the station (in a worker process)."""
+    return references(loop, station_retargeter())
+
+
 def closed_loop_config(name: str, size: int, latency_s: float, episodes: int | None = None,
                        seed: int | None = None) -> ClosedLoopConfig:
     """A set's demonstrations as a closed-loop config, each inference taking `latency_s` (`episodes`:
@@ -163,9 +168,12 @@ def make_data(root: Path, args) -> None:
                     args.workers)
     if any(share > 0 for share in args.shares) and not (root / "umi" / "meta" / "info.json").exists():
         shifts = np.linspace(*FAMILY, args.umi_sessions)
-        sessions = [synthesize(root / "sessions" / f"s{i}", SynthConfig(seed=100 + i, seconds=SECONDS, resolution=64,
-                                                                         garment_shift=float(w)), workers=args.workers)
-                    for i, w in enumerate(shifts)]
+        configs = [SynthConfig(seed=100 + i, seconds=SECONDS, resolution=64, garment_shift=float(w)) for i, w in enumerate(shifts)]
+        # a session a worker, its two cameras one after the other: a session's own two render processes
+        # cost about what they saved (8.1 s a session alone, 7.5 s on two), and the same frames come out
+        with worker_pool(min(args.workers, len(configs))) as pool:
+            sessions = list(pool.map(functools.partial(synthesize, workers=1),
+                                     [root / "sessions" / f"s{i}" for i in range(len(configs))], configs))
         pipeline = PipelineConfig(trajectory="ground_truth", video=VideoSettings(codec="h264", resolution=size),
                                   retarget=RetargetConfig(placement=PlacementConfig(stance=STANCE)))
         convert_batch(sessions, root / "umi", pipeline, workers=args.workers)
@@ -391,12 +399,12 @@ def main() -> None:
     tmp = tempfile.TemporaryDirectory()
     root = args.keep or Path(tmp.name)
     root.mkdir(parents=True, exist_ok=True)
-    from_nothing = not (root / "bench_cotrain_settings.json").exists()  # else data or runs may be reused: no figure for the hour
+    from_nothing = not any(root.iterdir())  # else data or runs may be reused (kept, or copied in): no figure for the hour
     check_kept(root, args)
     make_data(root, args)
-    retargeter = station_retargeter()
     loops = {name: closed_loop_config(name, args.image_size, args.latency_ms / 1000) for name in SETS}
-    refs = {name: references(loop, retargeter) for name, loop in loops.items()}
+    with worker_pool(args.workers) as pool:  # the sets' demonstrations retargeted, a set a worker
+        refs = dict(zip(loops, pool.map(station_references, loops.values())))
     print(f"data ready in {time.perf_counter() - start:.0f} s; {args.preset} preset at {args.image_size} px, chunk "
           f"{args.chunk}, {args.steps} steps x {args.batch}, lr {args.lr}, {args.actions} actions, state {' '.join(args.state_blocks)}, "
           f"normalisation {args.normalisation}{', source token' if args.source_token else ''}"
