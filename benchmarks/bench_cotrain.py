@@ -1,6 +1,6 @@
 """What UMI data is for: a co-training experiment about coverage (issue 23).
 
-    python benchmarks/bench_cotrain.py --keep /tmp/cotrain          # the whole experiment, ~42 min on 2 cores
+    python benchmarks/bench_cotrain.py --keep /tmp/cotrain          # the whole experiment, ~54 min on 2 cores
     python benchmarks/bench_cotrain.py --seeds 1 --steps 200 --shares 0 0.5 --dagger-budget 0   # a quick look
     python benchmarks/bench_cotrain.py --validation-only --steps 1500 --keep /tmp/cotrain-1500  # choosing a setting
     python benchmarks/bench_cotrain.py --shares 0 --dagger-rounds 3 --keep /tmp/cotrain-dagger  # DAgger as XR-2 ran it
@@ -340,7 +340,9 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=32, help="samples per step (default: 32)")
     parser.add_argument("--lr", type=float, default=3e-3, help="peak learning rate, cosine (default: 3e-3)")
     parser.add_argument("--preset", choices=tuple(PRESETS), default="tiny", help="model preset (default: tiny)")
-    parser.add_argument("--image-size", type=int, default=32, help="camera images, pixels a side (default: 32)")
+    parser.add_argument("--image-size", type=int, default=64,
+                        help="camera images, pixels a side (default: 64; with --state-noise 0.1 the default since the "
+                             "thirteenth run, docs/cotrain_experiment.md)")
     parser.add_argument("--keypoints", type=int, default=0,
                         help="spatial-softmax keypoints a camera, as tokens beside the patches (default: 0, none)")
     parser.add_argument("--cameras", nargs="+", choices=CAMERA_SLOTS, default=list(CAMERA_SLOTS),
@@ -359,9 +361,9 @@ def main() -> None:
     parser.add_argument("--umi-share-decay", type=float, default=0.0,
                         help="over this last fraction of the steps the UMI share falls linearly to 0: co-train, then end "
                              "on the robot's own data at the same compute (default: 0, a constant share)")
-    parser.add_argument("--state-noise", type=float, default=0.0,
+    parser.add_argument("--state-noise", type=float, default=0.1,
                         help="std of Gaussian noise on the training samples' normalised state, the base runs only "
-                             "(default: 0, none)")
+                             "(default: 0.1; 0: none)")
     parser.add_argument("--state-blocks", nargs="+", default=list(SEEN_STATE),
                         help=f"the state blocks the policies see, or 'all' (default: {' '.join(SEEN_STATE)})")
     parser.add_argument("--latency-ms", type=float, default=100.0,
