@@ -3,7 +3,7 @@
     python benchmarks/bench_cotrain.py --keep /tmp/cotrain          # the whole experiment, ~54 min on 2 cores
     python benchmarks/bench_cotrain.py --seeds 1 --steps 200 --shares 0 0.5 --dagger-budget 0   # a quick look
     python benchmarks/bench_cotrain.py --validation-only --steps 1500 --keep /tmp/cotrain-1500  # choosing a setting
-    python benchmarks/bench_cotrain.py --shares 0 --dagger-rounds 3 --keep /tmp/cotrain-dagger  # DAgger as XR-2 ran it
+    python benchmarks/bench_cotrain.py --shares 0.5 --dagger-rounds 3 --keep /tmp/cotrain-dagger  # DAgger as XR-2 ran it
     python benchmarks/bench_cotrain.py --device cuda --steps 30000 --preset small --image-size 64   # on a GPU
 
 The task family (fixed before the first run; docs/cotrain_experiment.md): fold the garments on the
@@ -26,12 +26,13 @@ Every episode, robot or UMI, is retargeted onto X2W standing at one station at t
 
 Runs (the same steps and batch each, i.e. the same compute; three training seeds each): UMI share
 0 (robot only), 0.25, 0.5, 0.75 (`--shares 0 0.1 0.25 0.5 0.75` adds a tenth). Then XR-2's
-DAgger stage on each robot-only policy: rolled out on 8 collection demonstrations inside the
-slice, an operator takes over each sub-task where the policy strays 5 cm from the demonstration
-(`umi2robot.interventions`; `synth-robot` writes the correction from the policy's joints there,
-over a human's recovery time), and the policy is post-trained on its demos and B (24) of its
-corrections (1:1 by trajectory count) for the same steps whichever way B is split: by XR-2's rule
-from the robot-only policies' validation success, uniformly, or not at all (demos only). With
+DAgger stage on each share-0.5 policy, the co-trained one (`--dagger-from S`: share S): rolled out on
+8 collection demonstrations inside the slice, an operator takes over each sub-task where the policy
+strays 5 cm from the demonstration (`umi2robot.interventions`; `synth-robot` writes the correction
+from the policy's joints there, over a human's recovery time), and the policy is post-trained on
+its demos and B (24) of its corrections (1:1 by trajectory count) for the same steps whichever way
+B is split: by XR-2's rule from those policies' validation success, uniformly, or not at all
+(demos only). With
 `--dagger-rounds R` (XR-2 ran 3) this repeats: each round on fresh collection demonstrations, from
 the last round's policy, on every correction so far, the rule reading its own last policies'
 validation success.
@@ -99,7 +100,7 @@ SETS = {  # name: (RobotDemoConfig seed, episodes, garment shift range)
     # second run from nothing, which changed no policy or setting)
     "outside-more": (92, 12, OUTSIDE),
     "inside-more": (91, 12, ROBOT_SLICE),
-    # DAgger's collection: demonstrations the robot-only policies are rolled out on for the operator's
+    # DAgger's collection: demonstrations the base policies are rolled out on for the operator's
     # takeovers (the k-th takeover of a sub-task on the k-th; more of them, the first 8 the same, where a
     # split gives a sub-task more than 8)
     "collection": (94, 8, ROBOT_SLICE),
@@ -305,7 +306,7 @@ def plot(results: dict, path: Path) -> None:
         groups = (("weakest", f"{dagger['weakest']} alone, {SETS['weakest'][1]} more items"), ("inside", "every sub-task, inside"))
         for axis, (group, title) in zip(axes[0][int(sweep):], groups):
             for rule, label, colour, dx in rules:
-                rounds = [dagger["robot only"]["runs"]] + [r["runs"] for r in dagger[rule]["rounds"]]
+                rounds = [dagger["before"]["runs"]] + [r["runs"] for r in dagger[rule]["rounds"]]
                 values = [[run[group]["success"] for run in runs] for runs in rounds]
                 mean = [np.mean(v) for v in values]
                 x = np.arange(len(values)) + dx
@@ -314,7 +315,7 @@ def plot(results: dict, path: Path) -> None:
                 for k, v in enumerate(values):  # each seed
                     axis.plot(np.full(len(v), x[k]), v, "k.", ms=3)
             axis.set_xticks(range(dagger["rounds"] + 1))
-            axis.set(xlabel="DAgger round (0: the robot-only policy)", ylabel="closed-loop success", ylim=(-0.05, 1.05),
+            axis.set(xlabel=f"DAgger round (0: the {dagger['before']['name']} policy)", ylabel="closed-loop success", ylim=(-0.05, 1.05),
                      title=f"DAgger, {title}: {dagger['budget']} takeovers a round")
             axis.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
@@ -330,6 +331,10 @@ def main() -> None:
     parser.add_argument("--dagger-rounds", type=int, default=1,
                         help="DAgger rounds, each collecting the budget anew and post-training on every correction so far "
                              "(default: 1)")
+    parser.add_argument("--dagger-from", type=float, default=0.5,
+                        help="the UMI share whose policies DAgger post-trains, one of --shares (default: 0.5, the "
+                             "co-trained policy, as XR-2 post-trains its own; 0: robot only, the default until the "
+                             "thirteenth run)")
     parser.add_argument("--post-steps", type=int, default=500, help="DAgger post-training steps a round (default: 500)")
     parser.add_argument("--post-lr", type=float, default=1e-3, help="DAgger post-training learning rate (default: 1e-3)")
     parser.add_argument("--robot-rollouts", type=int, default=8, help="robot demonstrations in the cell's slice (default: 8)")
@@ -390,6 +395,8 @@ def main() -> None:
         model_config_from(args.preset, model_overrides(args))
     except ValueError as e:
         parser.error(str(e))
+    if args.dagger_budget and args.dagger_from not in args.shares:
+        parser.error(f"--dagger-from {args.dagger_from:g} is not among --shares ({' '.join(f'{x:g}' for x in args.shares)})")
     if args.dagger_rounds < 1:
         parser.error(f"--dagger-rounds must be 1 or more (got {args.dagger_rounds}); --dagger-budget 0 skips DAgger")
     try:  # resolved now: the CPU thread split below needs it, and a missing GPU is said before any data is made
@@ -424,8 +431,8 @@ def main() -> None:
     jobs = [{**common, "share": share, "seed": seed, "name": f"umi{share:g}{pooled_name if share else ''}-seed{seed}",
              "mixture": {"umi_share": share, "umi_share_decay": args.umi_share_decay},
              "datasets": [robot, umi] if share > 0 else [robot],
-             # validation: what DAgger's budget rule reads (robot only)
-             "sets": ("inside", "outside", "outside-more", "inside-more") + (("validation",) if share == 0 else ())}
+             # validation: what DAgger's budget rule reads (the policies it post-trains)
+             "sets": ("inside", "outside", "outside-more", "inside-more") + (("validation",) if share == args.dagger_from else ())}
             for share in args.shares for seed in range(args.seeds)]
     if args.validation_only:
         validation_runs([{**job, "sets": ("validation", "validation-outside")} for job in jobs], root, args)
@@ -466,8 +473,8 @@ def main() -> None:
         cells = [spread([r[n]["closest_mm_per_subtask"]["reach"] for r in runs], 0) for n in ("outside", "inside")]
         cells += [spread([r[n]["closest_mm"] for r in runs], 0) for n in ("outside", "inside")]
         print(f"| {share} | {' | '.join(cells)} |")
-    if args.dagger_budget and "0" in results["shares"]:
-        results["dagger"] = dagger_runs(robot, results["shares"]["0"], common, args)
+    if args.dagger_budget:
+        results["dagger"] = dagger_runs(robot, results["shares"][f"{args.dagger_from:g}"], common, args)
     results["seconds"], results["from_nothing"] = time.perf_counter() - start, from_nothing
     (root / "results.json").write_text(json.dumps(results, indent=1))
     plot(results, root / "cotrain_experiment.png")
@@ -523,7 +530,7 @@ def validation_runs(jobs: list[dict], root: Path, args) -> None:
 
 
 def _collect(job: dict) -> list[dict]:
-    """One robot-only policy's takeovers on the collection demonstrations (in a worker process)."""
+    """One policy's takeovers on the collection demonstrations (in a worker process)."""
     from umi2robot.interventions import collect_takeovers
 
     policy = Policy.load(job["checkpoint"])
@@ -532,7 +539,7 @@ def _collect(job: dict) -> list[dict]:
 
 def collect_round(policies: dict, counts: dict, number: int, common: dict, args) -> dict:
     """Round `number`'s takeovers of each policy (`policies`: key -> checkpoint; `counts`: key -> per
-    sub-task): a checkpoint that several keys share (the first round's robot-only policy, which every
+    sub-task): a checkpoint that several keys share (the first round's base policy, which every
     split starts from) is rolled out once, for the most either split asks of a sub-task."""
     union: dict[str, dict[str, int]] = {}
     for key, checkpoint in policies.items():
@@ -552,38 +559,43 @@ def collect_round(policies: dict, counts: dict, number: int, common: dict, args)
     return {key: collected[checkpoint] for key, checkpoint in policies.items()}
 
 
-def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict:
-    """XR-2's DAgger stage, `args.dagger_rounds` rounds: each round every policy is rolled out on fresh
+def dagger_runs(robot: dict, base: list[dict], common: dict, args) -> dict:
+    """XR-2's DAgger stage on `base`, the share runs at `args.dagger_from` (0: robot only), for
+    `args.dagger_rounds` rounds: each round every policy is rolled out on fresh
     collection demonstrations, an operator takes over where it strays (`umi2robot.interventions`), and it
     is post-trained from where it stands on its demos and every correction so far (dataset aggregation),
     1:1 by trajectory count. The round's budget is split by XR-2's rule from that policy's per-sub-task
     validation success (mean over seeds; ties: the earlier sub-task is the weaker), against the same
     budget split uniformly, and against post-training on the demos alone for the same steps (equal
-    compute). Judged each round inside the slice and on the weakest sub-task (the robot-only policies'
-    on validation) over 12 more items."""
+    compute). Judged each round inside the slice and on the weakest sub-task (the base policies' on
+    validation) over 12 more items."""
     root = common["root"]
+    before = "robot only" if args.dagger_from == 0 else f"UMI share {args.dagger_from:g}"
+    # a base other than robot only in the names, so no kept run is taken for another's
+    prefix = "" if args.dagger_from == 0 else f"from{args.dagger_from:g}-"
 
     def validation_success(runs: list[dict]) -> list[float]:
         return [float(np.mean([r["validation"]["per_subtask"].get(s, 0.0) for r in runs])) for s in SUBTASKS]
 
-    success = validation_success(robot_only)
+    success = validation_success(base)
     weakest = SUBTASKS[int(np.argmin(success))]
-    out = {"budget": args.dagger_budget, "rounds": args.dagger_rounds, "validation_success": dict(zip(SUBTASKS, success)),
+    out = {"from_share": args.dagger_from, "budget": args.dagger_budget, "rounds": args.dagger_rounds,
+           "validation_success": dict(zip(SUBTASKS, success)),
            "weakest": weakest, "post_steps": args.post_steps, "post_lr": args.post_lr}
     refs = {**common["refs"], "weakest": [dataclasses.replace(r, subtasks=[x for x in r.subtasks if x[2] == weakest])
                                           for r in common["refs"]["weakest"]]}
     common = {**common, "refs": refs}
     splits = {"budget rule": lambda s: allocate_trajectories(dagger_allocation(s), args.dagger_budget),
               "uniform": lambda s: allocate_trajectories(np.full(len(SUBTASKS), 1 / len(SUBTASKS)), args.dagger_budget)}
-    seeds = range(len(robot_only))
-    # the robot-only policies themselves on the extra items: every rule's round 0
-    done = run_all([{**common, "rule": "robot only", "seed": seed, "checkpoint": run["checkpoint"], "sets": ("weakest",)}
-                    for seed, run in enumerate(robot_only)], args,
-                   lambda j, r: f"robot only, seed {j['seed']}: {weakest} on the {len(refs['weakest'])} more items "
+    seeds = range(len(base))
+    # the base policies themselves on the extra items: every rule's round 0
+    done = run_all([{**common, "rule": before, "seed": seed, "checkpoint": run["checkpoint"], "sets": ("weakest",)}
+                    for seed, run in enumerate(base)], args,
+                   lambda j, r: f"{before}, seed {j['seed']}: {weakest} on the {len(refs['weakest'])} more items "
                                 f"{r['weakest']['success']:.2f}")
-    out["robot only"] = {"counts": [0] * len(SUBTASKS), "runs": [{**run, "weakest": r["weakest"]}
-                                                                 for run, r in zip(robot_only, done)]}
-    current = {(rule, seed): robot_only[seed]["checkpoint"] for rule in (*splits, "demos only") for seed in seeds}
+    out["before"] = {"name": before, "counts": [0] * len(SUBTASKS),
+                     "runs": [{**run, "weakest": r["weakest"]} for run, r in zip(base, done)]}
+    current = {(rule, seed): base[seed]["checkpoint"] for rule in (*splits, "demos only") for seed in seeds}
     read = {rule: success for rule in splits}  # the validation success each rule's next split reads
     corrections = {(rule, seed): [] for rule in splits for seed in seeds}
     history = {rule: [] for rule in splits}  # each round's counts: in the names, so no kept run is taken for another
@@ -611,7 +623,7 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
                 takeovers = collected[rule, seed]
                 corrections[rule, seed] += [t for i, s in enumerate(SUBTASKS)
                                             for t in [t for t in takeovers if t["subtask"] == s][:counts[rule][i]]]
-                folders[rule, seed] = root / f"dagger-{rule.replace(' ', '-')}-{tag}-seed{seed}"
+                folders[rule, seed] = root / f"dagger-{prefix}{rule.replace(' ', '-')}-{tag}-seed{seed}"
                 demo_sets.append((folders[rule, seed], demo_config(3, 0, ROBOT_SLICE, args.image_size, takeovers=tuple(
                     Takeover(**t).as_tuple() for t in corrections[rule, seed]))))
         write_demo_sets(demo_sets, args.workers)
@@ -622,7 +634,7 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
                  # the rule's next split reads its policies' validation success
                  "sets": ("inside", "weakest") + (() if last or rule != "budget rule" else ("validation",)),
                  "post": {**post, "init_from": current[rule, seed]}} for rule in splits for seed in seeds]
-        jobs += [{**common, "rule": "demos only", "seed": seed, "name": f"post-demos-only-r{number}-seed{seed}", "mixture": {},
+        jobs += [{**common, "rule": "demos only", "seed": seed, "name": f"post-{prefix}demos-only-r{number}-seed{seed}", "mixture": {},
                   "datasets": [robot], "sets": ("inside", "weakest"), "post": {**post, "init_from": current["demos only", seed]}}
                  for seed in seeds]
         done = run_all(jobs, args, lambda j, r: f"round {number}, {j['rule']}, seed {j['seed']}: {weakest} on the "
@@ -640,13 +652,13 @@ def dagger_runs(robot: dict, robot_only: list[dict], common: dict, args) -> dict
         out[rule]["runs"] = out[rule]["rounds"][-1]["runs"]
         out[rule]["counts"] = [int(sum(r["counts"][i] for r in out[rule]["rounds"])) for i in range(len(SUBTASKS))]
     print(f"\nDAgger: {args.dagger_rounds} round(s) of {args.dagger_budget} corrections per policy, post-training "
-          f"{args.post_steps} steps at lr {args.post_lr} a round; validation success of the robot-only policies per sub-task: "
+          f"{args.post_steps} steps at lr {args.post_lr} a round; validation success of the {before} policies per sub-task: "
           + ", ".join(f"{s} {v:.2f}" for s, v in zip(SUBTASKS, success)))
     more = len(refs["weakest"])
     print(f"| round | post-training | corrections this round ({', '.join(SUBTASKS)}) | {weakest} (weakest), inside | "
           f"{weakest}, {more} more items (successes) | all sub-tasks inside |")
     print("|---|---|---|---|---|---|")
-    for number, rule, entry in [(0, "robot only", out["robot only"])] + [
+    for number, rule, entry in [(0, before, out["before"])] + [
             (k + 1, rule, out[rule]["rounds"][k]) for k in range(args.dagger_rounds) for rule in ("demos only", *splits)]:
         runs = entry["runs"]
         wins = sum(round(r["weakest"]["success"] * more) for r in runs)
