@@ -395,7 +395,7 @@ def main() -> None:
         model_config_from(args.preset, model_overrides(args))
     except ValueError as e:
         parser.error(str(e))
-    if args.dagger_budget and args.dagger_from not in args.shares:
+    if args.dagger_budget and not args.validation_only and args.dagger_from not in args.shares:  # no DAgger runs then
         parser.error(f"--dagger-from {args.dagger_from:g} is not among --shares ({' '.join(f'{x:g}' for x in args.shares)})")
     if args.dagger_rounds < 1:
         parser.error(f"--dagger-rounds must be 1 or more (got {args.dagger_rounds}); --dagger-budget 0 skips DAgger")
