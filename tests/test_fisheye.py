@@ -48,3 +48,35 @@ def test_rendered_dots_land_on_their_projection():
         centroid = np.array([(win * xx).sum() / win.sum() + x0, (win * yy).sum() / win.sum() + y0])
         errors.append(np.linalg.norm(centroid - expected))
     assert max(errors) < 0.2, errors
+
+
+def test_a_floor_reaching_behind_the_camera_is_drawn_in_front_and_nowhere_else():
+    """A quad crossing the camera's plane is clipped to each face's frustum: the floor in front lands
+    where its rays hit it, and nothing of the part behind is painted above the horizon."""
+    camera = fisheye_for(128)
+    renderer = FisheyeRenderer(camera, THETA_MAX, background=0)
+    y = 0.3  # the floor's height below the camera (the camera frame's y points down)
+    floor = Quad(np.array([[-2, y, 2], [2, y, 2], [2, y, -2], [-2, y, -2]], float), np.full((64, 64, 3), 255, np.uint8),
+                 camera_rigid=True)
+    img = renderer.render(np.eye(4), [floor])[..., 0]
+    vv, uu = np.mgrid[0:camera.height, 0:camera.width]
+    rays = camera.unproject(np.stack([uu.ravel(), vv.ravel()], axis=1).astype(float)).reshape(camera.height, camera.width, 3)
+    axes = np.sort(np.abs(rays), axis=-1)  # off the cube faces' seams, where the remap blends two crops
+    seen = renderer.lens_mask & (np.abs(rays[..., 1]) > 0.1) & (axes[..., 2] - axes[..., 1] > 0.05)  # and the horizon
+    with np.errstate(divide="ignore"):
+        hit = rays * (y / rays[..., 1])[..., None]
+    on_floor = seen & (rays[..., 1] > 0) & (np.abs(hit[..., 0]) < 1.8) & (np.abs(hit[..., 2]) < 1.8)
+    above = seen & (rays[..., 1] < 0)
+    assert on_floor.sum() > 1000 and above.sum() > 1000
+    assert (img[on_floor] == 255).all()
+    assert (img[above] == 0).all()
+
+
+def test_clip_keeps_the_inside_of_a_plane_in_order():
+    from umi2robot.synth.render import _clip
+
+    square = np.array([[0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
+    half = _clip(square, np.array([[1.0, 0, 0, -0.5]]))  # x ≥ 0.5
+    np.testing.assert_allclose(half, [[0.5, 0, 1], [1, 0, 1], [1, 1, 1], [0.5, 1, 1]])
+    assert _clip(square, np.array([[1.0, 0, 0, -2]])).shape == (0, 3)  # x ≥ 2: nothing left
+    np.testing.assert_array_equal(_clip(square, np.array([[0, 0, 1.0, 0]])), square)  # z ≥ 0: all of it

@@ -8,6 +8,8 @@ where the calibration projects it. Only the part of each face that the lens sees
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -29,12 +31,16 @@ class Quad:
     shown: tuple[float, float] | None = None  # drawn only during this time range (s); None: always
     cull_back: bool = False  # skip when seen from behind (box faces)
 
-    def plane_basis(self) -> np.ndarray:
-        """3x3 [e_s, e_t, origin] mapping texture pixel coordinates (s, t, 1) to 3D points."""
-        h, w = self.texture.shape[:2]
-        c0, c1, c3 = self.corners[0], self.corners[1], self.corners[3]
-        e_s, e_t = (c1 - c0) / w, (c3 - c0) / h
-        return np.column_stack([e_s, e_t, c0 + 0.5 * e_s + 0.5 * e_t])  # pixel centres at integers
+
+def _plane_bases(quads: list[Quad]) -> tuple[np.ndarray, np.ndarray]:
+    """(Q, 4, 3) corners and (Q, 3, 3) [e_s, e_t, origin] columns mapping each texture's pixel
+    coordinates (s, t, 1) to 3D points, pixel centres at integers (all quads at once: per quad,
+    the arrays' overhead was a tenth of a frame)."""
+    corners = np.array([q.corners for q in quads], dtype=float)
+    sizes = np.array([q.texture.shape[:2] for q in quads], dtype=float)  # (h, w)
+    c0, c1, c3 = corners[:, 0], corners[:, 1], corners[:, 3]
+    e_s, e_t = (c1 - c0) / sizes[:, 1:2], (c3 - c0) / sizes[:, 0:1]
+    return corners, np.stack([e_s, e_t, c0 + 0.5 * e_s + 0.5 * e_t], axis=2)
 
 
 # Face axes (columns: face x, y, z) expressed in the camera frame.
@@ -56,7 +62,7 @@ class _Face:
     w: int
     h: int
 
-    @property
+    @functools.cached_property
     def planes(self) -> np.ndarray:
         """(5, 4) half-spaces n·X + d ≥ 0 (face frame) of the crop's frustum; the last is the near plane."""
         f, cx, cy = self.K[0, 0], self.K[0, 2], self.K[1, 2]
@@ -106,8 +112,7 @@ class FisheyeRenderer:
         self.atlas.fill(self.background)  # (a scalar fill: broadcasting an RGB triple is 40x slower)
         R_cw, t_cw = T_cam_world[:3, :3], T_cam_world[:3, 3]
         shown = [q for q in quads if q.shown is None or q.shown[0] <= t < q.shown[1]]
-        corners = np.array([q.corners for q in shown])  # (Q, 4, 3)
-        basis = np.array([q.plane_basis() for q in shown])  # (Q, 3, 3)
+        corners, basis = _plane_bases(shown)
         rigid = np.array([q.camera_rigid for q in shown])
         corners[~rigid] = corners[~rigid] @ R_cw.T + t_cw
         basis[~rigid] = R_cw @ basis[~rigid]
@@ -135,27 +140,32 @@ class FisheyeRenderer:
 
 
 def _clip(poly: np.ndarray, planes: np.ndarray) -> np.ndarray:
-    """Sutherland-Hodgman clip of a convex planar polygon (N, 3) to n·X + d ≥ 0 for each plane row (n, d)."""
+    """Sutherland-Hodgman clip of a convex planar polygon (N, 3) to n·X + d ≥ 0 for each plane row (n, d).
+    On Python scalars (numpy's per-call cost on 4-vertex polygons was a quarter of a 64 px frame);
+    a plane that cuts nothing is skipped."""
     for plane in planes:
-        if len(poly) == 0:
-            break
-        values = poly @ plane[:3] + plane[3]
+        values = (poly @ plane[:3] + plane[3]).tolist()
+        keep = [v >= 0 for v in values]
+        if all(keep):
+            continue
         out = []
-        for i in range(len(poly)):
-            j = (i + 1) % len(poly)
-            if values[i] >= 0:
+        for i in range(len(values)):
+            j = (i + 1) % len(values)
+            if keep[i]:
                 out.append(poly[i])
-            if (values[i] >= 0) != (values[j] >= 0):
+            if keep[i] != keep[j]:
                 s = values[i] / (values[i] - values[j])
                 out.append(poly[i] + s * (poly[j] - poly[i]))
+        if not out:
+            return np.empty((0, 3))
         poly = np.array(out)
     return poly
 
 
 def _bbox(pix: np.ndarray, w: int, h: int) -> tuple[int, int, int, int]:
-    x0, y0 = max(0, int(np.floor(pix[:, 0].min()))), max(0, int(np.floor(pix[:, 1].min())))
-    x1, y1 = min(w, int(np.ceil(pix[:, 0].max())) + 1), min(h, int(np.ceil(pix[:, 1].max())) + 1)
-    return x0, y0, x1, y1
+    lo, hi = pix.min(axis=0), pix.max(axis=0)
+    return (max(0, math.floor(lo[0])), max(0, math.floor(lo[1])),
+            min(w, math.ceil(hi[0]) + 1), min(h, math.ceil(hi[1]) + 1))
 
 
 def _shifted(H: np.ndarray, x0: int, y0: int) -> np.ndarray:
