@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 
 from umi2robot.synth.generate import THETA_MAX, fisheye_for
-from umi2robot.synth.render import FisheyeRenderer, Quad
+from umi2robot.synth.render import FisheyeRenderer, Quad, _clip
 
 
 def _directions(n=200, max_angle=80.0, seed=0):
@@ -73,8 +73,6 @@ def test_a_floor_reaching_behind_the_camera_is_drawn_in_front_and_nowhere_else()
 
 
 def test_clip_keeps_the_inside_of_a_plane_in_order():
-    from umi2robot.synth.render import _clip
-
     square = np.array([[0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
     half = _clip(square, np.array([[1.0, 0, 0, -0.5]]))  # x ≥ 0.5
     np.testing.assert_allclose(half, [[0.5, 0, 1], [1, 0, 1], [1, 1, 1], [0.5, 1, 1]])
