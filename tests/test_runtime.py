@@ -141,6 +141,38 @@ def test_closed_loop_replay_succeeds_and_holding_still_fails():
     assert still["overall"] == 0.0 and set(still["per_subtask"]) == set(replay["per_subtask"])
 
 
+def test_a_chained_closed_loop_carries_each_sub_task_on_from_where_the_last_left_the_robot():
+    """Chained, the item runs as a deployed robot runs it: a policy that holds still leaves every
+    later sub-task to start where the reach started, so each starts as far off as the demonstration
+    moved the hands by then; the demonstration's own actions still do the whole item."""
+    from retarget.pipeline import Retargeter
+    from umi2robot.closed_loop import ClosedLoopConfig, ReplayPolicy, evaluate_closed_loop, references, tcp_world
+    from umi2robot.embodiment import load_embodiment
+    from umi2robot.trajectory import SIDES
+
+    config = ClosedLoopConfig(seeds=(99000,), seconds=6.0, resolution=32, chained=True)
+    retargeter = Retargeter(load_embodiment("x2w"))
+    refs = references(config, retargeter)
+    replay = evaluate_closed_loop(ReplayPolicy(refs), config, refs=refs)
+    assert replay["chained"] and replay["overall"] == 1.0 and replay["all_subtasks"] == 1.0
+    # each sub-task starts where the last one's success left the hands: within the judge's tolerance
+    assert all(a["start_offset_mm"] < config.position_tol * 1000 for a in replay["attempts"])
+
+    def hold(observation, prefix):
+        return np.tile(np.concatenate([observation["state"][:22], np.zeros(3)]), (K, 1))
+
+    ref, robot = refs[0], retargeter.robot
+    first = tcp_world(robot, ref.joints[0], ref.T_world_base[0])
+    expected = [1000 * max(np.linalg.norm(tcp_world(robot, ref.joints[start], ref.T_world_base[start])[s][:3, 3]
+                                          - first[s][:3, 3]) for s in SIDES) for start, _, _ in ref.subtasks]
+    chained = evaluate_closed_loop(hold, config, refs=refs)
+    assert chained["all_subtasks"] == 0.0
+    np.testing.assert_allclose([a["start_offset_mm"] for a in chained["attempts"]], expected, atol=1e-6)
+    assert expected[0] == 0.0 and min(expected[1:]) > 50  # the reach alone moves the hands that far
+    apart = evaluate_closed_loop(hold, dataclasses.replace(config, chained=False), refs=refs)
+    assert not apart["chained"] and all(a["start_offset_mm"] == 0.0 for a in apart["attempts"])
+
+
 def test_a_closed_loop_on_shared_cameras_sees_what_it_sees_on_fresh_ones():
     """The benchmark judges every policy of a worker on cameras built once (their textures are most of
     a scene's cost): the frames a policy is shown must be the ones fresh cameras render."""

@@ -6,13 +6,15 @@
 An evaluation episode is one folded item of a held-out demonstration (`synth-robot`'s generator
 with a seed never trained on): the robot starts where the demonstration starts, the policy sees the
 robot's head and wrist cameras and its 89-D state, and its 25-D commands move the joints (rate
-limited to the URDF's velocity limits) and the omnidirectional base. Each sub-task is attempted
-on its own from the demonstration's state at its start (so a failed grasp does not hide how well
-the policy folds): it succeeds when both TCPs come within `position_tol` of where the
-demonstration's TCPs end it and both grippers within `aperture_tol` of its apertures, before the
-demonstration's duration for it plus `slack_s`. Reported with it: how close the worse hand came
-(mm) and the largest step between two joint commands. The instruction is "<item>: <sub-task>", as in
-training.
+limited to the URDF's velocity limits) and the omnidirectional base. By default each sub-task is
+attempted on its own from the demonstration's state at its start (so a failed grasp does not hide
+how well the policy folds); `chained` runs the item as a deployed robot would, each sub-task from
+wherever the policy left the robot at the end of the last, so errors carry over. A sub-task succeeds
+when both TCPs come within `position_tol` of where the demonstration's TCPs end it and both grippers
+within `aperture_tol` of its apertures, before the demonstration's duration for it plus `slack_s`.
+Reported with it: how close the worse hand came (mm), how far it started from the demonstration's
+start (mm, 0 unless chained) and the largest step between two joint commands. The instruction is
+"<item>: <sub-task>", as in training.
 """
 
 from __future__ import annotations
@@ -48,6 +50,9 @@ class ClosedLoopConfig:
     # how long each inference takes, simulated: the runtime commits the actions it spans and hands them to
     # the policy as its chunk's prefix (XR-2's asynchronous execution); 0: every chunk from the observation alone
     latency_s: float = 0.0
+    # each sub-task from where the policy left the robot (the first from the demonstration's start), not
+    # from the demonstration's state at its start: the whole item as a deployed robot runs it
+    chained: bool = False
 
     def __post_init__(self):
         if self.garment_shifts and len(self.garment_shifts) != len(self.seeds):
@@ -117,6 +122,11 @@ class KinematicX2W:
         self.joints = [reference.joints[start].copy()]
         self.bases = [reference.T_world_base[start].copy()]
         self.wheel_position = np.zeros(len(self.emb.wheels))
+        self.t0 = reference.t0 + start / FPS
+
+    def carry_on(self, reference: Reference, start: int) -> None:
+        """The next sub-task from where the robot stands: only the scene's clock moves to the
+        demonstration's frame `start` (the garments lie as they did there)."""
         self.t0 = reference.t0 + start / FPS
 
     def hold_action(self) -> np.ndarray:
@@ -198,11 +208,17 @@ def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), 
     robot = retargeter.robot
     runtime = runtime or runtime_for(policy)
     per_subtask: dict[str, list[bool]] = {}
-    attempts, delays = [], []
+    attempts, delays, items = [], [], []
     for index, reference in enumerate(refs if refs is not None else references(config, retargeter)):
         cameras = cameras_for(reference.seed, config.seconds, config.resolution, reference.garment_shift)
+        sim, done = None, []
         for start, end, label in reference.subtasks:
-            sim = KinematicX2W(robot, reference, start, cameras)
+            if sim is None or not config.chained:
+                sim = KinematicX2W(robot, reference, start, cameras)
+            else:
+                sim.carry_on(reference, start)
+            demo_start = tcp_world(robot, reference.joints[start], reference.T_world_base[start])
+            start_offset = max(np.linalg.norm(sim.tcp_world()[s][:3, 3] - demo_start[s][:3, 3]) for s in SIDES)
             goal_tcp = {s: T[:3, 3] for s, T in tcp_world(robot, reference.joints[end - 1], reference.T_world_base[end - 1]).items()}
             goal_aperture = apertures(robot, reference.joints[end - 1])
             instruction = f"{reference.task}: {label}"
@@ -225,20 +241,25 @@ def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), 
             steps = config.steps_for(end - start)
             log = simulate_latency(policy, observe, act, sim.hold_action(), steps, runtime, lambda _: config.latency_s)
             per_subtask.setdefault(label, []).append(bool(success))
+            done.append(bool(success))
             joints = sim.emb.action.unpack(log.commands)["joint_position"]
             attempts.append({"seed": reference.seed, "task": reference.task, "subtask": label, "success": bool(success),
-                             "closest_mm": float(closest[0] * 1000), "steps": len(log.commands),
+                             "closest_mm": float(closest[0] * 1000), "start_offset_mm": float(start_offset * 1000),
+                             "steps": len(log.commands),
                              "demonstration_steps": end - start, "held_steps": log.held_steps,
                              "max_command_step_rad": float(np.abs(np.diff(joints, axis=0)).max()) if len(joints) > 1 else 0.0})
             delays += [(r.estimated_delay, r.true_delay) for r in log.rounds]
             if progress:
                 progress()
+        items.append(all(done))
     rates = {k: float(np.mean(v)) for k, v in per_subtask.items()}
     return {"per_subtask": rates, "overall": float(np.mean([x for v in per_subtask.values() for x in v])) if rates else 0.0,
             # continuous companions of the success rate: how close the worse hand came to the goal (median
             # over attempts), and the largest joint-command step between two 30 Hz commands
             "closest_mm": float(np.median([a["closest_mm"] for a in attempts])) if attempts else float("nan"),
             "max_command_step_rad": max((a["max_command_step_rad"] for a in attempts), default=0.0),
+            # the share of items whose every sub-task succeeded: with `chained`, the whole task done
+            "all_subtasks": float(np.mean(items)) if items else 0.0, "chained": config.chained,
             "attempts": attempts, "latency_s": config.latency_s, "prefix": runtime.prefix,
             "delay_error_steps": float(np.mean([abs(a - b) for a, b in delays])) if delays else 0.0}
 
