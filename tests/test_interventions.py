@@ -142,3 +142,41 @@ def test_the_operator_rolls_the_policy_out_under_the_judges_latency(demonstratio
         collect_takeovers(recording, dataclasses.replace(config, latency_s=latency), {"lift": 1}, refs=refs)
         # the first round runs on the runtime's initial estimate (0.1 s) before any inference was timed
         assert set(prefixes[2:]) == committed, prefixes
+
+
+def test_a_chained_collection_takes_over_where_the_policys_own_attempts_left_the_robot(demonstration):
+    """Chained, a demonstration is one long rollout, and a policy that never moves carries its errors on:
+    where the operator did the reach, the unmoving grasp leaves the lift on its path with the fingers
+    still open; where the policy's own reach never moved, the lift starts a reach away from its path.
+    Either way the takeover's joints are the ones the robot still had. Taken over on its own, the lift
+    starts on the path with the fingers closed."""
+    import dataclasses
+
+    from retarget.pipeline import Retargeter
+    from umi2robot.closed_loop import tcp_world
+    from umi2robot.embodiment import load_embodiment
+    from umi2robot.interventions import collect_takeovers
+    from umi2robot.trajectory import SIDES
+
+    config, refs = demonstration
+    chained = collect_takeovers(hold, dataclasses.replace(config, chained=True), {"lift": 2, "reach": 1}, refs=refs)
+    assert [(t.subtask, t.seed) for t in chained] == [("lift", 99000), ("lift", 99001), ("reach", 99000)]
+    robot = Retargeter(load_embodiment("x2w")).robot
+    emb = robot.embodiment
+    fingers = [emb.joints.index(emb.spec.grippers[s].joint) for s in SIDES]
+    for t, carried_from in zip(chained, ("grasp", "reach")):
+        reference = refs[[r.seed for r in refs].index(t.seed)]
+        start, end, _ = next(s for s in reference.subtasks if s[2] == "lift")
+        first = next(s[0] for s in reference.subtasks if s[2] == carried_from)
+        k = start + t.frame
+        np.testing.assert_allclose(reference.joints[k] + np.array(t.offsets), reference.joints[first], atol=1e-9)
+        path = [tcp_world(robot, reference.joints[j], reference.T_world_base[j]) for j in range(start, end)]
+        hands = tcp_world(robot, reference.joints[first], reference.T_world_base[first])
+        off = max(min(np.linalg.norm(hands[s][:3, 3] - p[s][:3, 3]) for p in path) for s in SIDES)
+        assert abs(off * 1000 - t.stray_mm) < 0.5
+    assert chained[0].reason == "stalled" and chained[0].stray_mm < 10
+    assert np.abs(np.array(chained[0].offsets)[fingers]).min() > 0.02  # the grasp never closed the fingers (joints in m)
+    assert chained[1].reason == "strayed" and chained[1].stray_mm > 100
+    assert chained[2].stray_mm < 1e-6  # the first sub-task starts where the demonstration does
+    apart = collect_takeovers(hold, config, {"lift": 2}, refs=refs)
+    assert all(t.reason == "stalled" and t.stray_mm < 1 and np.abs(t.offsets).max() < 1e-9 for t in apart)

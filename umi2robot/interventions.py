@@ -18,6 +18,11 @@ second half). What `synth-robot` gets: how far along the demonstration the polic
 frame's, from which it writes the operator bringing them back and carrying on. The base is the
 demonstration's in the correction; how far the policy had moved it is recorded beside
 (`base_stray_mm`).
+
+With `ClosedLoopConfig.chained`, as in XR-2's deployments, each collection demonstration is one long
+rollout: the policy runs the sub-tasks in order from wherever it left the robot, the operator takes
+over those the budget asks of that demonstration, completes them and hands back at the
+demonstration's next sub-task, and the policy's own attempts carry on where they end.
 """
 
 from __future__ import annotations
@@ -55,18 +60,23 @@ class Takeover:
 
 def find_takeover(policy, robot, reference: Reference, segment: tuple[int, int, str], cameras,
                   stray_tol: float = STRAY_TOL, runtime: RuntimeConfig | None = None, index: int = 0,
-                  judge: ClosedLoopConfig = ClosedLoopConfig()) -> Takeover:
+                  judge: ClosedLoopConfig = ClosedLoopConfig(), sim: KinematicX2W | None = None) -> Takeover:
     """Roll the policy out on one sub-task of `reference` for the time `judge` gives it, until its hands
     stray `stray_tol` off the demonstration's path or it does the sub-task (`judge`'s tolerances and
     inference latency). How far along it has got is the demonstration frame nearest its hands and
     grippers (each measured against the judge's tolerance for it), never the sub-task's last frame:
     nothing of the sub-task would be left to correct, and `synth-robot` would drop it, so a split's
     budget would come out short.
-    `index`: the reference's place in its list (observations' "episode", as in closed_loop)."""
+    `index`: the reference's place in its list (observations' "episode", as in closed_loop).
+    `sim`: a simulation to carry on from where it stands (a chained rollout; left where the policy
+    leaves it); None: from the demonstration's state at the sub-task's start."""
     start, end, label = segment
     if end - start < 3:
         raise ValueError(f"sub-task {label!r} of seed {reference.seed} is {end - start} frame(s) long: nothing to take over")
-    sim = KinematicX2W(robot, reference, start, cameras)
+    if sim is None:
+        sim = KinematicX2W(robot, reference, start, cameras)
+    else:
+        sim.carry_on(reference, start)
     path = np.array([[tcp_world(robot, reference.joints[k], reference.T_world_base[k])[s][:3, 3] for s in SIDES]
                      for k in range(start, end)])  # (frames, hands, 3)
     grips = np.array([[apertures(robot, reference.joints[k])[s] for s in SIDES] for k in range(start, end)])
@@ -114,12 +124,31 @@ def collect_takeovers(policy, config: ClosedLoopConfig, counts: dict[str, int], 
     need = max(counts.values(), default=0)
     if need > len(refs):
         raise ValueError(f"{need} takeovers of one sub-task need {need} demonstrations; the config gives {len(refs)}")
+    missing = [(r.seed, label) for label, count in counts.items() for r in refs[:count] if label not in {s[2] for s in r.subtasks}]
+    if missing:
+        raise ValueError(f"demonstration {missing[0][0]} has no sub-task {missing[0][1]!r}")
     out = []
+    if config.chained:
+        for index, reference in enumerate(refs[:need]):
+            cameras = cameras_for(reference.seed, config.seconds, config.resolution, reference.garment_shift)
+            sim = None
+            for segment in reference.subtasks:
+                label = segment[2]
+                if counts.get(label, 0) > index:  # the operator's: they complete it and hand back at the next
+                    out.append(find_takeover(policy, retargeter.robot, reference, segment, cameras, stray_tol,
+                                             index=index, judge=config, sim=sim))
+                    sim = None
+                    if progress:
+                        progress()
+                else:  # the policy's own attempt, never taken over, carried on from where it ends
+                    sim = sim or KinematicX2W(retargeter.robot, reference, segment[0], cameras)
+                    find_takeover(policy, retargeter.robot, reference, segment, cameras, np.inf, index=index,
+                                  judge=config, sim=sim)
+        # in the order the unchained collection gives: by sub-task, then demonstration
+        return sorted(out, key=lambda t: list(counts).index(t.subtask))
     for label, count in counts.items():
         for index, reference in enumerate(refs[:count]):
-            segment = next((s for s in reference.subtasks if s[2] == label), None)
-            if segment is None:
-                raise ValueError(f"demonstration {reference.seed} has no sub-task {label!r}")
+            segment = next(s for s in reference.subtasks if s[2] == label)
             cameras = cameras_for(reference.seed, config.seconds, config.resolution, reference.garment_shift)
             out.append(find_takeover(policy, retargeter.robot, reference, segment, cameras, stray_tol, index=index,
                                      judge=config))
