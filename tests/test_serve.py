@@ -202,6 +202,11 @@ def test_evaluate_writes_success_rates_that_dagger_alloc_reads(checkpoint, tmp_p
     assert result.exit_code == 0, result.output
     rows = json.loads(result.output)["subtasks"]
     assert sum(r["trajectories"] for r in rows) == 60 and len(rows) == 6
+    result = runner.invoke(app, ["evaluate", str(checkpoint), "--seed", "99000", "--resolution", "32", "--chained", "--json"])
+    assert result.exit_code == 0, result.output
+    chained = json.loads(result.output)
+    assert chained["chained"] and list(chained["per_subtask"]) == list(rates)
+    assert chained["all_subtasks"] == float(all(a["success"] for a in chained["attempts"]))
     result = runner.invoke(app, ["evaluate", str(tmp_path)])
     assert result.exit_code != 0 and "model.safetensors" in result.output
 

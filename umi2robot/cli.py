@@ -694,6 +694,9 @@ def evaluate(
     latency_ms: float = typer.Option(0.0, help="Latency injected into every inference (ms)."),
     prefix: bool = typer.Option(True, "--prefix/--no-prefix", help="Action-prefix conditioning (off: naive async)."),
     resolution: int = typer.Option(64, help="Camera image size rendered for the policy."),
+    chained: bool = typer.Option(False, "--chained/--per-subtask",
+                                 help="Run each item whole, every sub-task from where the last left the robot, as a deployed "
+                                      "robot does (default: each sub-task from the demonstration's state at its start)."),
     success_out: Optional[Path] = typer.Option(None, help="Write sub-task success rates here (what dagger-alloc --file reads)."),
     json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
 ) -> None:
@@ -706,7 +709,7 @@ def evaluate(
 
     if latency_ms < 0:
         _fail(f"--latency-ms {latency_ms:g}: a latency cannot be negative")
-    config = ClosedLoopConfig(seeds=tuple(seeds), resolution=resolution, latency_s=latency_ms / 1000)
+    config = ClosedLoopConfig(seeds=tuple(seeds), resolution=resolution, latency_s=latency_ms / 1000, chained=chained)
     try:  # a checkpoint of several robots is evaluated on the one the simulation drives
         policy = Policy.load(checkpoint, embodiment=config.robot)
     except CheckpointError as e:
@@ -722,12 +725,14 @@ def evaluate(
         typer.echo(json.dumps(result))
         return
     width = max(len(k) for k in result["per_subtask"])
-    typer.echo(f"{'sub-task':<{width}}  success   ({len(seeds)} held-out items, latency {latency_ms:g} ms, "
-               f"prefix {'on' if prefix else 'off'})")
+    typer.echo(f"{'sub-task':<{width}}  success   ({len(seeds)} held-out items{', chained' if chained else ''}, "
+               f"latency {latency_ms:g} ms, prefix {'on' if prefix else 'off'})")
     for k, v in result["per_subtask"].items():
         typer.echo(f"{k:<{width}}  {v:7.2f}")
     typer.echo(f"{'overall':<{width}}  {result['overall']:7.2f}; the worse hand came within {result['closest_mm']:.0f} mm "
                f"of the goal (median); delay estimate off by {result['delay_error_steps']:.2f} steps")
+    if chained:
+        typer.echo(f"{'whole item':<{width}}  {result['all_subtasks']:7.2f} (every sub-task of an item done in one run)")
 
 
 @app.command("model-info")
