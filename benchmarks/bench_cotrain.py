@@ -245,7 +245,8 @@ def evaluate(checkpoint: Path, root: Path, refs: dict, loops: dict, names: tuple
         closest = {s: float(np.median([a["closest_mm"] for a in loop["attempts"] if a["subtask"] == s]))
                    for s in loop["per_subtask"]}  # the worse hand's closest approach to the sub-task's goal
         out[name] = {"success": loop["overall"], "per_subtask": loop["per_subtask"], "closest_mm": loop["closest_mm"],
-                     "closest_mm_per_subtask": closest, "attempts": len(loop["attempts"])}
+                     "closest_mm_per_subtask": closest, "attempts": len(loop["attempts"]),
+                     "all_subtasks": loop["all_subtasks"], "chained": loop["chained"]}
         if name in WITH_DATASETS:
             out[name]["error"] = offline_error(policy, root / f"test-{name}")
     return out
@@ -316,7 +317,7 @@ def plot(results: dict, path: Path) -> None:
                     axis.plot(np.full(len(v), x[k]), v, "k.", ms=3)
             axis.set_xticks(range(dagger["rounds"] + 1))
             axis.set(xlabel=f"DAgger round (0: the {dagger['before']['name']} policy)", ylabel="closed-loop success", ylim=(-0.05, 1.05),
-                     title=f"DAgger, {title}: {dagger['budget']} takeovers a round")
+                     title=f"DAgger{', chained' if dagger.get('chained') else ''}, {title}: {dagger['budget']} takeovers a round")
             axis.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -335,6 +336,10 @@ def main() -> None:
                         help="the UMI share whose policies DAgger post-trains, one of --shares (default: 0.5, the "
                              "co-trained policy, as XR-2 post-trains its own; 0: robot only, the default until the "
                              "thirteenth run)")
+    parser.add_argument("--dagger-chained", action="store_true",
+                        help="DAgger as a deployed robot runs the task: the budget rule reads, the operator takes over in, "
+                             "and the policies are judged on whole items chained, each sub-task from where the last left "
+                             "the robot (default: each sub-task from the demonstration's state at its start)")
     parser.add_argument("--post-steps", type=int, default=500, help="DAgger post-training steps a round (default: 500)")
     parser.add_argument("--post-lr", type=float, default=1e-3, help="DAgger post-training learning rate (default: 1e-3)")
     parser.add_argument("--robot-rollouts", type=int, default=8, help="robot demonstrations in the cell's slice (default: 8)")
@@ -553,10 +558,15 @@ def collect_round(policies: dict, counts: dict, number: int, common: dict, args)
                               seed=SETS["collection"][0] + 100 * (number - 1))
     collection = (common["refs"]["collection"] if number == 1 and need <= SETS["collection"][1]
                   else references(loop, station_retargeter()))
+    if args.dagger_chained:
+        # chained, which sub-tasks the operator takes over on a demonstration changes where the policy starts the
+        # others: each split's collection is its own
+        loop = dataclasses.replace(loop, chained=True)
+        union = {(key, c): {s: int(n) for s, n in zip(SUBTASKS, counts[key]) if n} for key, c in policies.items()}
     with worker_pool(args.workers, args.threads) as pool:
-        collected = dict(zip(union, pool.map(_collect, [{"checkpoint": c, "loop": loop, "refs": collection, "counts": u}
-                                                        for c, u in union.items()])))
-    return {key: collected[checkpoint] for key, checkpoint in policies.items()}
+        collected = dict(zip(union, pool.map(_collect, [{"checkpoint": c[1] if args.dagger_chained else c, "loop": loop,
+                                                         "refs": collection, "counts": u} for c, u in union.items()])))
+    return {key: collected[(key, checkpoint) if args.dagger_chained else checkpoint] for key, checkpoint in policies.items()}
 
 
 def dagger_runs(robot: dict, base: list[dict], common: dict, args) -> dict:
@@ -568,33 +578,54 @@ def dagger_runs(robot: dict, base: list[dict], common: dict, args) -> dict:
     validation success (mean over seeds; ties: the earlier sub-task is the weaker), against the same
     budget split uniformly, and against post-training on the demos alone for the same steps (equal
     compute). Judged each round inside the slice and on the weakest sub-task (the base policies' on
-    validation) over 12 more items."""
+    validation) over 12 more items. `args.dagger_chained`: validation, the takeovers and the judging
+    all on whole items chained (`ClosedLoopConfig.chained`), the weakest sub-task's success read
+    within them."""
     root = common["root"]
     before = "robot only" if args.dagger_from == 0 else f"UMI share {args.dagger_from:g}"
-    # a base other than robot only in the names, so no kept run is taken for another's
-    prefix = "" if args.dagger_from == 0 else f"from{args.dagger_from:g}-"
+    # a base other than robot only, or chained, in the names, so no kept run is taken for another's
+    prefix = ("" if args.dagger_from == 0 else f"from{args.dagger_from:g}-") + ("chained-" if args.dagger_chained else "")
 
     def validation_success(runs: list[dict]) -> list[float]:
         return [float(np.mean([r["validation"]["per_subtask"].get(s, 0.0) for r in runs])) for s in SUBTASKS]
 
+    seeds = range(len(base))
+    refs = common["refs"]
+    if args.dagger_chained:  # the base policies judged chained: what the rule reads, and every rule's round 0
+        common = {**common, "loops": {n: dataclasses.replace(loop, chained=True) for n, loop in common["loops"].items()}}
+        done = run_all([{**common, "rule": before, "seed": seed, "checkpoint": run["checkpoint"],
+                         "sets": ("weakest", "validation", "inside")} for seed, run in enumerate(base)], args,
+                       lambda j, r: f"{before}, seed {j['seed']}, chained: whole items done on the {len(refs['weakest'])} "
+                                    f"more {r['weakest']['all_subtasks']:.2f}, validation {r['validation']['all_subtasks']:.2f}")
+        base = [{**run, **r} for run, r in zip(base, done)]
     success = validation_success(base)
     weakest = SUBTASKS[int(np.argmin(success))]
+
+    def on_weakest(result: dict) -> dict:
+        """Chained, the weakest sub-task's success within the whole items (what the target reads), and
+        the whole items done beside it."""
+        if not args.dagger_chained:
+            return result
+        whole = result["weakest"]
+        return {**result, "weakest": {**whole, "success": whole["per_subtask"].get(weakest, 0.0),
+                                      "attempts": len(refs["weakest"]), "whole_items": whole["all_subtasks"]}}
+
     out = {"from_share": args.dagger_from, "budget": args.dagger_budget, "rounds": args.dagger_rounds,
-           "validation_success": dict(zip(SUBTASKS, success)),
+           "chained": args.dagger_chained, "validation_success": dict(zip(SUBTASKS, success)),
            "weakest": weakest, "post_steps": args.post_steps, "post_lr": args.post_lr}
-    refs = {**common["refs"], "weakest": [dataclasses.replace(r, subtasks=[x for x in r.subtasks if x[2] == weakest])
-                                          for r in common["refs"]["weakest"]]}
+    if not args.dagger_chained:
+        refs = {**refs, "weakest": [dataclasses.replace(r, subtasks=[x for x in r.subtasks if x[2] == weakest])
+                                    for r in refs["weakest"]]}
+        # the base policies themselves on the extra items: every rule's round 0
+        done = run_all([{**common, "refs": refs, "rule": before, "seed": seed, "checkpoint": run["checkpoint"],
+                         "sets": ("weakest",)} for seed, run in enumerate(base)], args,
+                       lambda j, r: f"{before}, seed {j['seed']}: {weakest} on the {len(refs['weakest'])} more items "
+                                    f"{r['weakest']['success']:.2f}")
+        base = [{**run, "weakest": r["weakest"]} for run, r in zip(base, done)]
     common = {**common, "refs": refs}
     splits = {"budget rule": lambda s: allocate_trajectories(dagger_allocation(s), args.dagger_budget),
               "uniform": lambda s: allocate_trajectories(np.full(len(SUBTASKS), 1 / len(SUBTASKS)), args.dagger_budget)}
-    seeds = range(len(base))
-    # the base policies themselves on the extra items: every rule's round 0
-    done = run_all([{**common, "rule": before, "seed": seed, "checkpoint": run["checkpoint"], "sets": ("weakest",)}
-                    for seed, run in enumerate(base)], args,
-                   lambda j, r: f"{before}, seed {j['seed']}: {weakest} on the {len(refs['weakest'])} more items "
-                                f"{r['weakest']['success']:.2f}")
-    out["before"] = {"name": before, "counts": [0] * len(SUBTASKS),
-                     "runs": [{**run, "weakest": r["weakest"]} for run, r in zip(base, done)]}
+    out["before"] = {"name": before, "counts": [0] * len(SUBTASKS), "runs": [on_weakest(run) for run in base]}
     current = {(rule, seed): base[seed]["checkpoint"] for rule in (*splits, "demos only") for seed in seeds}
     read = {rule: success for rule in splits}  # the validation success each rule's next split reads
     corrections = {(rule, seed): [] for rule in splits for seed in seeds}
@@ -638,9 +669,11 @@ def dagger_runs(robot: dict, base: list[dict], common: dict, args) -> dict:
                   "datasets": [robot], "sets": ("inside", "weakest"), "post": {**post, "init_from": current["demos only", seed]}}
                  for seed in seeds]
         done = run_all(jobs, args, lambda j, r: f"round {number}, {j['rule']}, seed {j['seed']}: {weakest} on the "
-                                                f"{len(refs['weakest'])} more items {r['weakest']['success']:.2f}, "
-                                                f"inside {r['inside']['success']:.2f}")
+                                                f"{len(refs['weakest'])} more items {on_weakest(r)['weakest']['success']:.2f}, "
+                                                f"inside {r['inside']['success']:.2f}"
+                                                + (f", whole items done {r['weakest']['all_subtasks']:.2f}" if args.dagger_chained else ""))
         for job, result in zip(jobs, done):
+            result = on_weakest(result)
             current[job["rule"], job["seed"]] = result["checkpoint"]
             rounds = out.setdefault(job["rule"], {"rounds": []})["rounds"]
             if len(rounds) < number:
@@ -651,20 +684,22 @@ def dagger_runs(robot: dict, base: list[dict], common: dict, args) -> dict:
     for rule in (*splits, "demos only"):  # the last round's policies, and every correction a policy was given
         out[rule]["runs"] = out[rule]["rounds"][-1]["runs"]
         out[rule]["counts"] = [int(sum(r["counts"][i] for r in out[rule]["rounds"])) for i in range(len(SUBTASKS))]
-    print(f"\nDAgger: {args.dagger_rounds} round(s) of {args.dagger_budget} corrections per policy, post-training "
-          f"{args.post_steps} steps at lr {args.post_lr} a round; validation success of the {before} policies per sub-task: "
-          + ", ".join(f"{s} {v:.2f}" for s, v in zip(SUBTASKS, success)))
+    print(f"\nDAgger{', chained' if args.dagger_chained else ''}: {args.dagger_rounds} round(s) of {args.dagger_budget} "
+          f"corrections per policy, post-training {args.post_steps} steps at lr {args.post_lr} a round; validation success "
+          f"of the {before} policies per sub-task: " + ", ".join(f"{s} {v:.2f}" for s, v in zip(SUBTASKS, success)))
     more = len(refs["weakest"])
+    chained = args.dagger_chained
     print(f"| round | post-training | corrections this round ({', '.join(SUBTASKS)}) | {weakest} (weakest), inside | "
-          f"{weakest}, {more} more items (successes) | all sub-tasks inside |")
-    print("|---|---|---|---|---|---|")
+          f"{weakest}, {more} more items (successes) | all sub-tasks inside |" + (" whole items done, the more items |" if chained else ""))
+    print("|---|---|---|---|---|---|" + ("---|" if chained else ""))
     for number, rule, entry in [(0, before, out["before"])] + [
             (k + 1, rule, out[rule]["rounds"][k]) for k in range(args.dagger_rounds) for rule in ("demos only", *splits)]:
         runs = entry["runs"]
         wins = sum(round(r["weakest"]["success"] * more) for r in runs)
         print(f"| {number} | {rule} | {entry['counts']} | {spread([r['inside']['per_subtask'].get(weakest, 0.0) for r in runs])} | "
               f"{spread([r['weakest']['success'] for r in runs])} ({wins} of {more * len(runs)}) | "
-              f"{spread([r['inside']['success'] for r in runs])} |")
+              f"{spread([r['inside']['success'] for r in runs])} |"
+              + (f" {sum(round(r['weakest']['whole_items'] * more) for r in runs)} of {more * len(runs)} |" if chained else ""))
     return out
 
 
