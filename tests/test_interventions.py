@@ -178,5 +178,10 @@ def test_a_chained_collection_takes_over_where_the_policys_own_attempts_left_the
     assert np.abs(np.array(chained[0].offsets)[fingers]).min() > 0.02  # the grasp never closed the fingers (joints in m)
     assert chained[1].reason == "strayed" and chained[1].stray_mm > 100
     assert chained[2].stray_mm < 1e-6  # the first sub-task starts where the demonstration does
+    # a sub-task's takeovers go on the demonstrations after the last sub-task's: the grasp's on the second,
+    # after the policy's own (unmoving) reach, not after the operator's on the first
+    spread = collect_takeovers(hold, dataclasses.replace(config, chained=True), {"reach": 1, "grasp": 1}, refs=refs)
+    assert [(t.subtask, t.seed) for t in spread] == [("reach", 99000), ("grasp", 99001)]
+    assert spread[1].reason == "strayed" and spread[1].stray_mm > 100
     apart = collect_takeovers(hold, config, {"lift": 2}, refs=refs)
     assert all(t.reason == "stalled" and t.stray_mm < 1 and np.abs(t.offsets).max() < 1e-9 for t in apart)

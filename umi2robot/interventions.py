@@ -124,17 +124,26 @@ def collect_takeovers(policy, config: ClosedLoopConfig, counts: dict[str, int], 
     need = max(counts.values(), default=0)
     if need > len(refs):
         raise ValueError(f"{need} takeovers of one sub-task need {need} demonstrations; the config gives {len(refs)}")
-    missing = [(r.seed, label) for label, count in counts.items() for r in refs[:count] if label not in {s[2] for s in r.subtasks}]
+    missing = [(r.seed, label) for label, count in counts.items() for r in (refs if config.chained else refs[:count])
+               if count and label not in {s[2] for s in r.subtasks}]
     if missing:
         raise ValueError(f"demonstration {missing[0][0]} has no sub-task {missing[0][1]!r}")
     out = []
     if config.chained:
-        for index, reference in enumerate(refs[:need]):
+        # each sub-task's takeovers on the demonstrations after the last sub-task's, round the list: on a
+        # demonstration the operator's sub-tasks then follow the policy's, whose errors they inherit (the
+        # first k demonstrations for every sub-task would leave those all the operator's, the rest all the policy's)
+        taken, cursor = set(), 0
+        for label in [s[2] for s in refs[0].subtasks]:
+            taken |= {(label, (cursor + k) % len(refs)) for k in range(counts.get(label, 0))}
+            cursor += counts.get(label, 0)
+        for index, reference in enumerate(refs):
             cameras = cameras_for(reference.seed, config.seconds, config.resolution, reference.garment_shift)
             sim = None
-            for segment in reference.subtasks:
+            mine = [k for k, segment in enumerate(reference.subtasks) if (segment[2], index) in taken]
+            for segment in reference.subtasks[:max(mine) + 1] if mine else []:  # up to its last takeover
                 label = segment[2]
-                if counts.get(label, 0) > index:  # the operator's: they complete it and hand back at the next
+                if (label, index) in taken:  # the operator's: they complete it and hand back at the next
                     out.append(find_takeover(policy, retargeter.robot, reference, segment, cameras, stray_tol,
                                              index=index, judge=config, sim=sim))
                     sim = None
@@ -145,7 +154,8 @@ def collect_takeovers(policy, config: ClosedLoopConfig, counts: dict[str, int], 
                     find_takeover(policy, retargeter.robot, reference, segment, cameras, np.inf, index=index,
                                   judge=config, sim=sim)
         # in the order the unchained collection gives: by sub-task, then demonstration
-        return sorted(out, key=lambda t: list(counts).index(t.subtask))
+        seeds = [r.seed for r in refs]
+        return sorted(out, key=lambda t: (list(counts).index(t.subtask), seeds.index(t.seed)))
     for label, count in counts.items():
         for index, reference in enumerate(refs[:count]):
             segment = next(s for s in reference.subtasks if s[2] == label)
