@@ -317,7 +317,7 @@ def plot(results: dict, path: Path) -> None:
                     axis.plot(np.full(len(v), x[k]), v, "k.", ms=3)
             axis.set_xticks(range(dagger["rounds"] + 1))
             axis.set(xlabel=f"DAgger round (0: the {dagger['before']['name']} policy)", ylabel="closed-loop success", ylim=(-0.05, 1.05),
-                     title=f"DAgger{', chained' if dagger.get('chained') else ''}, {title}: {dagger['budget']} takeovers a round")
+                     title=f"DAgger{', chained' if dagger.get('chained') else ''}, {title}:\n{dagger['budget']} takeovers a round")
             axis.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
