@@ -37,6 +37,8 @@ B is split: by XR-2's rule from those policies' validation success, uniformly, o
 the last round's policy, on every correction so far, the rule reading its own last policies'
 validation success.
 Judged each round inside the slice and, on the weakest sub-task alone, on 12 more held-out items.
+`--dagger-chained` runs the DAgger stage on whole items, as a deployed robot runs the task: each
+sub-task from where the last left the robot, in validation, the operator's rollouts and the judge.
 Printed: tables (mean and min–max over seeds), the machine and the command, and each of the issue's
 targets met or not (`cotrain_targets.py`, which also judges a kept results.json again); written:
 results.json and cotrain_experiment.png in the output folder.
