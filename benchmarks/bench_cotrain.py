@@ -547,28 +547,28 @@ def _collect(job: dict) -> list[dict]:
 def collect_round(policies: dict, counts: dict, number: int, common: dict, args) -> dict:
     """Round `number`'s takeovers of each policy (`policies`: key -> checkpoint; `counts`: key -> per
     sub-task): a checkpoint that several keys share (the first round's base policy, which every
-    split starts from) is rolled out once, for the most either split asks of a sub-task."""
-    union: dict[str, dict[str, int]] = {}
-    for key, checkpoint in policies.items():
-        mine = union.setdefault(checkpoint, {})
+    split starts from) is rolled out once, for the most either split asks of a sub-task. Chained,
+    each key is rolled out on its own: which sub-tasks the operator takes over on a demonstration
+    changes where the policy starts the others."""
+    group = {key: (key, checkpoint) if args.dagger_chained else checkpoint for key, checkpoint in policies.items()}
+    union: dict = {}
+    for key in policies:
+        mine = union.setdefault(group[key], {})
         for i, s in enumerate(SUBTASKS):
             mine[s] = max(mine.get(s, 0), int(counts[key][i]))
-    union = {c: {s: n for s, n in u.items() if n} for c, u in union.items()}
+    union = {g: {s: n for s, n in u.items() if n} for g, u in union.items()}
+    checkpoint_of = {group[key]: checkpoint for key, checkpoint in policies.items()}
     need = max(max(u.values(), default=0) for u in union.values())
     # fresh collection demonstrations each round (a deployment meets new scenes), the first round's the collection set
     loop = closed_loop_config("collection", args.image_size, args.latency_ms / 1000, max(need, SETS["collection"][1]),
                               seed=SETS["collection"][0] + 100 * (number - 1))
     collection = (common["refs"]["collection"] if number == 1 and need <= SETS["collection"][1]
                   else references(loop, station_retargeter()))
-    if args.dagger_chained:
-        # chained, which sub-tasks the operator takes over on a demonstration changes where the policy starts the
-        # others: each split's collection is its own
-        loop = dataclasses.replace(loop, chained=True)
-        union = {(key, c): {s: int(n) for s, n in zip(SUBTASKS, counts[key]) if n} for key, c in policies.items()}
+    loop = dataclasses.replace(loop, chained=args.dagger_chained)
     with worker_pool(args.workers, args.threads) as pool:
-        collected = dict(zip(union, pool.map(_collect, [{"checkpoint": c[1] if args.dagger_chained else c, "loop": loop,
-                                                         "refs": collection, "counts": u} for c, u in union.items()])))
-    return {key: collected[(key, checkpoint) if args.dagger_chained else checkpoint] for key, checkpoint in policies.items()}
+        collected = dict(zip(union, pool.map(_collect, [{"checkpoint": checkpoint_of[g], "loop": loop, "refs": collection,
+                                                         "counts": u} for g, u in union.items()])))
+    return {key: collected[group[key]] for key in policies}
 
 
 def dagger_runs(robot: dict, base: list[dict], common: dict, args) -> dict:
@@ -595,11 +595,12 @@ def dagger_runs(robot: dict, base: list[dict], common: dict, args) -> dict:
     refs = common["refs"]
     if args.dagger_chained:  # the base policies judged chained: what the rule reads, and every rule's round 0
         common = {**common, "loops": {n: dataclasses.replace(loop, chained=True) for n, loop in common["loops"].items()}}
-        done = run_all([{**common, "rule": before, "seed": seed, "checkpoint": run["checkpoint"],
-                         "sets": ("weakest", "validation", "inside")} for seed, run in enumerate(base)], args,
+        judged = ("weakest", "validation", "inside")
+        done = run_all([{**common, "rule": before, "seed": seed, "checkpoint": run["checkpoint"], "sets": judged}
+                        for seed, run in enumerate(base)], args,
                        lambda j, r: f"{before}, seed {j['seed']}, chained: whole items done on the {len(refs['weakest'])} "
                                     f"more {r['weakest']['all_subtasks']:.2f}, validation {r['validation']['all_subtasks']:.2f}")
-        base = [{**run, **r} for run, r in zip(base, done)]
+        base = [{**run, **{name: r[name] for name in judged}} for run, r in zip(base, done)]
     success = validation_success(base)
     weakest = SUBTASKS[int(np.argmin(success))]
 
