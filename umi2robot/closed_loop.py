@@ -172,6 +172,15 @@ class KinematicX2W:
         return out
 
 
+def carried_on(sim: KinematicX2W | None, robot, reference: Reference, start: int, cameras) -> KinematicX2W:
+    """`sim` carried on into the sub-task that starts at frame `start` (a chained run), or, with None,
+    a fresh simulation from the demonstration's state there."""
+    if sim is None:
+        return KinematicX2W(robot, reference, start, cameras)
+    sim.carry_on(reference, start)
+    return sim
+
+
 def tcp_world(robot, joints: np.ndarray, T_world_base: np.ndarray) -> dict[str, np.ndarray]:
     frames = [robot.embodiment.spec.tcp_frames[s] for s in SIDES]
     poses = frame_poses(robot, robot.q_from_joints(joints[None])[0], frames)
@@ -213,10 +222,7 @@ def evaluate_closed_loop(policy, config: ClosedLoopConfig = ClosedLoopConfig(), 
         cameras = cameras_for(reference.seed, config.seconds, config.resolution, reference.garment_shift)
         sim, done = None, []
         for start, end, label in reference.subtasks:
-            if sim is None or not config.chained:
-                sim = KinematicX2W(robot, reference, start, cameras)
-            else:
-                sim.carry_on(reference, start)
+            sim = carried_on(sim if config.chained else None, robot, reference, start, cameras)
             demo_start = tcp_world(robot, reference.joints[start], reference.T_world_base[start])
             start_offset = max(np.linalg.norm(sim.tcp_world()[s][:3, 3] - demo_start[s][:3, 3]) for s in SIDES)
             goal_tcp = {s: T[:3, 3] for s, T in tcp_world(robot, reference.joints[end - 1], reference.T_world_base[end - 1]).items()}

@@ -35,7 +35,7 @@ import numpy as np
 from cotrain.runtime import RuntimeConfig, simulate_latency
 from retarget.pipeline import RetargetConfig, Retargeter
 from retarget.placement import PlacementConfig
-from umi2robot.closed_loop import ClosedLoopConfig, KinematicX2W, Reference, apertures, references, runtime_for, tcp_world
+from umi2robot.closed_loop import ClosedLoopConfig, KinematicX2W, Reference, apertures, carried_on, references, runtime_for, tcp_world
 from umi2robot.embodiment import load_embodiment
 from umi2robot.trajectory import SIDES
 
@@ -73,10 +73,7 @@ def find_takeover(policy, robot, reference: Reference, segment: tuple[int, int, 
     start, end, label = segment
     if end - start < 3:
         raise ValueError(f"sub-task {label!r} of seed {reference.seed} is {end - start} frame(s) long: nothing to take over")
-    if sim is None:
-        sim = KinematicX2W(robot, reference, start, cameras)
-    else:
-        sim.carry_on(reference, start)
+    sim = carried_on(sim, robot, reference, start, cameras)
     path = np.array([[tcp_world(robot, reference.joints[k], reference.T_world_base[k])[s][:3, 3] for s in SIDES]
                      for k in range(start, end)])  # (frames, hands, 3)
     grips = np.array([[apertures(robot, reference.joints[k])[s] for s in SIDES] for k in range(start, end)])
@@ -150,7 +147,7 @@ def collect_takeovers(policy, config: ClosedLoopConfig, counts: dict[str, int], 
                     if progress:
                         progress()
                 else:  # the policy's own attempt, never taken over, carried on from where it ends
-                    sim = sim or KinematicX2W(retargeter.robot, reference, segment[0], cameras)
+                    sim = carried_on(sim, retargeter.robot, reference, segment[0], cameras)
                     find_takeover(policy, retargeter.robot, reference, segment, cameras, np.inf, index=index,
                                   judge=config, sim=sim)
         # in the order the unchained collection gives: by sub-task, then demonstration
