@@ -131,7 +131,7 @@ def collect_takeovers(policy, config: ClosedLoopConfig, counts: dict[str, int], 
         # demonstration the operator's sub-tasks then follow the policy's, whose errors they inherit (the
         # first k demonstrations for every sub-task would leave those all the operator's, the rest all the policy's)
         taken, cursor = set(), 0
-        for label in [s[2] for s in refs[0].subtasks]:
+        for label in [s[2] for s in refs[0].subtasks] if refs else []:  # no demonstrations: nothing asked of any
             taken |= {(label, (cursor + k) % len(refs)) for k in range(counts.get(label, 0))}
             cursor += counts.get(label, 0)
         for index, reference in enumerate(refs):
